@@ -1,0 +1,48 @@
+//! Criterion benchmarks of the engine's hot paths: kernel build, one Bayes
+//! update, one infotaxis decision, one n-step decision, and a whole episode.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use plumepilot::eval::{episode_rng, run_episode};
+use plumepilot::policy::{DecisionContext, Infotaxis, NStepInfotaxis, Policy};
+use plumepilot::{Belief, Cell, HitKernel, ModelConfig};
+use std::hint::black_box;
+
+/// A belief after a few informative observations (not the flat prior).
+fn mid_episode(k: &HitKernel) -> Belief {
+    let mut b = Belief::uniform(k);
+    for (i, j, h) in [(5, 5, 0), (4, 5, 0), (3, 5, 1), (3, 6, 0), (4, 6, 2)] {
+        b.update(k, Cell::new(i, j), h).unwrap();
+    }
+    b
+}
+
+fn engine(c: &mut Criterion) {
+    let cfg = ModelConfig::default();
+    c.bench_function("kernel_build_paper", |b| b.iter(|| HitKernel::new(black_box(&cfg)).unwrap()));
+    let k = HitKernel::new(&cfg).unwrap();
+    let belief = mid_episode(&k);
+    c.bench_function("bayes_update", |b| {
+        b.iter_batched_ref(
+            || belief.clone(),
+            |bel| bel.update(&k, black_box(Cell::new(4, 6)), 3).unwrap(),
+            criterion::BatchSize::SmallInput,
+        )
+    });
+    let ctx = DecisionContext { kernel: &k, belief: &belief, cell: Cell::new(4, 6), steps_left: 15 };
+    c.bench_function("infotaxis_decision", |b| b.iter(|| Infotaxis.decide(black_box(&ctx)).unwrap()));
+    let mut two = NStepInfotaxis::new(2, 1e-9);
+    c.bench_function("nstep2_decision", |b| b.iter(|| two.decide(black_box(&ctx)).unwrap()));
+    c.bench_function("infotaxis_episode", |b| {
+        let mut ep = 0;
+        b.iter(|| {
+            ep += 1;
+            let mut rng = episode_rng(1, ep, 0);
+            run_episode(&k, &cfg, &mut Infotaxis, ep % 605, ep, &mut rng, false).unwrap()
+        })
+    });
+}
+
+criterion_group!(benches, engine);
+criterion_main!(benches);

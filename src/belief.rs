@@ -1,0 +1,524 @@
+//! The Bayesian belief over source hypotheses `(i_s, j_s, flux)`.
+//!
+//! Hypotheses are stored flat, index `flux*N*N + i*N + j` (the tie-break
+//! order of the most probable hypothesis). Next to the probabilities the
+//! belief keeps their logarithms, updated by addition, so the entropy after
+//! each Bayes update costs one logarithm instead of one per hypothesis.
+//!
+//! # Errors
+//! An update with a hit count outside `0..Nhits`, or one that every
+//! hypothesis gives probability zero, is refused with a [`BeliefError`] and
+//! leaves the belief unchanged.
+
+use crate::grid::Cell;
+use crate::model::HitKernel;
+use crate::model::kernel::LN_ZERO;
+use serde::{Deserialize, Serialize};
+use wide::f64x4;
+
+/// A Bayes update that cannot be applied.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BeliefError {
+    /// The hit count is not an observable value of the kernel.
+    #[error("hit count {hits} is outside the observable range 0..{n_hits}")]
+    HitsOutOfRange {
+        /// The observed count.
+        hits: usize,
+        /// Number of observable values.
+        n_hits: usize,
+    },
+    /// Every hypothesis gives this observation probability zero.
+    #[error("observation of {hits} hits at cell ({i}, {j}) has probability zero under the belief")]
+    Impossible {
+        /// The observed count.
+        hits: usize,
+        /// Cell, wind axis.
+        i: usize,
+        /// Cell, crosswind axis.
+        j: usize,
+    },
+}
+
+/// One source hypothesis with its posterior probability.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Hypothesis {
+    /// Source cell, wind axis.
+    pub i: usize,
+    /// Source cell, crosswind axis.
+    pub j: usize,
+    /// Index into the flux list.
+    pub flux_index: usize,
+    /// The flux value.
+    pub flux: f64,
+    /// Posterior probability.
+    pub p: f64,
+}
+
+/// Discrete ranked probability score per axis.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Drps {
+    /// Source wind-axis index.
+    pub i: f64,
+    /// Source crosswind index.
+    pub j: f64,
+    /// Flux index.
+    pub flux: f64,
+}
+
+/// Posterior over `(i_s, j_s, flux)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Belief {
+    n: usize,
+    fluxes: Vec<f64>,
+    p: Vec<f64>,
+    ln_p: Vec<f64>,
+    /// Probability mass of each grid row of each flux (`[flux][i]`).
+    row_mass: Vec<f64>,
+    entropy: f64,
+}
+
+/// Rows of hypotheses whose total probability is below this are skipped by
+/// [`Belief::predictive`]: each predictive probability and the weighted hit
+/// entropy then change by less than `SKIP_MASS * ln(Nhits)` in total, far
+/// below the tie tolerance of the policies. Updates are always exact.
+pub const SKIP_MASS: f64 = 1e-16;
+
+impl Belief {
+    /// The uniform prior over every hypothesis of `kernel`.
+    pub fn uniform(kernel: &HitKernel) -> Self {
+        let len = kernel.n_hypotheses();
+        let p0 = 1.0 / len as f64;
+        Belief {
+            n: kernel.grid_size(),
+            fluxes: kernel.fluxes().to_vec(),
+            p: vec![p0; len],
+            ln_p: vec![p0.ln(); len],
+            row_mass: vec![p0 * kernel.grid_size() as f64; len / kernel.grid_size()],
+            entropy: (len as f64).ln(),
+        }
+    }
+
+    /// Probabilities, flat index `flux*N*N + i*N + j`.
+    pub fn probs(&self) -> &[f64] {
+        &self.p
+    }
+
+    /// Grid cells per side.
+    pub fn grid_size(&self) -> usize {
+        self.n
+    }
+
+    /// Entropy in nats.
+    pub fn entropy(&self) -> f64 {
+        self.entropy
+    }
+
+    /// Bayes update with `hits` observed from `cell`; returns the predictive
+    /// probability `P(hits | belief, cell)` that normalised it.
+    pub fn update(&mut self, kernel: &HitKernel, cell: Cell, hits: usize) -> Result<f64, BeliefError> {
+        let n_hits = kernel.n_hits();
+        if hits >= n_hits {
+            return Err(BeliefError::HitsOutOfRange { hits, n_hits });
+        }
+        let plane = kernel.prob_plane(hits);
+        let ln_plane = kernel.ln_prob_plane(hits);
+        let n = self.n;
+        // Vector partial sums: a single running sum would make each addition
+        // wait for the previous one.
+        let mut zv = f64x4::ZERO;
+        let mut z_tail = 0.0;
+        kernel.for_each_row(cell, |b0, w0| {
+            let (bs, ks) = (&self.p[b0..b0 + n], &plane[w0..w0 + n]);
+            for (b, k) in bs.chunks_exact(4).zip(ks.chunks_exact(4)) {
+                zv = load4(b).mul_add(load4(k), zv);
+            }
+            let done = n - n % 4;
+            z_tail += bs[done..].iter().zip(&ks[done..]).map(|(b, k)| b * k).sum::<f64>();
+        });
+        let z = zv.reduce_add() + z_tail;
+        if !(z > 0.0 && z.is_finite()) {
+            return Err(BeliefError::Impossible { hits, i: cell.i, j: cell.j });
+        }
+        let inv_z = 1.0 / z;
+        let ln_z = z.ln();
+        let (vinv_z, vln_z, vfloor) = (f64x4::splat(inv_z), f64x4::splat(ln_z), f64x4::splat(LN_ZERO));
+        let mut cv = f64x4::ZERO; // partial sums of post * ln post
+        let mut c_tail = 0.0;
+        let (p, ln_p, row_mass) = (&mut self.p, &mut self.ln_p, &mut self.row_mass);
+        kernel.for_each_row(cell, |b0, w0| {
+            let mut mass = f64x4::ZERO;
+            let mut mass_tail = 0.0;
+            let (ps, ls) = (&mut p[b0..b0 + n], &mut ln_p[b0..b0 + n]);
+            let (ks, lks) = (&plane[w0..w0 + n], &ln_plane[w0..w0 + n]);
+            let quads = ps
+                .chunks_exact_mut(4)
+                .zip(ls.chunks_exact_mut(4))
+                .zip(ks.chunks_exact(4).zip(lks.chunks_exact(4)));
+            for ((pb, lb), (k, lk)) in quads {
+                let q = load4(pb) * load4(k) * vinv_z;
+                let l = (load4(lb) + load4(lk) - vln_z).max(vfloor);
+                pb.copy_from_slice(&q.to_array());
+                lb.copy_from_slice(&l.to_array());
+                cv = q.mul_add(l, cv);
+                mass += q;
+            }
+            let done = n - n % 4;
+            let tail = ps[done..].iter_mut().zip(&mut ls[done..]).zip(ks[done..].iter().zip(&lks[done..]));
+            for ((pb, lb), (k, lk)) in tail {
+                let q = *pb * k * inv_z;
+                *pb = q;
+                *lb = (*lb + lk - ln_z).max(LN_ZERO);
+                c_tail += q * *lb;
+                mass_tail += q;
+            }
+            row_mass[b0 / n] = mass.reduce_add() + mass_tail;
+        });
+        let cross = cv.reduce_add() + c_tail;
+        self.entropy = (-cross).max(0.0);
+        Ok(z)
+    }
+
+    /// The belief after observing `hits` from `cell`, and its predictive
+    /// probability; `self` is unchanged.
+    pub fn updated(&self, kernel: &HitKernel, cell: Cell, hits: usize) -> Result<(Belief, f64), BeliefError> {
+        let mut next = self.clone();
+        let z = next.update(kernel, cell, hits)?;
+        Ok((next, z))
+    }
+
+    /// Predictive hit distribution `P(h | belief, cell)` for every `h`
+    /// (written to `out[..Nhits]`), and `sum_k b_k H(h | theta_k, cell)`, the
+    /// belief-weighted hit entropy, as the return value.
+    pub fn predictive(&self, kernel: &HitKernel, cell: Cell, out: &mut [f64]) -> f64 {
+        let lanes = kernel.lanes();
+        let mut acc = [0.0f64; 20];
+        let nh = kernel.n_hits();
+        if lanes <= acc.len() {
+            self.accumulate(kernel, cell, &mut acc[..lanes]);
+            out[..nh].copy_from_slice(&acc[1..=nh]);
+            acc[0]
+        } else {
+            let mut big = vec![0.0; lanes];
+            self.accumulate(kernel, cell, &mut big);
+            out[..nh].copy_from_slice(&big[1..=nh]);
+            big[0]
+        }
+    }
+
+    fn accumulate(&self, kernel: &HitKernel, cell: Cell, acc: &mut [f64]) {
+        let mut small = [f64x4::ZERO; 5];
+        let mut big = Vec::new();
+        let total = if acc.len() / 4 <= small.len() {
+            &mut small[..acc.len() / 4]
+        } else {
+            big.resize(acc.len() / 4, f64x4::ZERO);
+            &mut big[..]
+        };
+        for flux in 0..self.fluxes.len() {
+            match kernel.flux_vectors(flux) {
+                1 => self.accumulate_flux::<1>(kernel, cell, flux, total),
+                2 => self.accumulate_flux::<2>(kernel, cell, flux, total),
+                3 => self.accumulate_flux::<3>(kernel, cell, flux, total),
+                4 => self.accumulate_flux::<4>(kernel, cell, flux, total),
+                5 => self.accumulate_flux::<5>(kernel, cell, flux, total),
+                _ => self.accumulate_flux_any(kernel, cell, flux, total),
+            }
+        }
+        for (o, v) in acc.chunks_exact_mut(4).zip(total.iter()) {
+            o.copy_from_slice(&v.to_array());
+        }
+    }
+
+    /// Adds flux `flux`'s share to `total`, with the vectors per entry `F`
+    /// known at compile time. Four independent accumulator sets break the
+    /// loop-carried dependency of the additions (otherwise the loop is bound
+    /// by add latency, not throughput).
+    #[inline(always)]
+    fn accumulate_flux<const F: usize>(
+        &self,
+        kernel: &HitKernel,
+        cell: Cell,
+        flux: usize,
+        total: &mut [f64x4],
+    ) {
+        let packed = kernel.packed_flux(flux);
+        let n = self.n;
+        let m = kernel.window_side();
+        let origin = kernel.origin(cell);
+        let (mut a0, mut a1, mut a2, mut a3) =
+            ([f64x4::ZERO; F], [f64x4::ZERO; F], [f64x4::ZERO; F], [f64x4::ZERO; F]);
+        for i in 0..n {
+            if self.row_mass[flux * n + i] < SKIP_MASS {
+                continue;
+            }
+            let b0 = (flux * n + i) * n;
+            let w0 = origin + i * m;
+            let bs = &self.p[b0..b0 + n];
+            let ks = &packed[w0 * F..(w0 + n) * F];
+            for (b, k) in bs.chunks_exact(4).zip(ks.chunks_exact(4 * F)) {
+                let (s0, s1, s2, s3) =
+                    (f64x4::splat(b[0]), f64x4::splat(b[1]), f64x4::splat(b[2]), f64x4::splat(b[3]));
+                for c in 0..F {
+                    a0[c] = s0.mul_add(k[c], a0[c]);
+                    a1[c] = s1.mul_add(k[F + c], a1[c]);
+                    a2[c] = s2.mul_add(k[2 * F + c], a2[c]);
+                    a3[c] = s3.mul_add(k[3 * F + c], a3[c]);
+                }
+            }
+            let done = n - n % 4;
+            for (&b, k) in bs[done..].iter().zip(ks[done * F..].chunks_exact(F)) {
+                let s = f64x4::splat(b);
+                for c in 0..F {
+                    a0[c] = s.mul_add(k[c], a0[c]);
+                }
+            }
+        }
+        for (c, t) in total.iter_mut().enumerate().take(F) {
+            *t += (a0[c] + a1[c]) + (a2[c] + a3[c]);
+        }
+    }
+
+    /// [`Self::accumulate_flux`] for any number of vectors per entry.
+    fn accumulate_flux_any(&self, kernel: &HitKernel, cell: Cell, flux: usize, total: &mut [f64x4]) {
+        let packed = kernel.packed_flux(flux);
+        let vecs = kernel.flux_vectors(flux);
+        let (n, m, origin) = (self.n, kernel.window_side(), kernel.origin(cell));
+        for i in 0..n {
+            if self.row_mass[flux * n + i] < SKIP_MASS {
+                continue;
+            }
+            let b0 = (flux * n + i) * n;
+            let w0 = origin + i * m;
+            let rows = packed[w0 * vecs..(w0 + n) * vecs].chunks_exact(vecs);
+            for (&b, row) in self.p[b0..b0 + n].iter().zip(rows) {
+                let s = f64x4::splat(b);
+                for (t, &k) in total.iter_mut().zip(row) {
+                    *t = s.mul_add(k, *t);
+                }
+            }
+        }
+    }
+
+    /// Expected posterior entropy after sampling from `cell`:
+    /// `E[H'] = H(b) - H(P(h)) + sum_k b_k H(h | theta_k)`.
+    pub fn expected_entropy(&self, kernel: &HitKernel, cell: Cell) -> f64 {
+        let nh = kernel.n_hits();
+        let mut small = [0.0f64; 64];
+        let mut big = Vec::new();
+        let ph = if nh <= small.len() {
+            &mut small[..nh]
+        } else {
+            big.resize(nh, 0.0);
+            &mut big[..]
+        };
+        let weighted_hit_entropy = self.predictive(kernel, cell, ph);
+        (self.entropy - entropy_of(ph) + weighted_hit_entropy).max(0.0)
+    }
+
+    /// The most probable hypothesis; ties go to the lowest flat index.
+    pub fn map(&self) -> Hypothesis {
+        let (mut best, mut best_p) = (0, f64::NEG_INFINITY);
+        for (k, &q) in self.p.iter().enumerate() {
+            if q > best_p {
+                best = k;
+                best_p = q;
+            }
+        }
+        self.hypothesis(best)
+    }
+
+    /// Hypothesis `k` (flat index) with its probability.
+    pub fn hypothesis(&self, k: usize) -> Hypothesis {
+        let n2 = self.n * self.n;
+        let flux_index = k / n2;
+        Hypothesis {
+            i: (k % n2) / self.n,
+            j: k % self.n,
+            flux_index,
+            flux: self.fluxes[flux_index],
+            p: self.p[k],
+        }
+    }
+
+    /// Marginal over the source's wind-axis index `i_s`.
+    pub fn marginal_i(&self) -> Vec<f64> {
+        let mut m = vec![0.0; self.n];
+        for (r, row) in self.p.chunks_exact(self.n).enumerate() {
+            m[r % self.n] += row.iter().sum::<f64>();
+        }
+        m
+    }
+
+    /// Marginal over the source's crosswind index `j_s`.
+    pub fn marginal_j(&self) -> Vec<f64> {
+        let mut m = vec![0.0; self.n];
+        for row in self.p.chunks_exact(self.n) {
+            for (a, q) in m.iter_mut().zip(row) {
+                *a += q;
+            }
+        }
+        m
+    }
+
+    /// Marginal over the flux index.
+    pub fn marginal_flux(&self) -> Vec<f64> {
+        self.p.chunks_exact(self.n * self.n).map(|c| c.iter().sum()).collect()
+    }
+
+    /// Marginal over the source cell, `[i][j]` flat (flux summed out).
+    pub fn marginal_cell(&self) -> Vec<f64> {
+        let n2 = self.n * self.n;
+        let mut m = vec![0.0; n2];
+        for chunk in self.p.chunks_exact(n2) {
+            for (a, q) in m.iter_mut().zip(chunk) {
+                *a += q;
+            }
+        }
+        m
+    }
+
+    /// DRPS per axis against the true hypothesis `truth` (flat index).
+    pub fn drps(&self, truth: usize) -> Drps {
+        let t = self.hypothesis(truth);
+        Drps {
+            i: drps(&self.marginal_i(), t.i),
+            j: drps(&self.marginal_j(), t.j),
+            flux: drps(&self.marginal_flux(), t.flux_index),
+        }
+    }
+
+    /// DRPS per axis divided by the uniform prior's score for the same truth;
+    /// an axis with a single value (nothing to learn) scores 0.
+    pub fn drps_relative(&self, truth: usize) -> Drps {
+        let t = self.hypothesis(truth);
+        let abs = self.drps(truth);
+        let rel = |score: f64, len: usize, idx: usize| {
+            let prior = drps(&vec![1.0 / len as f64; len], idx);
+            if prior > 0.0 { score / prior } else { 0.0 }
+        };
+        Drps {
+            i: rel(abs.i, self.n, t.i),
+            j: rel(abs.j, self.n, t.j),
+            flux: rel(abs.flux, self.fluxes.len(), t.flux_index),
+        }
+    }
+
+    /// Expected Manhattan distance, in cells, from `cell` to the source.
+    pub fn mean_distance(&self, cell: Cell) -> f64 {
+        let n2 = self.n * self.n;
+        self.p
+            .iter()
+            .enumerate()
+            .map(|(k, &q)| q * Cell::new((k % n2) / self.n, k % self.n).manhattan(cell) as f64)
+            .sum()
+    }
+
+    /// The belief re-centred on the agent in `cell`: `[Nflux][2N-1][2N-1]`
+    /// flat, agent at the centre `(N-1, N-1)`, zeros outside the domain.
+    /// Entry `(f, ci, cj)` is the source `(ci - (N-1) + i, cj - (N-1) + j)`.
+    pub fn centred_tensor(&self, cell: Cell) -> Vec<f64> {
+        let n = self.n;
+        let m = 2 * n - 1;
+        let mut out = vec![0.0; self.fluxes.len() * m * m];
+        for f in 0..self.fluxes.len() {
+            for i in 0..n {
+                let ci = i + (n - 1) - cell.i;
+                let src = &self.p[(f * n + i) * n..(f * n + i + 1) * n];
+                let start = (f * m + ci) * m + (n - 1) - cell.j;
+                out[start..start + n].copy_from_slice(src);
+            }
+        }
+        out
+    }
+}
+
+/// Entropy `-sum p ln p` (nats) of a distribution, `0 ln 0 = 0`; the
+/// logarithms are taken four at a time.
+pub fn entropy_of(p: &[f64]) -> f64 {
+    let tiny = f64x4::splat(f64::MIN_POSITIVE);
+    let mut acc = f64x4::ZERO;
+    let mut quads = p.chunks_exact(4);
+    for q in &mut quads {
+        let v = load4(q);
+        // max() keeps ln finite; the zero factor then gives 0 ln 0 = 0.
+        acc = v.mul_add(v.max(tiny).ln(), acc);
+    }
+    let tail: f64 = quads.remainder().iter().filter(|&&q| q > 0.0).map(|&q| q * q.ln()).sum();
+    -(acc.reduce_add() + tail)
+}
+
+/// Four consecutive values as a vector (`s` has at least four).
+#[inline(always)]
+fn load4(s: &[f64]) -> f64x4 {
+    f64x4::from([s[0], s[1], s[2], s[3]])
+}
+
+/// `sum_k (CDF_post(k) - CDF_true(k))^2` for a marginal and the true index.
+pub fn drps(marginal: &[f64], truth: usize) -> f64 {
+    let mut cdf = 0.0;
+    marginal
+        .iter()
+        .enumerate()
+        .map(|(k, &q)| {
+            cdf += q;
+            let step = if k >= truth { 1.0 } else { 0.0 };
+            (cdf - step) * (cdf - step)
+        })
+        .sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::ModelConfig;
+
+    #[test]
+    fn uniform_prior_entropy() {
+        let k = HitKernel::new(&ModelConfig::default()).unwrap();
+        let b = Belief::uniform(&k);
+        assert!((b.entropy() - 605f64.ln()).abs() < 1e-12);
+        assert_eq!(b.map().i, 0);
+    }
+
+    #[test]
+    fn refused_updates_leave_belief_unchanged() {
+        let k = HitKernel::new(&ModelConfig::default()).unwrap();
+        let mut b = Belief::uniform(&k);
+        let before = b.clone();
+        assert!(matches!(b.update(&k, Cell::new(5, 5), 9), Err(BeliefError::HitsOutOfRange { .. })));
+        assert_eq!(b, before);
+    }
+
+    #[test]
+    fn entropy_matches_direct_sum_after_updates() {
+        let k = HitKernel::new(&ModelConfig::default()).unwrap();
+        let mut b = Belief::uniform(&k);
+        for (c, h) in [((5, 5), 0), ((5, 6), 2), ((4, 6), 8), ((4, 6), 3)] {
+            b.update(&k, Cell::new(c.0, c.1), h).unwrap();
+            let direct: f64 = b.probs().iter().filter(|&&q| q > 0.0).map(|&q| -q * q.ln()).sum();
+            assert!((b.entropy() - direct).abs() < 1e-10, "{} vs {direct}", b.entropy());
+            let total: f64 = b.probs().iter().sum();
+            assert!((total - 1.0).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn drps_of_certain_truth_is_zero() {
+        assert_eq!(drps(&[0.0, 1.0, 0.0], 1), 0.0);
+        assert!((drps(&[1.0, 0.0, 0.0], 2) - 2.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn centred_tensor_puts_agent_in_the_middle() {
+        let k = HitKernel::new(&ModelConfig::default()).unwrap();
+        let b = Belief::uniform(&k);
+        let t = b.centred_tensor(Cell::new(0, 10));
+        let m = 21;
+        // Agent at (0, 10): sources (0..11, 0..11) land at ci 10..21, cj 0..11.
+        assert_eq!(t[10 * m], 1.0 / 605.0);
+        assert_eq!(t[9 * m], 0.0);
+        assert_eq!(t[10 * m + 11], 0.0);
+        let total: f64 = t.iter().sum();
+        assert!((total - 1.0).abs() < 1e-12);
+    }
+}

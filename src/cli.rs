@@ -1,0 +1,220 @@
+//! Command-line arguments.
+
+use anyhow::{Result, bail};
+use clap::{Args, Parser, Subcommand};
+use plumepilot::config::{FileConfig, HitCaps, ModelConfig};
+use plumepilot::policy::{PolicyKind, PolicySpec};
+use std::path::PathBuf;
+
+/// Guide a drone by information gain to find a gas source and its flux.
+#[derive(Debug, Parser)]
+#[command(version, about, long_about = None)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Subcommands.
+#[derive(Debug, Subcommand)]
+#[allow(clippy::large_enum_variant)] // parsed once at start-up
+pub enum Command {
+    /// Evaluate a policy over many simulated episodes (the paper's protocol).
+    Eval(EvalArgs),
+    /// Draw the paper's figures.
+    #[command(subcommand)]
+    Plot(PlotCommand),
+}
+
+/// Figures.
+#[derive(Debug, Subcommand)]
+#[allow(clippy::large_enum_variant)] // parsed once at start-up
+pub enum PlotCommand {
+    /// Fig. 1: mean hits on one half of the plume, one noisy sample on the other.
+    Hitmap(HitmapArgs),
+    /// Fig. 2: one episode of an `eval --trace` file: path over the final
+    /// posterior, and the entropy per step.
+    Trace(TraceArgs),
+}
+
+/// Model constants; each flag overrides the config file, which overrides
+/// the paper setting.
+#[derive(Debug, Clone, Args)]
+pub struct ModelArgs {
+    /// TOML config file with a `[model]` table.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Cells per grid side (N).
+    #[arg(long)]
+    pub grid_size: Option<usize>,
+    /// Flux hypotheses, comma separated (e.g. 1,2,3,4,5).
+    #[arg(long, value_delimiter = ',')]
+    pub fluxes: Option<Vec<f64>>,
+    /// Mean wind speed V (non-dimensional, towards +i).
+    #[arg(long, visible_alias = "V")]
+    pub wind_speed: Option<f64>,
+    /// Effective diffusivity D (non-dimensional).
+    #[arg(long, visible_alias = "D")]
+    pub diffusivity: Option<f64>,
+    /// Particle lifetime tau (non-dimensional).
+    #[arg(long, visible_alias = "tau")]
+    pub lifetime: Option<f64>,
+    /// Agent radius r, in cells.
+    #[arg(long)]
+    pub agent_radius: Option<f64>,
+    /// Actions per episode (T).
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// Start cell "i,j" (default: the centre).
+    #[arg(long, value_delimiter = ',', num_args = 2)]
+    pub start_cell: Option<Vec<usize>>,
+    /// Hit caps: "auto" or one cap per flux, comma separated.
+    #[arg(long)]
+    pub hit_caps: Option<String>,
+    /// Posterior probability the true hypothesis needs for success.
+    #[arg(long)]
+    pub success_threshold: Option<f64>,
+}
+
+impl ModelArgs {
+    /// The config file (or the paper setting) with the flags applied, validated.
+    pub fn resolve(&self) -> Result<ModelConfig> {
+        let mut m = match &self.config {
+            Some(path) => FileConfig::load(path)?.model,
+            None => ModelConfig::default(),
+        };
+        if let Some(v) = self.grid_size {
+            m.grid_size = v;
+        }
+        if let Some(v) = &self.fluxes {
+            m.fluxes = v.clone();
+        }
+        if let Some(v) = self.wind_speed {
+            m.wind_speed = v;
+        }
+        if let Some(v) = self.diffusivity {
+            m.diffusivity = v;
+        }
+        if let Some(v) = self.lifetime {
+            m.lifetime = v;
+        }
+        if let Some(v) = self.agent_radius {
+            m.agent_radius = v;
+        }
+        if let Some(v) = self.steps {
+            m.steps = v;
+        }
+        if let Some(v) = &self.start_cell {
+            m.start_cell = Some([v[0], v[1]]);
+        }
+        if let Some(v) = &self.hit_caps {
+            m.hit_caps = if v == "auto" {
+                HitCaps::default()
+            } else {
+                let caps: Result<Vec<u32>, _> = v.split(',').map(|c| c.trim().parse::<u32>()).collect();
+                match caps {
+                    Ok(c) => HitCaps::Explicit(c),
+                    Err(_) => {
+                        bail!("invalid value for `--hit-caps`: {v:?} (\"auto\" or integers like 3,4,6,7,8)")
+                    }
+                }
+            };
+        }
+        if let Some(v) = self.success_threshold {
+            m.success_threshold = v;
+        }
+        m.validate()?;
+        Ok(m)
+    }
+}
+
+/// `plumepilot eval`.
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// Model constants.
+    #[command(flatten)]
+    pub model: ModelArgs,
+    /// Policy: infotaxis, n-step, space-aware, random, lawnmower, stay.
+    #[arg(long, default_value = "infotaxis")]
+    pub policy: String,
+    /// Episodes to run.
+    #[arg(long, default_value_t = 5000)]
+    pub episodes: usize,
+    /// Base seed; episode k uses a generator derived from (seed, k).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Write the report as JSON to FILE ("-" for stdout).
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    /// Write every step of every episode as JSON lines to FILE.
+    #[arg(long, value_name = "FILE")]
+    pub trace: Option<PathBuf>,
+    /// Worker threads (default: one per core).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Lookahead depth of the n-step policy.
+    #[arg(long, default_value_t = 2)]
+    pub depth: usize,
+    /// Lookahead branches below this predictive probability are skipped.
+    #[arg(long, default_value_t = 1e-9)]
+    pub prune_p: f64,
+    /// Lane spacing of the lawnmower, in cells.
+    #[arg(long, default_value_t = 2)]
+    pub lane_spacing: usize,
+    /// No progress bar.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+impl EvalArgs {
+    /// The policy to build for each episode.
+    pub fn policy_spec(&self) -> Result<PolicySpec> {
+        let Some(kind) = PolicyKind::parse(&self.policy) else {
+            bail!(
+                "unknown policy {:?}: use infotaxis, n-step, space-aware, random, lawnmower or stay",
+                self.policy
+            );
+        };
+        if self.depth == 0 {
+            bail!("invalid value for `--depth`: 0 (must be at least 1)");
+        }
+        Ok(PolicySpec { kind, depth: self.depth, prune_p: self.prune_p, lane_spacing: self.lane_spacing })
+    }
+}
+
+/// `plumepilot plot hitmap`.
+#[derive(Debug, Args)]
+pub struct HitmapArgs {
+    /// Model constants.
+    #[command(flatten)]
+    pub model: ModelArgs,
+    /// Output image, .png or .svg.
+    #[arg(long, default_value = "hitmap.png")]
+    pub out: PathBuf,
+    /// Source cell "i,j" (default: N/5, N/2).
+    #[arg(long, value_delimiter = ',', num_args = 2)]
+    pub source: Option<Vec<usize>>,
+    /// Source flux (default: the largest of the list).
+    #[arg(long)]
+    pub flux: Option<f64>,
+    /// Pixels per cell side.
+    #[arg(long, default_value_t = 8)]
+    pub upsample: usize,
+    /// Seed of the noisy half.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
+/// `plumepilot plot trace`.
+#[derive(Debug, Args)]
+pub struct TraceArgs {
+    /// A trace written by `plumepilot eval --trace`.
+    #[arg(long)]
+    pub trace: PathBuf,
+    /// Episode to draw.
+    #[arg(long, default_value_t = 0)]
+    pub episode: usize,
+    /// Output image, .png or .svg.
+    #[arg(long, default_value = "trace.png")]
+    pub out: PathBuf,
+}

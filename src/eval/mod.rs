@@ -1,0 +1,174 @@
+//! The episode simulator and evaluator behind `plumepilot eval`.
+//!
+//! Episodes run in parallel (rayon). Each episode's randomness (true source,
+//! hits, random policies) comes from its own generator seeded by
+//! `(seed, episode)`, so results are identical whatever the thread count.
+
+pub mod episode;
+pub mod stats;
+
+pub use episode::{EpisodeError, EpisodeResult, StepRecord, run_episode, sample_hits};
+
+use crate::config::ModelConfig;
+use crate::grid::Cell;
+use crate::model::HitKernel;
+use crate::policy::PolicySpec;
+use rand::{RngExt, SeedableRng};
+use rand_pcg::Pcg64;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// SplitMix64 finaliser: decorrelates nearby seeds.
+pub fn mix_seed(x: u64) -> u64 {
+    let mut z = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The world's generator for `episode` of a run seeded with `seed`.
+pub fn episode_rng(seed: u64, episode: usize, stream: u64) -> Pcg64 {
+    Pcg64::seed_from_u64(mix_seed(mix_seed(seed) ^ mix_seed(episode as u64) ^ stream))
+}
+
+/// Median and 75th percentile of one axis' relative DRPS.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Spread {
+    /// Median.
+    pub median: f64,
+    /// 75th percentile.
+    pub p75: f64,
+}
+
+/// Relative DRPS summary per axis.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DrpsSummary {
+    /// Source wind-axis index.
+    pub i: Spread,
+    /// Source crosswind index.
+    pub j: Spread,
+    /// Flux.
+    pub flux: Spread,
+}
+
+/// What `plumepilot eval` prints and writes with `--json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalReport {
+    /// Policy name.
+    pub policy: String,
+    /// Episodes run.
+    pub episodes: usize,
+    /// Base seed.
+    pub seed: u64,
+    /// Success fraction.
+    pub success: f64,
+    /// Wilson 95% interval of the success fraction.
+    pub success_ci95: [f64; 2],
+    /// Success fraction per true flux, in flux-list order.
+    pub success_per_flux: Vec<f64>,
+    /// Wilson 95% intervals per true flux.
+    pub success_per_flux_ci95: Vec<[f64; 2]>,
+    /// Episodes per true flux.
+    pub episodes_per_flux: Vec<usize>,
+    /// Mean cumulative entropy (sum over the action steps), nats.
+    pub cumulative_entropy_mean: f64,
+    /// Mean final entropy, nats.
+    pub final_entropy_mean: f64,
+    /// Relative DRPS median and 75th percentile per axis.
+    pub drps_rel: DrpsSummary,
+    /// Wall time of the episodes, seconds.
+    pub wall_s: f64,
+    /// Episodes per second of wall time.
+    pub episodes_per_s: f64,
+    /// Worker threads used.
+    pub threads: usize,
+    /// The model configuration evaluated.
+    pub model: ModelConfig,
+}
+
+/// Runs `episodes` episodes of `spec` and summarises them. `on_episode` is
+/// called once per finished episode (from worker threads) for progress.
+/// Returns the report and every episode's result, in episode order.
+pub fn evaluate(
+    kernel: &HitKernel,
+    cfg: &ModelConfig,
+    spec: &PolicySpec,
+    episodes: usize,
+    seed: u64,
+    trace: bool,
+    on_episode: &(dyn Fn() + Sync),
+) -> Result<(EvalReport, Vec<EpisodeResult>), EpisodeError> {
+    let start = Instant::now();
+    let [si, sj] = cfg.start();
+    let n_hyp = kernel.n_hypotheses();
+    let results = (0..episodes)
+        .into_par_iter()
+        .map(|ep| {
+            let mut rng = episode_rng(seed, ep, 0);
+            let truth = rng.random_range(0..n_hyp);
+            let policy_seed = mix_seed(seed ^ mix_seed(ep as u64 ^ 0x5EED));
+            let mut policy = spec.build(cfg.grid_size, Cell::new(si, sj), policy_seed);
+            let r = run_episode(kernel, cfg, policy.as_mut(), truth, ep, &mut rng, trace);
+            on_episode();
+            r
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let wall_s = start.elapsed().as_secs_f64();
+    let report = summarise(spec.kind.name(), cfg, seed, &results, wall_s);
+    Ok((report, results))
+}
+
+/// Builds the report of a set of episode results.
+pub fn summarise(
+    policy: &str,
+    cfg: &ModelConfig,
+    seed: u64,
+    results: &[EpisodeResult],
+    wall_s: f64,
+) -> EvalReport {
+    let nf = cfg.fluxes.len();
+    let successes = results.iter().filter(|r| r.success).count();
+    let mut per_flux_n = vec![0usize; nf];
+    let mut per_flux_s = vec![0usize; nf];
+    for r in results {
+        per_flux_n[r.truth_flux] += 1;
+        per_flux_s[r.truth_flux] += usize::from(r.success);
+    }
+    let spread = |f: fn(&EpisodeResult) -> f64| {
+        let mut v: Vec<f64> = results.iter().map(f).collect();
+        Spread { median: stats::quantile(&mut v, 0.5), p75: stats::quantile(&mut v, 0.75) }
+    };
+    let cum: Vec<f64> = results.iter().map(|r| r.cumulative_entropy).collect();
+    let fin: Vec<f64> = results.iter().map(|r| r.final_entropy).collect();
+    let n = results.len();
+    EvalReport {
+        policy: policy.to_string(),
+        episodes: n,
+        seed,
+        success: successes as f64 / n.max(1) as f64,
+        success_ci95: stats::wilson95(successes, n),
+        success_per_flux: per_flux_n
+            .iter()
+            .zip(&per_flux_s)
+            .map(|(&t, &s)| s as f64 / t.max(1) as f64)
+            .collect(),
+        success_per_flux_ci95: per_flux_n
+            .iter()
+            .zip(&per_flux_s)
+            .map(|(&t, &s)| stats::wilson95(s, t))
+            .collect(),
+        episodes_per_flux: per_flux_n,
+        cumulative_entropy_mean: stats::mean(&cum),
+        final_entropy_mean: stats::mean(&fin),
+        drps_rel: DrpsSummary {
+            i: spread(|r| r.drps_rel.i),
+            j: spread(|r| r.drps_rel.j),
+            flux: spread(|r| r.drps_rel.flux),
+        },
+        wall_s,
+        episodes_per_s: n as f64 / wall_s.max(1e-9),
+        threads: rayon::current_num_threads(),
+        model: cfg.clone(),
+    }
+}

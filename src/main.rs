@@ -1,0 +1,142 @@
+//! The `plumepilot` command line: a thin layer over the library.
+
+mod cli;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use cli::{Cli, Command, EvalArgs, PlotCommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use plumepilot::eval::{EvalReport, evaluate};
+use plumepilot::plot::{HitmapSpec, hitmap, trace_plot};
+use plumepilot::trace::{Trace, write_trace};
+use plumepilot::{Cell, HitKernel};
+use std::io::{BufReader, BufWriter, IsTerminal, Write};
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    match cli.command {
+        Command::Eval(args) => run_eval(&args),
+        Command::Plot(PlotCommand::Hitmap(args)) => {
+            let model = args.model.resolve()?;
+            let flux_index = match args.flux {
+                Some(phi) => model
+                    .fluxes
+                    .iter()
+                    .position(|&f| (f - phi).abs() < 1e-12)
+                    .with_context(|| format!("--flux {phi} is not in the flux list {:?}", model.fluxes))?,
+                None => model.fluxes.len() - 1,
+            };
+            let source = match args.source {
+                Some(s) => Cell::new(s[0], s[1]),
+                None => Cell::new(model.grid_size / 5, model.grid_size / 2),
+            };
+            let spec = HitmapSpec { model, source, flux_index, upsample: args.upsample, seed: args.seed };
+            hitmap(&spec, &args.out)?;
+            println!("wrote {}", args.out.display());
+            Ok(())
+        }
+        Command::Plot(PlotCommand::Trace(args)) => {
+            let file = std::fs::File::open(&args.trace)
+                .with_context(|| format!("cannot open trace {}", args.trace.display()))?;
+            let trace = Trace::read(BufReader::new(file))
+                .with_context(|| format!("cannot read trace {}", args.trace.display()))?;
+            trace_plot(&trace, args.episode, &args.out)?;
+            println!("wrote {}", args.out.display());
+            Ok(())
+        }
+    }
+}
+
+fn run_eval(args: &EvalArgs) -> Result<()> {
+    let model = args.model.resolve()?;
+    if let Some(threads) = args.threads {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build_global()
+            .context("cannot set the thread count")?;
+    }
+    let kernel = HitKernel::new(&model)?;
+    let spec = args.policy_spec()?;
+    let bar = if std::io::stdout().is_terminal() && !args.quiet {
+        let bar = ProgressBar::new(args.episodes as u64);
+        bar.set_style(
+            ProgressStyle::with_template("{bar:40} {pos}/{len} episodes  {per_sec}  eta {eta}")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        bar
+    } else {
+        ProgressBar::hidden()
+    };
+    let tick = || bar.inc(1);
+    let (report, results) =
+        evaluate(&kernel, &model, &spec, args.episodes, args.seed, args.trace.is_some(), &tick)?;
+    bar.finish_and_clear();
+    if let Some(path) = &args.trace {
+        let file =
+            std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+        let mut out = BufWriter::new(file);
+        write_trace(&mut out, &model, &report.policy, args.seed, &results)?;
+    }
+    emit(&report_text(&report))?;
+    if let Some(path) = &args.json {
+        let mut text = serde_json::to_string_pretty(&report)?;
+        text.push('\n');
+        if path.as_os_str() == "-" {
+            emit(&text)?;
+        } else {
+            std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
+        }
+    }
+    Ok(())
+}
+
+/// Writes to stdout; a closed pipe (`| head`) ends quietly.
+fn emit(text: &str) -> Result<()> {
+    match std::io::stdout().write_all(text.as_bytes()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        other => Ok(other?),
+    }
+}
+
+fn report_text(r: &EvalReport) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "policy {}  episodes {}  seed {}  ({:.2} s, {:.0} episodes/s, {} threads)",
+        r.policy, r.episodes, r.seed, r.wall_s, r.episodes_per_s, r.threads
+    );
+    let _ = writeln!(
+        s,
+        "success {:.1}%  (95% CI {:.1}-{:.1}%)",
+        100.0 * r.success,
+        100.0 * r.success_ci95[0],
+        100.0 * r.success_ci95[1]
+    );
+    let per_flux: Vec<String> = r
+        .model
+        .fluxes
+        .iter()
+        .zip(&r.success_per_flux)
+        .map(|(phi, s)| format!("phi={phi}: {:.1}%", 100.0 * s))
+        .collect();
+    let _ = writeln!(s, "per flux  {}", per_flux.join("  "));
+    let _ = writeln!(
+        s,
+        "cumulative entropy {:.2} nats  final entropy {:.3} nats",
+        r.cumulative_entropy_mean, r.final_entropy_mean
+    );
+    let d = &r.drps_rel;
+    let _ = writeln!(
+        s,
+        "relative DRPS median/p75  i {:.3}/{:.3}  j {:.3}/{:.3}  flux {:.3}/{:.3}",
+        d.i.median, d.i.p75, d.j.median, d.j.p75, d.flux.median, d.flux.p75
+    );
+    s
+}

@@ -1,0 +1,323 @@
+//! The capped-Poisson hit kernel, translation invariant over agent-source
+//! offsets.
+//!
+//! `P(h | theta, x)` depends only on the flux and on the offset between the
+//! agent and the source, so it is computed once for every offset of a
+//! `(2N-1) × (2N-1)` window and sliced per agent cell. Internally the window
+//! is indexed by `e = source - agent + (N-1)` so that the `N` sources of one
+//! grid row are contiguous for a fixed agent cell; [`HitKernel::prob`] gives
+//! the spec's orientation (`agent - source`).
+//!
+//! Three layouts are kept: probabilities and their logarithms as
+//! `[h][flux][ei][ej]` for Bayes updates, and a packed
+//! `[flux][ei][ej][lane]` copy whose lanes hold the hypothesis' hit entropy
+//! and `P(0..=cap)` (each flux padded only to its own cap, in vectors of
+//! four lanes), so one pass over the belief gives everything an
+//! infotaxis decision needs.
+
+use crate::config::{HitCaps, ModelConfig};
+use crate::grid::Cell;
+use crate::model::plume::Plume;
+use statrs::distribution::{Discrete, Poisson};
+use wide::f64x4;
+
+/// The logarithm stored for a probability of exactly zero. It is only ever
+/// multiplied by a belief that is then exactly zero too, so its size does not
+/// matter as long as it stays finite.
+pub const LN_ZERO: f64 = -1.0e6;
+
+/// Largest per-flux cap accepted (it sets the number of hit values).
+pub const MAX_CAP: u32 = 1000;
+
+/// The kernel cannot be built for this configuration.
+#[derive(Debug, thiserror::Error)]
+pub enum KernelError {
+    /// A flux is so strong that its automatic cap is unreasonably large.
+    #[error("flux {phi} gives a hit cap of {cap}, above the limit of {MAX_CAP}")]
+    CapTooLarge {
+        /// The flux.
+        phi: f64,
+        /// The cap it gave.
+        cap: f64,
+    },
+}
+
+/// The capped-Poisson hit kernel of one model configuration.
+#[derive(Debug, Clone)]
+pub struct HitKernel {
+    n: usize,
+    m: usize,
+    fluxes: Vec<f64>,
+    caps: Vec<u32>,
+    nhits: usize,
+    flux_base: Vec<usize>,
+    flux_vecs: Vec<usize>,
+    mu: Vec<f64>,
+    prob: Vec<f64>,
+    ln_prob: Vec<f64>,
+    packed: Vec<f64x4>,
+}
+
+/// Capped-Poisson probabilities of `0..=cap` hits for mean `mu`, written to
+/// `out[..=cap]` (entries above the cap are set to zero). `mu = inf` puts
+/// all mass in the top bin, `mu <= 0` all in zero hits.
+pub fn capped_poisson(mu: f64, cap: usize, out: &mut [f64]) {
+    out.fill(0.0);
+    if mu.is_infinite() {
+        out[cap] = 1.0;
+        return;
+    }
+    if mu <= 0.0 {
+        out[0] = 1.0;
+        return;
+    }
+    let mut below = 0.0;
+    if let Ok(pois) = Poisson::new(mu) {
+        for (h, slot) in out.iter_mut().enumerate().take(cap) {
+            *slot = pois.pmf(h as u64);
+            below += *slot;
+        }
+    }
+    out[cap] = (1.0 - below).max(0.0);
+}
+
+impl HitKernel {
+    /// Builds the kernel for a validated configuration.
+    pub fn new(cfg: &ModelConfig) -> Result<Self, KernelError> {
+        let plume = Plume::new(cfg);
+        let n = cfg.grid_size;
+        let m = 2 * n - 1;
+        let nf = cfg.fluxes.len();
+        let caps: Vec<u32> = match &cfg.hit_caps {
+            HitCaps::Explicit(c) => c.clone(),
+            HitCaps::Auto(_) => cfg
+                .fluxes
+                .iter()
+                .map(|&phi| {
+                    let mu1 = plume.mean_hits(phi, 1.0, 1.0);
+                    let cap = (mu1 + mu1.sqrt()).ceil().max(1.0);
+                    if cap > f64::from(MAX_CAP) || cap.is_nan() {
+                        Err(KernelError::CapTooLarge { phi, cap })
+                    } else {
+                        Ok(cap as u32)
+                    }
+                })
+                .collect::<Result<_, _>>()?,
+        };
+        let nhits = caps.iter().copied().max().unwrap_or(1) as usize + 1;
+        // Flux f's entries hold its hit entropy and P(0..=cap_f): cap_f + 2
+        // lanes, rounded up to whole vectors of four.
+        let flux_vecs: Vec<usize> = caps.iter().map(|&c| (c as usize + 2).div_ceil(4)).collect();
+        let flux_base: Vec<usize> = flux_vecs
+            .iter()
+            .scan(0, |acc, &v| {
+                let base = *acc;
+                *acc += v * m * m;
+                Some(base)
+            })
+            .collect();
+        let cells = nf * m * m;
+        let mut mu = vec![0.0; cells];
+        let mut prob = vec![0.0; nhits * cells];
+        let mut ln_prob = vec![0.0; nhits * cells];
+        let mut packed = vec![0.0; 4 * flux_vecs.iter().map(|v| v * m * m).sum::<usize>()];
+        let mut col = vec![0.0; nhits];
+        let half = (n - 1) as f64;
+        for (f, (&phi, &cap)) in cfg.fluxes.iter().zip(&caps).enumerate() {
+            for ei in 0..m {
+                for ej in 0..m {
+                    // e = source - agent + (N-1), so agent - source = (N-1) - e.
+                    let di = half - ei as f64;
+                    let dj = half - ej as f64;
+                    let idx = (f * m + ei) * m + ej;
+                    mu[idx] = plume.mean_hits_at_offset(phi, di, dj);
+                    capped_poisson(mu[idx], cap as usize, &mut col);
+                    let entry = 4 * (flux_base[f] + (ei * m + ej) * flux_vecs[f]);
+                    let mut hit_entropy = 0.0;
+                    for (h, &p) in col.iter().enumerate() {
+                        let lp = if p > 0.0 { p.ln() } else { LN_ZERO };
+                        prob[h * cells + idx] = p;
+                        ln_prob[h * cells + idx] = lp;
+                        if h <= cap as usize {
+                            packed[entry + 1 + h] = p;
+                        }
+                        if p > 0.0 {
+                            hit_entropy -= p * lp;
+                        }
+                    }
+                    packed[entry] = hit_entropy;
+                }
+            }
+        }
+        let packed = packed.chunks_exact(4).map(|c| f64x4::from([c[0], c[1], c[2], c[3]])).collect();
+        Ok(HitKernel {
+            n,
+            m,
+            fluxes: cfg.fluxes.clone(),
+            caps,
+            nhits,
+            flux_base,
+            flux_vecs,
+            mu,
+            prob,
+            ln_prob,
+            packed,
+        })
+    }
+
+    /// Grid cells per side (`N`).
+    pub fn grid_size(&self) -> usize {
+        self.n
+    }
+
+    /// Number of flux hypotheses.
+    pub fn n_flux(&self) -> usize {
+        self.fluxes.len()
+    }
+
+    /// The flux values.
+    pub fn fluxes(&self) -> &[f64] {
+        &self.fluxes
+    }
+
+    /// Number of hypotheses (`N * N * Nflux`).
+    pub fn n_hypotheses(&self) -> usize {
+        self.n * self.n * self.fluxes.len()
+    }
+
+    /// Number of observable hit values (`max cap + 1`).
+    pub fn n_hits(&self) -> usize {
+        self.nhits
+    }
+
+    /// The per-flux caps `hmax(phi)`.
+    pub fn caps(&self) -> &[u32] {
+        &self.caps
+    }
+
+    /// Mean hits in the spec's orientation (`di = i_agent - i_source`,
+    /// `-(N-1)..=N-1`); infinite on the source.
+    pub fn mean_hits(&self, flux: usize, di: isize, dj: isize) -> f64 {
+        self.mu[self.spec_index(flux, di, dj)]
+    }
+
+    /// `P(h | flux, offset)` in the spec's orientation.
+    pub fn prob(&self, h: usize, flux: usize, di: isize, dj: isize) -> f64 {
+        self.prob[h * self.window_len() + self.spec_index(flux, di, dj)]
+    }
+
+    fn spec_index(&self, flux: usize, di: isize, dj: isize) -> usize {
+        let half = (self.n - 1) as isize;
+        let ei = (half - di) as usize;
+        let ej = (half - dj) as usize;
+        (flux * self.m + ei) * self.m + ej
+    }
+
+    fn window_len(&self) -> usize {
+        self.fluxes.len() * self.m * self.m
+    }
+
+    /// Side of the offset window (`2N - 1`).
+    pub fn window_side(&self) -> usize {
+        self.m
+    }
+
+    /// Window index of source `(0, 0)` for an agent in `cell`; source
+    /// `(i, j)` is at `origin + i*M + j` with `M` = [`Self::window_side`]
+    /// (within one flux's plane).
+    pub fn origin(&self, cell: Cell) -> usize {
+        (self.n - 1 - cell.i) * self.m + (self.n - 1 - cell.j)
+    }
+
+    /// For an agent in `cell`, calls `f(belief_row, window_row)` for every
+    /// grid row of every flux: `belief_row` is the flat hypothesis index of
+    /// the row's first source, `window_row` the matching window index. Both
+    /// rows are `N` long.
+    #[inline]
+    pub fn for_each_row(&self, cell: Cell, mut f: impl FnMut(usize, usize)) {
+        let origin = self.origin(cell);
+        for flux in 0..self.fluxes.len() {
+            for row in 0..self.n {
+                f((flux * self.n + row) * self.n, flux * self.m * self.m + origin + row * self.m);
+            }
+        }
+    }
+
+    /// Probabilities of `h` hits over the whole window, `[flux][ei][ej]`.
+    pub fn prob_plane(&self, h: usize) -> &[f64] {
+        let len = self.window_len();
+        &self.prob[h * len..(h + 1) * len]
+    }
+
+    /// Log-probabilities of `h` hits over the window ([`LN_ZERO`] for zero).
+    pub fn ln_prob_plane(&self, h: usize) -> &[f64] {
+        let len = self.window_len();
+        &self.ln_prob[h * len..(h + 1) * len]
+    }
+
+    /// Lanes of the widest packed entry (a multiple of 4): the hit entropy,
+    /// then `P(0..Nhits)`, then zero padding.
+    pub fn lanes(&self) -> usize {
+        4 * self.flux_vecs.iter().copied().max().unwrap_or(1)
+    }
+
+    /// Vectors of four lanes per packed entry of flux `f`: its hit entropy
+    /// and `P(0..=cap_f)`, zero padded.
+    pub fn flux_vectors(&self, f: usize) -> usize {
+        self.flux_vecs[f]
+    }
+
+    /// Flux `f`'s packed `[ei][ej][vector]` window, [`Self::flux_vectors`]
+    /// vectors per entry.
+    pub fn packed_flux(&self, f: usize) -> &[f64x4] {
+        let len = self.flux_vecs[f] * self.m * self.m;
+        &self.packed[self.flux_base[f]..self.flux_base[f] + len]
+    }
+
+    /// Hit distribution `P(0..=cap)` for hypothesis `hyp` (flat index
+    /// `flux*N*N + i*N + j`) seen from an agent in `cell`; counts above the
+    /// flux's cap have probability zero and are left out.
+    pub fn hit_distribution(&self, hyp: usize, cell: Cell) -> &[f64] {
+        let n2 = self.n * self.n;
+        let (flux, rest) = (hyp / n2, hyp % n2);
+        let (i, j) = (rest / self.n, rest % self.n);
+        let idx = self.origin(cell) + i * self.m + j;
+        let entry = 4 * (self.flux_base[flux] + idx * self.flux_vecs[flux]);
+        let flat: &[f64] = bytemuck::cast_slice(&self.packed);
+        &flat[entry + 1..entry + 2 + self.caps[flux] as usize]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paper_caps_and_normalisation() {
+        let k = HitKernel::new(&ModelConfig::default()).unwrap();
+        assert_eq!(k.caps(), &[3, 4, 6, 7, 8]);
+        assert_eq!(k.n_hits(), 9);
+        for f in 0..5 {
+            for di in -10..=10 {
+                for dj in -10..=10 {
+                    let s: f64 = (0..9).map(|h| k.prob(h, f, di, dj)).sum();
+                    assert!((s - 1.0).abs() < 1e-12);
+                }
+            }
+        }
+        // On the source all mass is in the flux's top bin.
+        assert_eq!(k.prob(3, 0, 0, 0), 1.0);
+        assert_eq!(k.prob(8, 4, 0, 0), 1.0);
+    }
+
+    #[test]
+    fn hit_distribution_matches_spec_orientation() {
+        let k = HitKernel::new(&ModelConfig::default()).unwrap();
+        let agent = Cell { i: 7, j: 2 };
+        let hyp = 2 * 121 + 3 * 11 + 4; // flux index 2, source (3, 4)
+        let d = k.hit_distribution(hyp, agent);
+        for (h, &p) in d.iter().enumerate() {
+            assert_eq!(p, k.prob(h, 2, 7 - 3, 2 - 4));
+        }
+    }
+}

@@ -1,0 +1,344 @@
+//! The paper's figures, drawn with plotters into PNG or SVG (chosen by the
+//! output file's extension).
+//!
+//! - [`hitmap`]: Fig. 1, mean hits on the left half of the plume and one
+//!   noisy capped-Poisson sample on the right half.
+//! - [`trace_plot`]: Fig. 2, one episode's path over its final posterior
+//!   (flux summed out) and the entropy after each step.
+//!
+//! Axis `i` (downwind) points down the page, axis `j` to the right.
+
+use crate::belief::Belief;
+use crate::config::ModelConfig;
+use crate::eval::sample_hits;
+use crate::grid::Cell;
+use crate::model::kernel::capped_poisson;
+use crate::model::{HitKernel, Plume};
+use crate::trace::Trace;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::colors::colormaps::ViridisRGB;
+use rand::SeedableRng;
+use rand_pcg::Pcg64;
+use std::path::Path;
+use std::sync::Once;
+
+/// A figure could not be drawn.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    /// The output extension is neither `.png` nor `.svg`.
+    #[error("unsupported image format {0:?}: use .png or .svg")]
+    Format(String),
+    /// Drawing or encoding failed (the backend's message).
+    #[error("drawing failed: {0}")]
+    Draw(String),
+    /// The requested episode is not in the trace.
+    #[error("episode {0} is not in the trace")]
+    NoEpisode(usize),
+    /// A bad argument (source outside the grid, unknown flux).
+    #[error("{0}")]
+    Argument(String),
+    /// The model in the file cannot be built.
+    #[error(transparent)]
+    Kernel(#[from] crate::model::kernel::KernelError),
+    /// Replaying the trace's observations failed.
+    #[error(transparent)]
+    Belief(#[from] crate::belief::BeliefError),
+}
+
+fn draw_err(e: impl std::fmt::Display) -> PlotError {
+    PlotError::Draw(e.to_string())
+}
+
+static FONT: Once = Once::new();
+
+fn ensure_font() {
+    FONT.call_once(|| {
+        // The embedded DejaVu Sans always parses; failure would only lose labels.
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular());
+    });
+}
+
+/// A figure that can be drawn on any plotters backend.
+trait Figure {
+    fn draw<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), PlotError>;
+}
+
+/// Renders `fig` into `out`, PNG or SVG by extension, `size` pixels.
+fn render(out: &Path, size: (u32, u32), fig: &impl Figure) -> Result<(), PlotError> {
+    ensure_font();
+    let ext = out.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    match ext.as_str() {
+        "png" => {
+            let root = BitMapBackend::new(out, size).into_drawing_area();
+            root.fill(&WHITE).map_err(draw_err)?;
+            fig.draw(root.clone())?;
+            root.present().map_err(draw_err)
+        }
+        "svg" => {
+            let root = SVGBackend::new(out, size).into_drawing_area();
+            root.fill(&WHITE).map_err(draw_err)?;
+            fig.draw(root.clone())?;
+            root.present().map_err(draw_err)
+        }
+        other => Err(PlotError::Format(other.to_string())),
+    }
+}
+
+/// The hit-map figure's inputs.
+#[derive(Debug, Clone)]
+pub struct HitmapSpec {
+    /// The model.
+    pub model: ModelConfig,
+    /// Source cell.
+    pub source: Cell,
+    /// Index of the source's flux in the flux list.
+    pub flux_index: usize,
+    /// Pixels per cell side.
+    pub upsample: usize,
+    /// Seed of the noisy half.
+    pub seed: u64,
+}
+
+/// Draws Fig. 1: mean hits (left of the source's column) and one sample of
+/// capped-Poisson hits (right), on a common colour scale up to the flux's cap.
+pub fn hitmap(spec: &HitmapSpec, out: &Path) -> Result<(), PlotError> {
+    let cfg = &spec.model;
+    let n = cfg.grid_size;
+    if spec.source.i >= n || spec.source.j >= n {
+        return Err(PlotError::Argument(format!(
+            "source ({}, {}) is outside the {n}×{n} grid",
+            spec.source.i, spec.source.j
+        )));
+    }
+    let phi = *cfg.fluxes.get(spec.flux_index).ok_or_else(|| {
+        PlotError::Argument(format!("flux index {} is not in the flux list", spec.flux_index))
+    })?;
+    let kernel = HitKernel::new(cfg)?;
+    let cap = kernel.caps()[spec.flux_index] as usize;
+    let plume = Plume::new(cfg);
+    let up = spec.upsample.max(1);
+    let px = n * up;
+    let mut rng = Pcg64::seed_from_u64(spec.seed);
+    let mut dist = vec![0.0; cap + 1];
+    let split = spec.source.j as f64 + 0.5;
+    // Value per pixel: mean hits left of the split, a sample right of it.
+    let mut values = vec![0.0; px * px];
+    for y in 0..px {
+        for x in 0..px {
+            let ci = (y as f64 + 0.5) / up as f64;
+            let cj = (x as f64 + 0.5) / up as f64;
+            let di = ci - (spec.source.i as f64 + 0.5);
+            let dj = cj - (spec.source.j as f64 + 0.5);
+            let mu = plume.mean_hits_at_offset(phi, di, dj);
+            values[y * px + x] = if cj < split {
+                mu.min(cap as f64)
+            } else {
+                capped_poisson(mu, cap, &mut dist);
+                sample_hits(&dist, &mut rng) as f64
+            };
+        }
+    }
+    let title = format!(
+        "Mean hits (left) and one sample (right): source ({}, {}), flux {phi}, V={}, D={}",
+        spec.source.i, spec.source.j, cfg.wind_speed, cfg.diffusivity
+    );
+    render(out, (760, 680), &HitmapFigure { values, px, n, up, cap, split, title })
+}
+
+struct HitmapFigure {
+    values: Vec<f64>,
+    px: usize,
+    n: usize,
+    up: usize,
+    cap: usize,
+    split: f64,
+    title: String,
+}
+
+impl Figure for HitmapFigure {
+    fn draw<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), PlotError> {
+        let HitmapFigure { values, px, n, up, cap, split, title } = self;
+        let (px, n, up, cap, split) = (*px, *n, *up, *cap, *split);
+        let (main, bar) = root.split_horizontally(root.dim_in_pixel().0.saturating_sub(120));
+        let mut chart = ChartBuilder::on(&main)
+            .caption(title, ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(40)
+            .build_cartesian_2d(0f64..n as f64, n as f64..0f64)
+            .map_err(draw_err)?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc("j (crosswind cells)")
+            .y_desc("i (downwind cells)")
+            .draw()
+            .map_err(draw_err)?;
+        let cell = 1.0 / up as f64;
+        chart
+            .draw_series(values.iter().enumerate().map(|(k, &v)| {
+                let (y, x) = ((k / px) as f64 * cell, (k % px) as f64 * cell);
+                let c = ViridisRGB::get_color_normalized(v, 0.0, cap as f64);
+                Rectangle::new([(x, y), (x + cell, y + cell)], c.filled())
+            }))
+            .map_err(draw_err)?;
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                vec![(split, 0.0), (split, n as f64)],
+                WHITE.stroke_width(2),
+            )))
+            .map_err(draw_err)?;
+        colour_bar(&bar, 0.0, cap as f64, "hits")
+    }
+}
+
+fn colour_bar<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    lo: f64,
+    hi: f64,
+    label: &str,
+) -> Result<(), PlotError> {
+    let hi = hi.max(lo + 1e-12);
+    let mut chart = ChartBuilder::on(area)
+        .margin_top(40)
+        .margin_bottom(45)
+        .margin_right(30)
+        .y_label_area_size(55)
+        .build_cartesian_2d(0f64..1f64, lo..hi)
+        .map_err(draw_err)?;
+    let steps = 100;
+    let dv = (hi - lo) / steps as f64;
+    chart
+        .draw_series((0..steps).map(|k| {
+            let v = lo + k as f64 * dv;
+            let c = ViridisRGB::get_color_normalized(v + dv / 2.0, lo, hi);
+            Rectangle::new([(0.0, v), (1.0, v + dv)], c.filled())
+        }))
+        .map_err(draw_err)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .y_labels(6)
+        .y_label_formatter(&|v| format!("{v:.0}"))
+        .label_style(("sans-serif", 13))
+        .axis_desc_style(("sans-serif", 14))
+        .y_desc(label)
+        .draw()
+        .map_err(draw_err)?;
+    Ok(())
+}
+
+/// Draws Fig. 2 for one episode of a trace: the path over the final
+/// posterior (left) and the entropy per step (right).
+pub fn trace_plot(trace: &Trace, episode: usize, out: &Path) -> Result<(), PlotError> {
+    let steps = trace.episode_steps(episode);
+    if steps.is_empty() {
+        return Err(PlotError::NoEpisode(episode));
+    }
+    let kernel = HitKernel::new(&trace.model)?;
+    let n = trace.model.grid_size;
+    let mut belief = Belief::uniform(&kernel);
+    for s in &steps {
+        belief.update(&kernel, Cell::new(s.cell[0], s.cell[1]), s.hits)?;
+    }
+    let post = belief.marginal_cell();
+    let pmax = post.iter().copied().fold(0.0, f64::max);
+    let map = belief.map();
+    let truth = trace.episode_truth(episode);
+    let path: Vec<(f64, f64)> =
+        steps.iter().map(|s| (s.cell[1] as f64 + 0.5, s.cell[0] as f64 + 0.5)).collect();
+    let entropy: Vec<(f64, f64)> = steps.iter().map(|s| (s.step as f64, s.entropy)).collect();
+    let hmax = (kernel.n_hypotheses() as f64).ln();
+    let last_step = steps.last().map_or(1, |s| s.step.max(1)) as f64;
+    let fig = TraceFigure { episode, n, post, pmax, map, truth, path, entropy, hmax, last_step };
+    render(out, (1200, 560), &fig)
+}
+
+struct TraceFigure {
+    episode: usize,
+    n: usize,
+    post: Vec<f64>,
+    pmax: f64,
+    map: crate::belief::Hypothesis,
+    truth: Option<([usize; 2], usize)>,
+    path: Vec<(f64, f64)>,
+    entropy: Vec<(f64, f64)>,
+    hmax: f64,
+    last_step: f64,
+}
+
+impl Figure for TraceFigure {
+    fn draw<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), PlotError> {
+        let TraceFigure { episode, n, post, pmax, map, truth, path, entropy, hmax, last_step } = self;
+        let (n, pmax, hmax, last_step) = (*n, *pmax, *hmax, *last_step);
+        let (left, right) = root.split_horizontally(root.dim_in_pixel().0 / 2);
+        let mut chart = ChartBuilder::on(&left)
+            .caption(format!("Episode {episode}: path over final posterior"), ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(40)
+            .build_cartesian_2d(0f64..n as f64, n as f64..0f64)
+            .map_err(draw_err)?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc("j (crosswind cells)")
+            .y_desc("i (downwind cells)")
+            .draw()
+            .map_err(draw_err)?;
+        chart
+            .draw_series(post.iter().enumerate().map(|(k, &q)| {
+                let (i, j) = ((k / n) as f64, (k % n) as f64);
+                let c = ViridisRGB::get_color_normalized(q, 0.0, pmax.max(1e-12));
+                Rectangle::new([(j, i), (j + 1.0, i + 1.0)], c.filled())
+            }))
+            .map_err(draw_err)?;
+        chart
+            .draw_series(LineSeries::new(path.clone(), RED.stroke_width(3)))
+            .map_err(draw_err)?
+            .label("path")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], RED.stroke_width(3)));
+        if let Some(&start) = path.first() {
+            chart.draw_series(std::iter::once(Circle::new(start, 6, RED.filled()))).map_err(draw_err)?;
+        }
+        if let Some(([ti, tj], _)) = *truth {
+            chart
+                .draw_series(std::iter::once(Cross::new(
+                    (tj as f64 + 0.5, ti as f64 + 0.5),
+                    8,
+                    WHITE.stroke_width(3),
+                )))
+                .map_err(draw_err)?
+                .label("true source")
+                .legend(|(x, y)| Cross::new((x + 7, y), 5, BLACK.stroke_width(2)));
+        }
+        chart
+            .draw_series(std::iter::once(TriangleMarker::new(
+                (map.j as f64 + 0.5, map.i as f64 + 0.5),
+                8,
+                MAGENTA.filled(),
+            )))
+            .map_err(draw_err)?
+            .label(format!("MAP (flux {}, p={:.2})", map.flux, map.p))
+            .legend(|(x, y)| TriangleMarker::new((x + 7, y), 5, MAGENTA.filled()));
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(draw_err)?;
+        let mut ent = ChartBuilder::on(&right)
+            .caption("Posterior entropy", ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(45)
+            .build_cartesian_2d(0f64..last_step, 0f64..hmax * 1.05)
+            .map_err(draw_err)?;
+        ent.configure_mesh().x_desc("step").y_desc("entropy (nats)").draw().map_err(draw_err)?;
+        ent.draw_series(LineSeries::new(entropy.clone(), BLUE.stroke_width(2))).map_err(draw_err)?;
+        ent.draw_series(entropy.iter().map(|&p| Circle::new(p, 3, BLUE.filled()))).map_err(draw_err)?;
+        Ok(())
+    }
+}

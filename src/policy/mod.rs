@@ -1,0 +1,158 @@
+//! Policies: belief and position in, action out.
+//!
+//! Every policy implements [`Policy`]. Actions come in the spec's order and
+//! ties (values within [`TIE_REL`] relative) go to the lowest action index;
+//! moves off the grid are never chosen.
+
+mod baselines;
+mod infotaxis;
+mod lookahead;
+mod space_aware;
+
+pub use baselines::{Lawnmower, RandomWalk, Stay};
+pub use infotaxis::{Infotaxis, expected_entropies};
+pub use lookahead::NStepInfotaxis;
+pub use space_aware::SpaceAwareInfotaxis;
+
+use crate::belief::Belief;
+use crate::grid::{Action, Cell, allowed_moves};
+use crate::model::HitKernel;
+use serde::{Deserialize, Serialize};
+
+/// Relative difference under which two action values count as a tie.
+pub const TIE_REL: f64 = 1e-12;
+
+/// What a policy sees when it decides.
+#[derive(Debug, Clone, Copy)]
+pub struct DecisionContext<'a> {
+    /// The observation model.
+    pub kernel: &'a HitKernel,
+    /// The current posterior.
+    pub belief: &'a Belief,
+    /// The agent's cell.
+    pub cell: Cell,
+    /// Actions left in the episode, this one included (`>= 1`).
+    pub steps_left: usize,
+}
+
+/// A policy failed to decide.
+#[derive(Debug, thiserror::Error)]
+pub enum PolicyError {
+    /// The belief could not be propagated (see [`crate::belief::BeliefError`]).
+    #[error(transparent)]
+    Belief(#[from] crate::belief::BeliefError),
+    /// No action is allowed (cannot happen on a valid grid).
+    #[error("no allowed action from cell ({0}, {1})")]
+    NoAction(usize, usize),
+}
+
+/// A decision rule for the next grid action.
+pub trait Policy: Send {
+    /// Short name used in reports.
+    fn name(&self) -> &'static str;
+    /// Chooses the next action; never a move off the grid.
+    fn decide(&mut self, ctx: &DecisionContext<'_>) -> Result<Action, PolicyError>;
+}
+
+/// The policies available from the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PolicyKind {
+    /// One-step infotaxis (the paper's baseline).
+    Infotaxis,
+    /// Expectimax of the cumulative entropy over `depth` steps.
+    NStep,
+    /// Space-aware infotaxis (Loisy & Eloy 2022).
+    SpaceAware,
+    /// Uniformly random allowed action.
+    Random,
+    /// Fixed crosswind sweep.
+    Lawnmower,
+    /// Never move.
+    Stay,
+}
+
+impl PolicyKind {
+    /// The name used on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            PolicyKind::Infotaxis => "infotaxis",
+            PolicyKind::NStep => "n-step",
+            PolicyKind::SpaceAware => "space-aware",
+            PolicyKind::Random => "random",
+            PolicyKind::Lawnmower => "lawnmower",
+            PolicyKind::Stay => "stay",
+        }
+    }
+
+    /// Parses a command-line name.
+    pub fn parse(name: &str) -> Option<Self> {
+        [
+            PolicyKind::Infotaxis,
+            PolicyKind::NStep,
+            PolicyKind::SpaceAware,
+            PolicyKind::Random,
+            PolicyKind::Lawnmower,
+            PolicyKind::Stay,
+        ]
+        .into_iter()
+        .find(|k| k.name() == name)
+    }
+}
+
+/// Everything needed to build a fresh policy for each episode.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PolicySpec {
+    /// Which policy.
+    pub kind: PolicyKind,
+    /// Lookahead depth of [`PolicyKind::NStep`].
+    pub depth: usize,
+    /// Branches with a predictive probability below this are skipped by the
+    /// lookahead (0 = exact).
+    pub prune_p: f64,
+    /// Lane spacing of the lawnmower, in cells.
+    pub lane_spacing: usize,
+}
+
+impl Default for PolicySpec {
+    fn default() -> Self {
+        PolicySpec { kind: PolicyKind::Infotaxis, depth: 2, prune_p: 1e-9, lane_spacing: 2 }
+    }
+}
+
+impl PolicySpec {
+    /// A new policy for one episode starting in `start` on an `n × n` grid;
+    /// `seed` drives any randomness it has.
+    pub fn build(&self, n: usize, start: Cell, seed: u64) -> Box<dyn Policy> {
+        match self.kind {
+            PolicyKind::Infotaxis => Box::new(Infotaxis),
+            PolicyKind::NStep => Box::new(NStepInfotaxis::new(self.depth, self.prune_p)),
+            PolicyKind::SpaceAware => Box::new(SpaceAwareInfotaxis),
+            PolicyKind::Random => Box::new(RandomWalk::new(seed)),
+            PolicyKind::Lawnmower => Box::new(Lawnmower::new(n, start, self.lane_spacing)),
+            PolicyKind::Stay => Box::new(Stay),
+        }
+    }
+}
+
+/// The allowed action of least value (ties to the lowest index), given a
+/// value per allowed move.
+pub fn argmin_allowed(
+    cell: Cell,
+    n: usize,
+    mut value: impl FnMut(Action, Cell) -> Result<f64, PolicyError>,
+) -> Result<Action, PolicyError> {
+    let mut best: Option<(Action, f64)> = None;
+    for (a, next) in allowed_moves(cell, n) {
+        let v = value(a, next)?;
+        let better = match best {
+            None => true,
+            // A NaN value never wins over a number.
+            Some((_, b)) => (b.is_nan() && !v.is_nan()) || v < b - TIE_REL * b.abs(),
+        };
+        if better {
+            best = Some((a, v));
+        }
+    }
+    best.map(|(a, _)| a).ok_or(PolicyError::NoAction(cell.i, cell.j))
+}

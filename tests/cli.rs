@@ -1,0 +1,125 @@
+//! The `plumepilot` binary as a user runs it.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use serde_json::Value;
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_plumepilot"))
+}
+
+#[test]
+fn eval_writes_the_documented_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("r.json");
+    let trace = dir.path().join("t.jsonl");
+    let out = bin()
+        .args(["eval", "--episodes", "60", "--seed", "3", "--quiet", "--json"])
+        .arg(&json)
+        .arg("--trace")
+        .arg(&trace)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let r: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for key in [
+        "policy",
+        "episodes",
+        "seed",
+        "success",
+        "success_ci95",
+        "success_per_flux",
+        "cumulative_entropy_mean",
+        "final_entropy_mean",
+        "drps_rel",
+        "wall_s",
+        "episodes_per_s",
+    ] {
+        assert!(r.get(key).is_some(), "missing {key}");
+    }
+    assert_eq!(r["policy"], "infotaxis");
+    assert_eq!(r["episodes"], 60);
+    assert_eq!(r["success_per_flux"].as_array().unwrap().len(), 5);
+    for axis in ["i", "j", "flux"] {
+        assert!(r["drps_rel"][axis]["median"].is_number() && r["drps_rel"][axis]["p75"].is_number());
+    }
+    // 60 episodes x 21 observations, plus a header and 60 summaries.
+    let lines = std::fs::read_to_string(&trace).unwrap().lines().count();
+    assert_eq!(lines, 1 + 60 * 21 + 60);
+
+    let png = dir.path().join("trace.png");
+    let out = bin()
+        .args(["plot", "trace", "--episode", "4", "--trace"])
+        .arg(&trace)
+        .arg("--out")
+        .arg(&png)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(&std::fs::read(&png).unwrap()[1..4], b"PNG");
+    let out = bin()
+        .args(["plot", "trace", "--episode", "60", "--trace"])
+        .arg(&trace)
+        .arg("--out")
+        .arg(&png)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("episode 60 is not in the trace"));
+}
+
+#[test]
+fn hitmap_png_and_svg() {
+    let dir = tempfile::tempdir().unwrap();
+    for name in ["h.png", "h.svg"] {
+        let path = dir.path().join(name);
+        let out = bin().args(["plot", "hitmap", "--out"]).arg(&path).output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(std::fs::metadata(&path).unwrap().len() > 1000);
+    }
+    let svg = std::fs::read_to_string(dir.path().join("h.svg")).unwrap();
+    assert!(svg.contains("<svg") && svg.contains("Mean hits"));
+    let out = bin().args(["plot", "hitmap", "--out"]).arg(dir.path().join("h.bmpx")).output().unwrap();
+    assert!(!out.status.success());
+}
+
+#[test]
+fn overrides_and_bad_input_are_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("c.toml");
+    std::fs::write(&cfg, "[model]\ngrid_size = 7\nfluxes = [1.0, 3.0]\n").unwrap();
+    let json = dir.path().join("r.json");
+    let out = bin()
+        .args(["eval", "--episodes", "10", "--quiet", "--V", "1", "--policy", "random", "--config"])
+        .arg(&cfg)
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let r: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(r["model"]["grid_size"], 7);
+    assert_eq!(r["model"]["wind_speed"], 1.0);
+    assert_eq!(r["success_per_flux"].as_array().unwrap().len(), 2);
+
+    std::fs::write(&cfg, "[model]\ndiffusivity = -2.0\n").unwrap();
+    let out = bin().args(["eval", "--episodes", "1", "--config"]).arg(&cfg).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("model.diffusivity") && err.contains("-2.0"), "{err}");
+
+    std::fs::write(&cfg, "[model]\nwind = 2.0\n").unwrap();
+    let out = bin().args(["eval", "--episodes", "1", "--config"]).arg(&cfg).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("wind"), "{err}");
+
+    let out = bin().args(["eval", "--episodes", "1", "--policy", "teleport"]).output().unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown policy \"teleport\""));
+    let out = bin().args(["eval", "--episodes", "1", "--hit-caps", "3,x"]).output().unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--hit-caps"));
+    for args in [["--grid-size", "0"], ["--steps", "-1"]] {
+        let out = bin().arg("eval").args(args).output().unwrap();
+        assert!(!out.status.success());
+        assert!(!String::from_utf8_lossy(&out.stderr).contains("panicked"));
+    }
+}
