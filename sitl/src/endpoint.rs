@@ -1,0 +1,241 @@
+//! The world's MAVLink endpoints on real sockets: `udpout:` (the vehicle
+//! sends first, as PX4 SITL does to a companion on 14540), `udpin:` (answers
+//! every peer it has heard) and `tcpin:` (any number of clients).
+//!
+//! Each endpoint applies the link faults (loss either way, latency,
+//! blackout) to every frame, with its own seeded generator.
+
+use crate::faults::LinkFaults;
+use crate::wire::{Frame, decode_datagram};
+use rand::{RngExt, SeedableRng};
+use rand_pcg::Pcg64;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::io::AsyncWriteExt;
+use tokio::net::{TcpListener, UdpSocket};
+use tokio::sync::{broadcast, mpsc, watch};
+use tokio_util::sync::CancellationToken;
+
+/// Where an endpoint listens or sends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EndpointSpec {
+    /// Send to this address first (and answer it).
+    UdpOut(SocketAddr),
+    /// Listen here and answer every peer heard.
+    UdpIn(SocketAddr),
+    /// Accept TCP clients here.
+    TcpIn(SocketAddr),
+}
+
+/// An endpoint string that cannot be used.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("invalid endpoint {0:?}: use udpout:HOST:PORT, udpin:HOST:PORT or tcpin:HOST:PORT")]
+pub struct EndpointParseError(pub String);
+
+impl std::str::FromStr for EndpointSpec {
+    type Err = EndpointParseError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let err = || EndpointParseError(s.to_string());
+        let (kind, addr) = s.split_once(':').ok_or_else(err)?;
+        let addr: SocketAddr = addr.parse().map_err(|_| err())?;
+        match kind {
+            "udpout" => Ok(EndpointSpec::UdpOut(addr)),
+            "udpin" => Ok(EndpointSpec::UdpIn(addr)),
+            "tcpin" => Ok(EndpointSpec::TcpIn(addr)),
+            _ => Err(err()),
+        }
+    }
+}
+
+/// A frame to send, already encoded.
+#[derive(Debug, Clone)]
+pub struct Outgoing {
+    /// The frame's bytes.
+    pub bytes: Arc<Vec<u8>>,
+}
+
+/// What endpoints share with the world.
+#[derive(Clone)]
+pub struct EndpointCtx {
+    /// Decoded frames towards the world.
+    pub incoming: mpsc::Sender<Frame>,
+    /// Encoded frames from the world.
+    pub outgoing: broadcast::Sender<Outgoing>,
+    /// Current link faults.
+    pub faults: watch::Receiver<LinkFaults>,
+    /// Simulated seconds per wall second.
+    pub speedup: f64,
+    /// Stops every task.
+    pub cancel: CancellationToken,
+    /// Base seed of the fault generators.
+    pub seed: u64,
+}
+
+/// Binds `spec` and starts its tasks; returns the bound local address.
+pub async fn start(spec: EndpointSpec, index: usize, ctx: EndpointCtx) -> std::io::Result<SocketAddr> {
+    match spec {
+        EndpointSpec::UdpOut(target) => {
+            let bind: SocketAddr = if target.ip().is_loopback() { "127.0.0.1:0" } else { "0.0.0.0:0" }
+                .parse()
+                .map_err(std::io::Error::other)?;
+            let sock = Arc::new(UdpSocket::bind(bind).await?);
+            let local = sock.local_addr()?;
+            spawn_udp(sock, Some(target), index, ctx);
+            Ok(local)
+        }
+        EndpointSpec::UdpIn(addr) => {
+            let sock = Arc::new(UdpSocket::bind(addr).await?);
+            let local = sock.local_addr()?;
+            spawn_udp(sock, None, index, ctx);
+            Ok(local)
+        }
+        EndpointSpec::TcpIn(addr) => {
+            let listener = TcpListener::bind(addr).await?;
+            let local = listener.local_addr()?;
+            tokio::spawn(accept_tcp(listener, index, ctx));
+            Ok(local)
+        }
+    }
+}
+
+fn rng_for(ctx: &EndpointCtx, index: usize, direction: u64) -> Pcg64 {
+    Pcg64::seed_from_u64(ctx.seed ^ ((index as u64 + 1) << 32) ^ direction)
+}
+
+/// Whether to drop a frame arriving at the vehicle.
+fn drop_in(faults: &LinkFaults, rng: &mut Pcg64) -> bool {
+    faults.blackout || (faults.loss_in > 0.0 && rng.random::<f64>() < faults.loss_in)
+}
+
+/// Whether to drop a frame leaving the vehicle.
+fn drop_out(faults: &LinkFaults, rng: &mut Pcg64) -> bool {
+    faults.blackout || (faults.loss_out > 0.0 && rng.random::<f64>() < faults.loss_out)
+}
+
+fn spawn_udp(sock: Arc<UdpSocket>, target: Option<SocketAddr>, index: usize, ctx: EndpointCtx) {
+    let (peers_tx, peers_rx) = watch::channel::<Vec<SocketAddr>>(target.into_iter().collect());
+    // Reader: learn peers, drop per faults, decode, forward.
+    let rx_sock = sock.clone();
+    let rctx = ctx.clone();
+    tokio::spawn(async move {
+        let mut rng = rng_for(&rctx, index, 1);
+        let mut buf = vec![0u8; 65_536];
+        loop {
+            let got = tokio::select! {
+                _ = rctx.cancel.cancelled() => break,
+                r = rx_sock.recv_from(&mut buf) => r,
+            };
+            let Ok((len, from)) = got else { continue };
+            if !peers_tx.borrow().contains(&from) {
+                peers_tx.send_modify(|p| {
+                    p.push(from);
+                    if p.len() > 8 {
+                        p.remove(0);
+                    }
+                });
+            }
+            if drop_in(&rctx.faults.borrow(), &mut rng) {
+                continue;
+            }
+            for frame in decode_datagram(&buf[..len]) {
+                // A full queue means the world is behind: drop, as a radio would.
+                let _ = rctx.incoming.try_send(frame);
+            }
+        }
+    });
+    // Writer: every world frame to every peer, through the faults.
+    let mut out_rx = ctx.outgoing.subscribe();
+    tokio::spawn(async move {
+        let mut rng = rng_for(&ctx, index, 2);
+        loop {
+            let next = tokio::select! {
+                _ = ctx.cancel.cancelled() => break,
+                r = out_rx.recv() => r,
+            };
+            let frame = match next {
+                Ok(f) => f,
+                Err(broadcast::error::RecvError::Lagged(_)) => continue,
+                Err(broadcast::error::RecvError::Closed) => break,
+            };
+            let faults = *ctx.faults.borrow();
+            if drop_out(&faults, &mut rng) {
+                continue;
+            }
+            let peers = peers_rx.borrow().clone();
+            if faults.latency_s > 0.0 {
+                let delay = Duration::from_secs_f64(faults.latency_s / ctx.speedup);
+                let sock = sock.clone();
+                tokio::spawn(async move {
+                    tokio::time::sleep(delay).await;
+                    for p in peers {
+                        let _ = sock.send_to(&frame.bytes, p).await;
+                    }
+                });
+            } else {
+                for p in peers {
+                    // A peer that went away just misses frames, as over a radio.
+                    let _ = sock.send_to(&frame.bytes, p).await;
+                }
+            }
+        }
+    });
+}
+
+async fn accept_tcp(listener: TcpListener, index: usize, ctx: EndpointCtx) {
+    let mut client = 0u64;
+    loop {
+        let accepted = tokio::select! {
+            _ = ctx.cancel.cancelled() => break,
+            r = listener.accept() => r,
+        };
+        let Ok((stream, _)) = accepted else { continue };
+        client += 1;
+        let (read, mut write) = stream.into_split();
+        let rctx = ctx.clone();
+        let client_seed = client << 8;
+        tokio::spawn(async move {
+            let mut rng = rng_for(&rctx, index, 1 ^ client_seed);
+            let mut reader = mavlink::AsyncMavlinkReader::new(read);
+            loop {
+                let r = tokio::select! {
+                    _ = rctx.cancel.cancelled() => break,
+                    r = reader.read_any_message::<crate::wire::MavMessage>() => r,
+                };
+                match r {
+                    Ok((h, msg)) => {
+                        if drop_in(&rctx.faults.borrow(), &mut rng) {
+                            continue;
+                        }
+                        let frame = Frame { system_id: h.system_id as u8, component_id: h.component_id, msg };
+                        let _ = rctx.incoming.try_send(frame);
+                    }
+                    Err(mavlink::error::MessageReadError::Io(_)) => break,
+                    Err(_) => continue,
+                }
+            }
+        });
+        let wctx = ctx.clone();
+        let mut out_rx = ctx.outgoing.subscribe();
+        tokio::spawn(async move {
+            let mut rng = rng_for(&wctx, index, 2 ^ client_seed);
+            loop {
+                let next = tokio::select! {
+                    _ = wctx.cancel.cancelled() => break,
+                    r = out_rx.recv() => r,
+                };
+                let frame = match next {
+                    Ok(f) => f,
+                    Err(broadcast::error::RecvError::Lagged(_)) => continue,
+                    Err(broadcast::error::RecvError::Closed) => break,
+                };
+                if drop_out(&wctx.faults.borrow(), &mut rng) {
+                    continue;
+                }
+                if write.write_all(&frame.bytes).await.is_err() {
+                    break;
+                }
+            }
+        });
+    }
+}

@@ -1,0 +1,588 @@
+//! The world: one vehicle, its autopilot's rules, the plume and the sensor,
+//! advanced by a simulated clock. Pure logic: frames in, frames out; the
+//! async driver in `lib.rs` owns the sockets and the clock.
+
+use crate::config::SitlConfig;
+use crate::faults::{FaultEvent, LinkFaults, ScheduledFault};
+use crate::flavor::{Autopilot, Mode};
+use crate::plume::Plume;
+use crate::vehicle::{Vehicle, VehicleEvent};
+use crate::wire::{Frame, MavMessage};
+use mavlink::dialects::ardupilotmega::{
+    COMMAND_LONG_DATA, MavCmd, MavFrame, MavResult, MavSeverity, PositionTargetTypemask,
+};
+use rand::{RngExt, SeedableRng};
+use rand_pcg::Pcg64;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// The autopilot's component id.
+pub const AUTOPILOT_COMPONENT: u8 = 1;
+
+/// One sample of the ground-truth track.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TrackPoint {
+    /// Simulated seconds since the world started.
+    pub t_s: f64,
+    /// North of home, metres.
+    pub north_m: f64,
+    /// East of home, metres.
+    pub east_m: f64,
+    /// Altitude above home, metres.
+    pub alt_m: f64,
+    /// Armed.
+    pub armed: bool,
+    /// Flight mode.
+    pub mode: Mode,
+}
+
+/// The world's state as tests and the demo see it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Snapshot {
+    /// Simulated seconds since the world started.
+    pub t_s: f64,
+    /// Position, local NED metres.
+    pub pos_m: [f64; 3],
+    /// Armed.
+    pub armed: bool,
+    /// Flight mode.
+    pub mode: Mode,
+    /// On the ground.
+    pub on_ground: bool,
+    /// Battery charge, fraction.
+    pub battery: f64,
+    /// A position estimate exists.
+    pub position_valid: bool,
+    /// The autopilot is rebooting (silent).
+    pub rebooting: bool,
+    /// Sensor readings published so far.
+    pub readings: u64,
+}
+
+struct Stream {
+    interval_s: f64,
+    next_s: f64,
+}
+
+/// The simulated vehicle, autopilot and plume.
+pub struct World {
+    pub(crate) cfg: SitlConfig,
+    pub(crate) vehicle: Vehicle,
+    pub(crate) plume: Plume,
+    /// Simulated seconds since the autopilot (re)booted.
+    pub(crate) t_boot_s: f64,
+    /// Simulated seconds since the world started.
+    pub(crate) t_s: f64,
+    rng: Pcg64,
+    sensor_rng: Pcg64,
+    fault_rng: Pcg64,
+    streams: BTreeMap<u32, Stream>,
+    sp_last_s: Option<f64>,
+    sp_stream_since: Option<f64>,
+    pub(crate) battery: f64,
+    drain: f64,
+    link: LinkFaults,
+    ack_loss: f64,
+    ack_delay_s: f64,
+    deny_arm: bool,
+    blackout_until: f64,
+    reboot_until: f64,
+    position_lost_until: f64,
+    sensor_silent_until: f64,
+    pending_acks: Vec<(f64, MavMessage)>,
+    out: Vec<(u8, MavMessage)>,
+    sensor_window_s: f64,
+    sensor_mu_dt: f64,
+    pub(crate) readings: u64,
+    /// Readings not yet written to the pseudo-terminal.
+    pub(crate) new_readings: Vec<u32>,
+    schedule: Vec<ScheduledFault>,
+    pub(crate) track: Vec<TrackPoint>,
+    track_next_s: f64,
+    low_battery_warned: bool,
+}
+
+impl World {
+    /// A world at boot: vehicle disarmed at home.
+    pub fn new(cfg: SitlConfig) -> Self {
+        let mut schedule = cfg.faults.clone();
+        schedule.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+        let seed = cfg.seed;
+        let mut w = World {
+            vehicle: Vehicle::new(cfg.vehicle.clone(), cfg.autopilot.boot_mode()),
+            plume: Plume::new(cfg.plume.clone()),
+            t_boot_s: 0.0,
+            t_s: 0.0,
+            rng: Pcg64::seed_from_u64(seed ^ 0x11),
+            sensor_rng: Pcg64::seed_from_u64(seed ^ 0x22),
+            fault_rng: Pcg64::seed_from_u64(seed ^ 0x33),
+            streams: BTreeMap::new(),
+            sp_last_s: None,
+            sp_stream_since: None,
+            battery: 1.0,
+            drain: 1.0,
+            link: LinkFaults::default(),
+            ack_loss: 0.0,
+            ack_delay_s: 0.0,
+            deny_arm: false,
+            blackout_until: 0.0,
+            reboot_until: 0.0,
+            position_lost_until: 0.0,
+            sensor_silent_until: 0.0,
+            pending_acks: Vec::new(),
+            out: Vec::new(),
+            sensor_window_s: 0.0,
+            sensor_mu_dt: 0.0,
+            readings: 0,
+            new_readings: Vec::new(),
+            schedule,
+            track: Vec::new(),
+            track_next_s: 0.0,
+            low_battery_warned: false,
+            cfg,
+        };
+        w.reset_streams();
+        w
+    }
+
+    fn reset_streams(&mut self) {
+        self.streams.clear();
+        let wind = match self.cfg.autopilot {
+            Autopilot::Px4 => crate::messages::WIND_COV_ID,
+            Autopilot::Ardupilot => crate::messages::WIND_ID,
+        };
+        for (id, interval_s) in
+            [(0, 1.0), (1, 0.5), (30, 0.1), (32, 0.1), (33, 0.2), (245, 1.0), (242, 5.0), (wind, 1.0)]
+        {
+            self.streams.insert(id, Stream { interval_s, next_s: 0.0 });
+        }
+    }
+
+    /// The autopilot is rebooting.
+    pub fn rebooting(&self) -> bool {
+        self.t_s < self.reboot_until
+    }
+
+    /// A position estimate exists.
+    pub fn position_valid(&self) -> bool {
+        !self.rebooting() && self.t_boot_s >= self.cfg.ekf_ready_s && self.t_s >= self.position_lost_until
+    }
+
+    /// What the endpoints must apply now.
+    pub fn link_faults(&self) -> LinkFaults {
+        LinkFaults { blackout: self.link.blackout || self.t_s < self.blackout_until, ..self.link }
+    }
+
+    /// The state as a snapshot.
+    pub fn snapshot(&self) -> Snapshot {
+        Snapshot {
+            t_s: self.t_s,
+            pos_m: self.vehicle.pos_m,
+            armed: self.vehicle.armed,
+            mode: self.vehicle.mode,
+            on_ground: self.vehicle.on_ground(),
+            battery: self.battery,
+            position_valid: self.position_valid(),
+            rebooting: self.rebooting(),
+            readings: self.readings,
+        }
+    }
+
+    /// Frames to send since the last call: `(component id, message)`.
+    pub fn take_outgoing(&mut self) -> Vec<(u8, MavMessage)> {
+        let rebooting = self.rebooting();
+        let mut out = std::mem::take(&mut self.out);
+        if rebooting {
+            out.retain(|(comp, _)| *comp != AUTOPILOT_COMPONENT);
+        }
+        out
+    }
+
+    pub(crate) fn text(&mut self, severity: MavSeverity, text: &str) {
+        let msg = crate::messages::statustext(severity, text);
+        self.out.push((AUTOPILOT_COMPONENT, msg));
+    }
+
+    fn set_mode(&mut self, mode: Mode) {
+        if self.vehicle.mode != mode {
+            self.vehicle.set_mode(mode);
+            if mode == self.cfg.autopilot.external_control_mode() {
+                // A fresh OFFBOARD/GUIDED entry starts from the current point.
+                self.vehicle.target_m = self.vehicle.target_m.or(Some(self.vehicle.pos_m));
+            }
+        }
+    }
+
+    /// Applies a fault now.
+    pub fn apply_fault(&mut self, event: FaultEvent) {
+        tracing::info!(t_s = self.t_s, ?event, "fault");
+        match event {
+            FaultEvent::LossIn(p) => self.link.loss_in = p,
+            FaultEvent::LossOut(p) => self.link.loss_out = p,
+            FaultEvent::Loss(p) => {
+                self.link.loss_in = p;
+                self.link.loss_out = p;
+            }
+            FaultEvent::Latency(s) => self.link.latency_s = s,
+            FaultEvent::AckLoss(p) => self.ack_loss = p,
+            FaultEvent::AckDelay(s) => self.ack_delay_s = s,
+            FaultEvent::DenyArm(b) => self.deny_arm = b,
+            FaultEvent::BatteryDrain(f) => self.drain = f,
+            FaultEvent::Battery(f) => self.battery = f,
+            FaultEvent::Blackout(d) => self.blackout_until = self.t_s + d,
+            FaultEvent::Reboot(d) => {
+                self.reboot_until = self.t_s + d;
+                // The airframe holds while the autopilot is down.
+                self.vehicle.set_mode(Mode::Hold);
+            }
+            FaultEvent::LosePosition(d) => self.position_lost_until = self.t_s + d,
+            FaultEvent::SensorSilence(d) => self.sensor_silent_until = self.t_s + d,
+            FaultEvent::Takeover => {
+                let mode = self.cfg.autopilot.takeover_mode();
+                self.set_mode(mode);
+                self.text(MavSeverity::MAV_SEVERITY_WARNING, "Pilot took over: mode switched by RC");
+            }
+        }
+    }
+
+    /// Advances the world by `dt_s` simulated seconds.
+    pub fn step(&mut self, dt_s: f64) {
+        let was_rebooting = self.rebooting();
+        self.t_s += dt_s;
+        self.t_boot_s += dt_s;
+        while self.schedule.first().is_some_and(|f| f.at_s <= self.t_s) {
+            let f = self.schedule.remove(0);
+            self.apply_fault(f.event);
+        }
+        if was_rebooting && !self.rebooting() {
+            self.after_reboot();
+        }
+        if !self.rebooting() {
+            self.autopilot_rules();
+        }
+        for event in self.vehicle.step(dt_s, &mut self.rng) {
+            match event {
+                VehicleEvent::TakeoffComplete => {
+                    self.text(MavSeverity::MAV_SEVERITY_INFO, "Takeoff complete")
+                }
+                VehicleEvent::Landed => self.text(MavSeverity::MAV_SEVERITY_INFO, "Landing detected"),
+                VehicleEvent::AutoDisarmed => {
+                    self.text(MavSeverity::MAV_SEVERITY_INFO, "Disarmed by auto disarm")
+                }
+            }
+        }
+        if self.vehicle.armed {
+            self.battery = (self.battery - dt_s * self.drain / self.cfg.battery.capacity_s).max(0.0);
+        }
+        self.sense(dt_s);
+        if !self.rebooting() {
+            self.telemetry();
+        }
+        self.release_acks();
+        if self.t_s >= self.track_next_s {
+            self.track_next_s = self.t_s + 0.1;
+            let p = self.vehicle.pos_m;
+            self.track.push(TrackPoint {
+                t_s: self.t_s,
+                north_m: p[0],
+                east_m: p[1],
+                alt_m: -p[2],
+                armed: self.vehicle.armed,
+                mode: self.vehicle.mode,
+            });
+        }
+    }
+
+    fn after_reboot(&mut self) {
+        self.t_boot_s = 0.0;
+        self.reset_streams();
+        self.sp_last_s = None;
+        self.sp_stream_since = None;
+        let mode = if self.vehicle.on_ground() { self.cfg.autopilot.boot_mode() } else { Mode::Hold };
+        self.vehicle.set_mode(mode);
+        self.vehicle.target_m = None;
+        self.text(MavSeverity::MAV_SEVERITY_WARNING, "Autopilot rebooted");
+    }
+
+    /// Failsafes the firmware itself applies.
+    fn autopilot_rules(&mut self) {
+        let airborne = self.vehicle.armed && !self.vehicle.on_ground();
+        let mode = self.vehicle.mode;
+        // Without a position estimate, position modes land.
+        if airborne && !self.position_valid() && !matches!(mode, Mode::Land) {
+            self.set_mode(Mode::Land);
+            self.text(MavSeverity::MAV_SEVERITY_CRITICAL, "Failsafe: position estimate lost, landing");
+        }
+        // PX4: OFFBOARD needs the setpoint stream.
+        if self.cfg.autopilot == Autopilot::Px4 && self.vehicle.mode == Mode::Offboard {
+            let age = self.sp_last_s.map_or(f64::INFINITY, |t| self.t_s - t);
+            if age > self.cfg.offboard_loss_s {
+                let fallback = if airborne { self.cfg.offboard_loss_mode } else { Mode::Posctl };
+                self.set_mode(fallback);
+                self.text(MavSeverity::MAV_SEVERITY_CRITICAL, "Failsafe: offboard control lost");
+            }
+        }
+        if self.vehicle.armed && self.battery < self.cfg.battery.low_fraction && !self.low_battery_warned {
+            self.low_battery_warned = true;
+            self.text(MavSeverity::MAV_SEVERITY_WARNING, "Low battery");
+        }
+        if airborne && self.battery < 0.05 && mode != Mode::Land {
+            self.set_mode(Mode::Land);
+            self.text(MavSeverity::MAV_SEVERITY_EMERGENCY, "Battery critical: landing");
+        }
+    }
+
+    fn sense(&mut self, dt_s: f64) {
+        if !self.cfg.sensor.enabled {
+            return;
+        }
+        let p = self.vehicle.pos_m;
+        let mu = self.plume.mean_hits(p[0], p[1]);
+        self.sensor_mu_dt += if mu.is_finite() { mu * dt_s } else { f64::INFINITY };
+        self.sensor_window_s += dt_s;
+        if self.sensor_window_s + 1e-9 >= self.cfg.sensor.interval_s {
+            let mean = self.sensor_mu_dt / self.sensor_window_s;
+            self.sensor_window_s = 0.0;
+            self.sensor_mu_dt = 0.0;
+            let hits = self.plume.sample(mean, &mut self.sensor_rng);
+            if self.t_s >= self.sensor_silent_until {
+                self.readings += 1;
+                if self.cfg.sensor.pty {
+                    self.new_readings.push(hits);
+                }
+                let msg = crate::messages::named_value_int(&self.cfg.sensor.name, self.t_s, hits as i32);
+                self.out.push((self.cfg.sensor.component_id, msg));
+            }
+        }
+    }
+
+    fn telemetry(&mut self) {
+        let due: Vec<u32> = self
+            .streams
+            .iter()
+            .filter(|(_, s)| s.interval_s > 0.0 && self.t_boot_s >= s.next_s)
+            .map(|(&id, _)| id)
+            .collect();
+        for id in due {
+            if let Some(s) = self.streams.get_mut(&id) {
+                s.next_s = self.t_boot_s + s.interval_s;
+            }
+            if let Some(msg) = self.build(id) {
+                self.out.push((AUTOPILOT_COMPONENT, msg));
+            }
+        }
+    }
+
+    fn release_acks(&mut self) {
+        let now = self.t_s;
+        let (due, keep): (Vec<_>, Vec<_>) =
+            std::mem::take(&mut self.pending_acks).into_iter().partition(|(t, _)| *t <= now);
+        self.pending_acks = keep;
+        for (_, msg) in due {
+            self.out.push((AUTOPILOT_COMPONENT, msg));
+        }
+    }
+
+    /// Handles one frame from a peer.
+    pub fn handle(&mut self, frame: Frame) {
+        if self.rebooting() {
+            return;
+        }
+        let sys = self.cfg.system_id;
+        let for_us = |ts: u8, tc: u8| (ts == sys || ts == 0) && (tc == AUTOPILOT_COMPONENT || tc == 0);
+        match frame.msg {
+            MavMessage::COMMAND_LONG(cmd) if for_us(cmd.target_system, cmd.target_component) => {
+                let result = self.command(&cmd);
+                let ack =
+                    crate::messages::command_ack(cmd.command, result, frame.system_id, frame.component_id);
+                if self.ack_loss > 0.0 && self.fault_rng.random::<f64>() < self.ack_loss {
+                    return;
+                }
+                self.pending_acks.push((self.t_s + self.ack_delay_s, ack));
+                self.release_acks();
+            }
+            // Deprecated in MAVLink, but pymavlink and older tools still send it
+            // and both firmwares accept it.
+            #[allow(deprecated)]
+            MavMessage::SET_MODE(m) if m.target_system == sys || m.target_system == 0 => {
+                if let Some(mode) = self.cfg.autopilot.mode_from_custom(m.custom_mode) {
+                    let _ = self.change_mode(mode);
+                }
+            }
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp)
+                if for_us(sp.target_system, sp.target_component) =>
+            {
+                let position_ignored = sp.type_mask.intersects(
+                    PositionTargetTypemask::POSITION_TARGET_TYPEMASK_X_IGNORE
+                        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_Y_IGNORE
+                        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_Z_IGNORE,
+                );
+                if sp.coordinate_frame != MavFrame::MAV_FRAME_LOCAL_NED || position_ignored {
+                    return;
+                }
+                let gap = self.sp_last_s.map_or(f64::INFINITY, |t| self.t_s - t);
+                if gap > 0.5 {
+                    self.sp_stream_since = Some(self.t_s);
+                }
+                self.sp_last_s = Some(self.t_s);
+                let accept = match self.cfg.autopilot {
+                    Autopilot::Px4 => true,
+                    Autopilot::Ardupilot => self.vehicle.mode == Mode::Guided,
+                };
+                if accept {
+                    self.vehicle.target_m = Some([f64::from(sp.x), f64::from(sp.y), f64::from(sp.z)]);
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn offboard_ready(&self) -> bool {
+        let streaming = self.sp_last_s.is_some_and(|t| self.t_s - t <= 0.5);
+        streaming && self.sp_stream_since.is_some_and(|t| self.t_s - t >= 1.0)
+    }
+
+    /// Switches mode if the firmware would.
+    fn change_mode(&mut self, mode: Mode) -> MavResult {
+        let needs_position = !matches!(mode, Mode::Stabilize | Mode::Land);
+        if needs_position && !self.position_valid() {
+            self.text(MavSeverity::MAV_SEVERITY_CRITICAL, "Mode change rejected: no position estimate");
+            return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
+        }
+        if mode == Mode::Offboard && !self.offboard_ready() {
+            self.text(MavSeverity::MAV_SEVERITY_CRITICAL, "Switching to Offboard is currently not available");
+            return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
+        }
+        if mode == Mode::Takeoff && !self.vehicle.armed {
+            return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
+        }
+        if mode == Mode::Takeoff {
+            let alt = self.cfg.vehicle.takeoff_alt_m;
+            self.vehicle.start_takeoff(alt, false);
+        }
+        self.set_mode(mode);
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+
+    fn arm(&mut self, arm: bool, force: bool) -> MavResult {
+        let refuse = match self.cfg.autopilot {
+            Autopilot::Px4 => MavResult::MAV_RESULT_DENIED,
+            Autopilot::Ardupilot => MavResult::MAV_RESULT_FAILED,
+        };
+        if !arm {
+            if !self.vehicle.on_ground() && !force {
+                self.text(MavSeverity::MAV_SEVERITY_CRITICAL, "Disarming denied: not landed");
+                return refuse;
+            }
+            self.vehicle.set_armed(false);
+            return MavResult::MAV_RESULT_ACCEPTED;
+        }
+        if self.vehicle.armed {
+            return MavResult::MAV_RESULT_ACCEPTED;
+        }
+        let reason = if self.deny_arm {
+            Some("Arming denied: safety check failed")
+        } else if !self.position_valid() {
+            Some(match self.cfg.autopilot {
+                Autopilot::Px4 => "Arming denied: no valid position estimate",
+                Autopilot::Ardupilot => "PreArm: Need Position Estimate",
+            })
+        } else if self.battery < self.cfg.battery.low_fraction {
+            Some("Arming denied: battery low")
+        } else if self.cfg.autopilot == Autopilot::Ardupilot
+            && !matches!(self.vehicle.mode, Mode::Guided | Mode::Hold | Mode::Stabilize)
+        {
+            Some("Arm: Mode not armable")
+        } else {
+            None
+        };
+        if let Some(r) = reason {
+            self.text(MavSeverity::MAV_SEVERITY_CRITICAL, r);
+            return refuse;
+        }
+        self.vehicle.set_armed(true);
+        self.text(MavSeverity::MAV_SEVERITY_INFO, "Armed");
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+
+    fn command(&mut self, cmd: &COMMAND_LONG_DATA) -> MavResult {
+        match cmd.command {
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => self.arm(cmd.param1 > 0.5, cmd.param2 as i32 == 21196),
+            MavCmd::MAV_CMD_DO_SET_MODE => {
+                if (cmd.param1 as u32) & 1 == 0 {
+                    return MavResult::MAV_RESULT_DENIED;
+                }
+                match self.cfg.autopilot.requested_mode(cmd.param2 as u32, cmd.param3 as u32) {
+                    Some(mode) => self.change_mode(mode),
+                    None => MavResult::MAV_RESULT_DENIED,
+                }
+            }
+            MavCmd::MAV_CMD_NAV_TAKEOFF => self.takeoff(cmd.param7),
+            MavCmd::MAV_CMD_NAV_LAND => self.change_mode(Mode::Land),
+            MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => self.change_mode(Mode::Rtl),
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
+                let id = cmd.param1 as u32;
+                if self.build(id).is_none() && !self.streams.contains_key(&id) {
+                    return MavResult::MAV_RESULT_DENIED;
+                }
+                // -1 disables, 0 restores the default, else microseconds.
+                let interval_s = if cmd.param2 < 0.0 {
+                    0.0
+                } else if cmd.param2 == 0.0 {
+                    1.0
+                } else {
+                    f64::from(cmd.param2) / 1e6
+                };
+                self.streams.insert(id, Stream { interval_s, next_s: self.t_boot_s });
+                MavResult::MAV_RESULT_ACCEPTED
+            }
+            MavCmd::MAV_CMD_REQUEST_MESSAGE => match self.build(cmd.param1 as u32) {
+                Some(msg) => {
+                    self.out.push((AUTOPILOT_COMPONENT, msg));
+                    MavResult::MAV_RESULT_ACCEPTED
+                }
+                None => MavResult::MAV_RESULT_DENIED,
+            },
+            // Superseded by REQUEST_MESSAGE, still sent by MAVSDK and QGroundControl.
+            #[allow(deprecated)]
+            MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
+                if let Some(msg) = self.build(crate::messages::AUTOPILOT_VERSION_ID) {
+                    self.out.push((AUTOPILOT_COMPONENT, msg));
+                }
+                MavResult::MAV_RESULT_ACCEPTED
+            }
+            _ => MavResult::MAV_RESULT_UNSUPPORTED,
+        }
+    }
+
+    fn takeoff(&mut self, param7: f32) -> MavResult {
+        if !self.vehicle.armed {
+            return match self.cfg.autopilot {
+                Autopilot::Px4 => MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+                Autopilot::Ardupilot => MavResult::MAV_RESULT_FAILED,
+            };
+        }
+        if !self.position_valid() {
+            return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
+        }
+        match self.cfg.autopilot {
+            Autopilot::Px4 => {
+                // PX4: param7 is an AMSL altitude; NaN means MIS_TAKEOFF_ALT.
+                let alt = if param7.is_finite() {
+                    f64::from(param7) - self.cfg.home.alt_amsl_m
+                } else {
+                    self.cfg.vehicle.takeoff_alt_m
+                };
+                self.vehicle.start_takeoff(alt, false);
+            }
+            Autopilot::Ardupilot => {
+                if self.vehicle.mode != Mode::Guided {
+                    return MavResult::MAV_RESULT_FAILED;
+                }
+                // ArduPilot: param7 is the altitude above home.
+                self.vehicle.start_takeoff(f64::from(param7), true);
+            }
+        }
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+}
