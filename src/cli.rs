@@ -21,9 +21,76 @@ pub struct Cli {
 pub enum Command {
     /// Evaluate a policy over many simulated episodes (the paper's protocol).
     Eval(EvalArgs),
+    /// Fly a complete simulated survey against the built-in mock autopilot.
+    Demo(DemoArgs),
+    /// Fly a survey with a real autopilot (PX4 or ArduPilot) over MAVLink.
+    Fly(FlyArgs),
+    /// Rebuild the belief from a flight log and print the same final estimate.
+    Replay(ReplayArgs),
     /// Draw the paper's figures.
     #[command(subcommand)]
     Plot(PlotCommand),
+}
+
+/// Logging options shared by the flying commands.
+#[derive(Debug, Clone, Args)]
+pub struct LogArgs {
+    /// Log lines as JSON instead of text (level from RUST_LOG).
+    #[arg(long)]
+    pub log_json: bool,
+}
+
+/// `plumepilot demo`.
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Mock personality: px4 or ardupilot.
+    #[arg(long, default_value = "px4")]
+    pub autopilot: String,
+    /// Seed of the true source, the sensor and the world.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Simulated seconds per wall second.
+    #[arg(long, default_value_t = 20.0)]
+    pub speedup: f64,
+    /// Policy: infotaxis, n-step, space-aware, random, lawnmower, stay.
+    #[arg(long, default_value = "infotaxis")]
+    pub policy: String,
+    /// Flight log path.
+    #[arg(long, default_value = "plumepilot-demo.jsonl")]
+    pub log: PathBuf,
+    /// A config file whose [model], [sensor] and [survey] sections apply.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Print a JSON summary instead of the text report.
+    #[arg(long)]
+    pub json: bool,
+    /// Logging.
+    #[command(flatten)]
+    pub logging: LogArgs,
+}
+
+/// `plumepilot fly`.
+#[derive(Debug, Args)]
+pub struct FlyArgs {
+    /// The mission's config file ([model], [link], [sensor], [survey], [log]).
+    #[arg(long, value_name = "FILE")]
+    pub config: PathBuf,
+    /// Logging.
+    #[command(flatten)]
+    pub logging: LogArgs,
+}
+
+/// `plumepilot replay`.
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// A flight log written by `fly` or `demo`.
+    pub log: PathBuf,
+    /// Draw the flown path over the posterior and the entropy per step.
+    #[arg(long, value_name = "FILE.png")]
+    pub plot: Option<PathBuf>,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Figures.

@@ -29,12 +29,18 @@
 
 pub mod belief;
 pub mod config;
+pub mod demo;
 pub mod eval;
+pub mod flightlog;
 pub mod grid;
+pub mod link;
+pub mod mission;
 pub mod model;
 pub mod plot;
 pub mod policy;
+pub mod sensor;
 pub mod trace;
+pub mod vehicle;
 
 pub use belief::Belief;
 pub use config::ModelConfig;

@@ -1,6 +1,7 @@
 //! The `plumepilot` command line: a thin layer over the library.
 
 mod cli;
+mod commands;
 
 use anyhow::{Context, Result};
 use clap::Parser;
@@ -14,6 +15,14 @@ use std::io::{BufReader, BufWriter, IsTerminal, Write};
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
+    match &cli.command {
+        Command::Demo(a) => return commands::demo(a),
+        Command::Fly(a) => {
+            commands::init_logging(&a.logging);
+            return commands::fly(a);
+        }
+        _ => {}
+    }
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
@@ -21,6 +30,8 @@ fn main() -> Result<()> {
         .with_writer(std::io::stderr)
         .init();
     match cli.command {
+        Command::Demo(_) | Command::Fly(_) => Ok(()),
+        Command::Replay(a) => commands::replay(&a),
         Command::Eval(args) => run_eval(&args),
         Command::Plot(PlotCommand::Hitmap(args)) => {
             let model = args.model.resolve()?;

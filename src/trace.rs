@@ -117,6 +117,31 @@ impl Trace {
         Ok(Trace { model: model.ok_or(TraceError::NoHeader)?, records })
     }
 
+    /// A flight log as a one-episode trace (episode 0), for `plot trace`.
+    pub fn from_flight_log(records: &[crate::flightlog::LogRecord]) -> Option<Self> {
+        use crate::flightlog::LogRecord;
+        let model = records.iter().find_map(|r| match r {
+            LogRecord::Start { config, .. } => Some(config.model.clone()),
+            _ => None,
+        })?;
+        let mut prev: Option<crate::grid::Action> = None;
+        let mut steps = Vec::new();
+        for r in records {
+            if let LogRecord::Observation { step, cell, hits, entropy, action, .. } = r {
+                steps.push(TraceRecord::Step(StepRecord {
+                    episode: 0,
+                    step: *step,
+                    action: prev,
+                    cell: *cell,
+                    hits: *hits,
+                    entropy: *entropy,
+                }));
+                prev = *action;
+            }
+        }
+        (!steps.is_empty()).then_some(Trace { model, records: steps })
+    }
+
     /// The steps of one episode, in order.
     pub fn episode_steps(&self, episode: usize) -> Vec<&StepRecord> {
         self.records

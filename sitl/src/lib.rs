@@ -194,7 +194,13 @@ pub async fn start(cfg: SitlConfig) -> Result<SitlHandle, SitlError> {
         let mut seq = [0u8; 256];
         loop {
             tokio::select! {
-                _ = stop.cancelled() => break,
+                _ = stop.cancelled() => {
+                    // The track ends with the state at shutdown.
+                    world.record_track();
+                    let mut t = track_out.lock().unwrap_or_else(PoisonError::into_inner);
+                    t.append(&mut world.track);
+                    break;
+                }
                 _ = ticker.tick() => {
                     for _ in 0..substeps {
                         world.step(dt_s);

@@ -281,16 +281,21 @@ impl World {
         self.release_acks();
         if self.t_s >= self.track_next_s {
             self.track_next_s = self.t_s + 0.1;
-            let p = self.vehicle.pos_m;
-            self.track.push(TrackPoint {
-                t_s: self.t_s,
-                north_m: p[0],
-                east_m: p[1],
-                alt_m: -p[2],
-                armed: self.vehicle.armed,
-                mode: self.vehicle.mode,
-            });
+            self.record_track();
         }
+    }
+
+    /// Appends the current state to the ground-truth track.
+    pub(crate) fn record_track(&mut self) {
+        let p = self.vehicle.pos_m;
+        self.track.push(TrackPoint {
+            t_s: self.t_s,
+            north_m: p[0],
+            east_m: p[1],
+            alt_m: -p[2],
+            armed: self.vehicle.armed,
+            mode: self.vehicle.mode,
+        });
     }
 
     fn after_reboot(&mut self) {

@@ -10,6 +10,9 @@
 //! absent key takes its default, and a present but invalid value gives a
 //! [`ConfigError::Invalid`] that names the key and the value.
 
+pub mod flight;
+
+pub use flight::{Finish, LinkSection, LogSection, SensorKind, SensorSection, SurveySection};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -192,12 +195,21 @@ impl ModelConfig {
     }
 }
 
-/// A config file: `[model]` now; later sections belong to the flight daemon.
+/// A config file: the model, and the flight daemon's sections. Every
+/// section is optional; `plumepilot eval` uses only `[model]`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FileConfig {
     /// The model table.
     pub model: ModelConfig,
+    /// The autopilot link.
+    pub link: LinkSection,
+    /// The gas sensor.
+    pub sensor: SensorSection,
+    /// The survey's geometry and policy.
+    pub survey: SurveySection,
+    /// The flight log.
+    pub log: LogSection,
 }
 
 impl FileConfig {
@@ -205,8 +217,14 @@ impl FileConfig {
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
         let cfg: FileConfig = toml::from_str(text)
             .map_err(|e| ConfigError::Parse { path: origin.to_string(), source: Box::new(e) })?;
-        cfg.model.validate()?;
+        cfg.validate()?;
         Ok(cfg)
+    }
+
+    /// Validates every section.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.model.validate()?;
+        flight::validate(&self.link, &self.sensor, &self.survey)
     }
 
     /// Reads, parses and validates a TOML file.

@@ -1,0 +1,228 @@
+//! The flying subcommands of the binary: `demo`, `fly`, `replay`.
+
+use crate::cli::{DemoArgs, FlyArgs, LogArgs, ReplayArgs};
+use anyhow::{Context, Result, bail};
+use plumepilot::config::{FileConfig, SurveySection};
+use plumepilot::demo::{DemoOptions, DemoResult};
+use plumepilot::flightlog::{LogRecord, read_log};
+use plumepilot::mission::survey::Survey;
+use plumepilot::mission::{self, StepReport};
+use plumepilot::policy::{PolicyKind, PolicySpec};
+use plumepilot::{Cell, HitKernel};
+use std::io::Write;
+use tokio_util::sync::CancellationToken;
+
+/// Sets up tracing: text to stderr, or JSON lines; level from RUST_LOG.
+pub fn init_logging(args: &LogArgs) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| "warn,plumepilot=info".into());
+    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
+    if args.log_json {
+        builder.json().init();
+    } else {
+        builder.init();
+    }
+}
+
+/// A token cancelled by SIGINT or SIGTERM.
+fn shutdown_token() -> CancellationToken {
+    let token = CancellationToken::new();
+    let t = token.clone();
+    tokio::spawn(async move {
+        let term = async {
+            #[cfg(unix)]
+            {
+                if let Ok(mut s) = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                    s.recv().await;
+                    return;
+                }
+            }
+            std::future::pending::<()>().await;
+        };
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => {}
+            _ = term => {}
+        }
+        tracing::warn!("shutdown requested");
+        t.cancel();
+    });
+    token
+}
+
+fn print_step(s: &StepReport) {
+    let (i, j, flux, p) = s.map;
+    let action = s.action.map_or("end".to_string(), |a| format!("{a:?}"));
+    println!(
+        "step {:>2}  cell ({:>2},{:>2})  hits {}  entropy {:6.3}  map ({i},{j}) flux {flux} p={p:.3}  next {action}  ({:.0} µs)",
+        s.step, s.cell[0], s.cell[1], s.hits, s.entropy, s.compute_us
+    );
+}
+
+pub fn demo(args: &DemoArgs) -> Result<()> {
+    init_logging(&args.logging);
+    let autopilot = plumepilot_sitl::Autopilot::parse(&args.autopilot).with_context(|| {
+        format!("invalid value for `--autopilot`: {:?} (px4 or ardupilot)", args.autopilot)
+    })?;
+    let base = match &args.config {
+        Some(path) => FileConfig::load(path)?,
+        None => FileConfig::default(),
+    };
+    if PolicyKind::parse(&args.policy).is_none() {
+        bail!(
+            "unknown policy {:?}: use infotaxis, n-step, space-aware, random, lawnmower or stay",
+            args.policy
+        );
+    }
+    if !(args.speedup > 0.0 && args.speedup <= 100.0) {
+        bail!("invalid value for `--speedup`: {} (must be in (0, 100])", args.speedup);
+    }
+    let survey = SurveySection { policy: args.policy.clone(), ..base.survey.clone() };
+    let opts = DemoOptions {
+        autopilot,
+        seed: args.seed,
+        speedup: args.speedup,
+        survey,
+        log: args.log.clone(),
+        base,
+    };
+    let rt = tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
+    let json = args.json;
+    let result: DemoResult = rt.block_on(async {
+        let cancel = shutdown_token();
+        if !json {
+            println!(
+                "simulated {:?} survey, {}x real time; true source hidden until the end",
+                opts.autopilot, opts.speedup
+            );
+        }
+        plumepilot::demo::run(&opts, cancel, |s| {
+            if !json {
+                print_step(s);
+            }
+        })
+        .await
+    })?;
+    let e = &result.mission.estimate;
+    let t = &result.truth;
+    if json {
+        let summary = serde_json::json!({
+            "success": result.success,
+            "completed": result.mission.completed,
+            "reason": result.mission.reason,
+            "estimate": {"i": e.i, "j": e.j, "flux": e.flux, "p": e.p, "entropy": e.entropy,
+                          "north_m": e.north_m, "east_m": e.east_m, "lat_deg": e.lat_deg, "lon_deg": e.lon_deg},
+            "truth": {"i": t.i, "j": t.j, "flux": t.flux, "north_m": t.north_m, "east_m": t.east_m},
+            "steps": result.mission.steps,
+            "log": result.mission.log,
+        });
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        println!(
+            "estimate: cell ({}, {}) flux {} p={:.3} at N {:.1} m E {:.1} m{}",
+            e.i,
+            e.j,
+            e.flux,
+            e.p,
+            e.north_m,
+            e.east_m,
+            e.lat_deg.zip(e.lon_deg).map_or(String::new(), |(a, b)| format!(" ({a:.6}, {b:.6})"))
+        );
+        println!(
+            "truth:    cell ({}, {}) flux {}          at N {:.1} m E {:.1} m",
+            t.i, t.j, t.flux, t.north_m, t.east_m
+        );
+        println!(
+            "{}  ({}; {} observations; log {})",
+            if result.success { "SUCCESS" } else { "MISS" },
+            result.mission.reason,
+            result.mission.steps,
+            result.mission.log.display()
+        );
+    }
+    std::io::stdout().flush()?;
+    if !result.mission.completed {
+        bail!("mission did not complete: {}", result.mission.reason);
+    }
+    Ok(())
+}
+
+pub fn fly(args: &FlyArgs) -> Result<()> {
+    let cfg = FileConfig::load(&args.config)?;
+    let rt = tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
+    let summary = rt.block_on(async {
+        let cancel = shutdown_token();
+        mission::fly(&cfg, 1.0, cancel, print_step).await
+    })?;
+    let e = &summary.estimate;
+    println!(
+        "estimate: cell ({}, {}) flux {} p={:.3} entropy {:.3} at N {:.1} m E {:.1} m ({}); log {}",
+        e.i,
+        e.j,
+        e.flux,
+        e.p,
+        e.entropy,
+        e.north_m,
+        e.east_m,
+        summary.reason,
+        summary.log.display()
+    );
+    if !summary.completed {
+        bail!("mission did not complete: {}", summary.reason);
+    }
+    Ok(())
+}
+
+pub fn replay(args: &ReplayArgs) -> Result<()> {
+    let records = read_log(&args.log)?;
+    let Some(LogRecord::Start { config, map, .. }) = records.first() else {
+        bail!("{} has no start record", args.log.display());
+    };
+    let kernel = HitKernel::new(&config.model)?;
+    let spec = PolicySpec {
+        kind: PolicyKind::parse(&config.survey.policy).unwrap_or(PolicyKind::Infotaxis),
+        depth: config.survey.depth,
+        ..PolicySpec::default()
+    };
+    let start = config.model.start();
+    let (survey, _, mismatches) = Survey::replay(
+        kernel,
+        &spec,
+        Cell::new(start[0], start[1]),
+        config.model.steps,
+        config.survey.seed,
+        &records,
+    )?;
+    for m in &mismatches {
+        eprintln!("warning: {m}");
+    }
+    let global = records.iter().rev().find_map(|r| match r {
+        LogRecord::End { estimate, .. } => estimate
+            .lat_deg
+            .zip(estimate.lon_deg)
+            .map(|(a, b)| (a, b, [estimate.north_m, estimate.east_m, 0.0])),
+        _ => None,
+    });
+    let e = survey.estimate(map, global);
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&e)?);
+    } else {
+        println!(
+            "estimate: cell ({}, {}) flux {} p={:.3} entropy {:.3} at N {:.1} m E {:.1} m ({} observations)",
+            e.i,
+            e.j,
+            e.flux,
+            e.p,
+            e.entropy,
+            e.north_m,
+            e.east_m,
+            survey.taken()
+        );
+    }
+    if let Some(out) = &args.plot {
+        let trace = plumepilot::trace::Trace::from_flight_log(&records)
+            .with_context(|| format!("{} has no observations to draw", args.log.display()))?;
+        plumepilot::plot::trace_plot(&trace, 0, out)?;
+        println!("wrote {}", out.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,231 @@
+//! The flight daemon's sections of a config file: `[link]`, `[sensor]`,
+//! `[survey]` and `[log]`. Absent keys take the defaults below; present but
+//! invalid values are errors that name the key and the value.
+
+use super::ConfigError;
+use crate::link::Endpoint;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+fn invalid(key: &str, value: impl std::fmt::Debug, reason: &str) -> ConfigError {
+    ConfigError::Invalid { key: key.to_string(), value: format!("{value:?}"), reason: reason.to_string() }
+}
+
+/// `[link]`: how to reach the autopilot.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LinkSection {
+    /// Connection string: `serial:PATH:BAUD`, `udpin:`, `udpout:`, `tcpout:`.
+    pub autopilot: Endpoint,
+    /// Serial device path with colons in its name (overrides `autopilot`).
+    pub serial_path: Option<PathBuf>,
+    /// Baud rate with `serial_path`.
+    pub baud: u32,
+    /// Our MAVLink component id (191, onboard computer).
+    pub component_id: u8,
+    /// The vehicle's system id until its heartbeat tells us.
+    pub system_id: u8,
+    /// Setpoint stream rate, Hz (PX4 needs more than 2).
+    pub setpoint_hz: f64,
+    /// No autopilot heartbeat for this long counts as a lost link, seconds.
+    pub heartbeat_timeout_s: f64,
+    /// Give up if the autopilot is not heard within this long at start, seconds.
+    pub connect_timeout_s: f64,
+}
+
+impl Default for LinkSection {
+    fn default() -> Self {
+        LinkSection {
+            autopilot: Endpoint::UdpIn(std::net::SocketAddr::from(([0, 0, 0, 0], 14540))),
+            serial_path: None,
+            baud: 921_600,
+            component_id: 191,
+            system_id: 1,
+            setpoint_hz: 10.0,
+            heartbeat_timeout_s: 3.0,
+            connect_timeout_s: 60.0,
+        }
+    }
+}
+
+impl LinkSection {
+    /// The endpoint to open.
+    pub fn endpoint(&self) -> Endpoint {
+        match &self.serial_path {
+            Some(path) => Endpoint::Serial { path: path.clone(), baud: self.baud },
+            None => self.autopilot.clone(),
+        }
+    }
+}
+
+/// Where gas readings come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SensorKind {
+    /// NAMED_VALUE_INT/FLOAT on the autopilot link (the sitl world's sensor too).
+    Mavlink,
+    /// One integer per line on a serial port.
+    Serial,
+}
+
+/// `[sensor]`: the gas sensor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorSection {
+    /// `mavlink` or `serial`.
+    pub kind: SensorKind,
+    /// NAMED_VALUE name (at most 10 characters).
+    pub name: String,
+    /// Only accept readings from this system id.
+    pub source_system: Option<u8>,
+    /// Only accept readings from this component id.
+    pub source_component: Option<u8>,
+    /// Serial device of a line sensor.
+    pub serial_path: Option<PathBuf>,
+    /// Baud rate of a line sensor.
+    pub baud: u32,
+    /// Sampling interval `Δt` of the sensor, seconds.
+    pub sample_s: f64,
+    /// Extra wait beyond `Δt` before a reading counts as missing, seconds.
+    pub grace_s: f64,
+}
+
+impl Default for SensorSection {
+    fn default() -> Self {
+        SensorSection {
+            kind: SensorKind::Mavlink,
+            name: "GAS_HITS".into(),
+            source_system: None,
+            source_component: None,
+            serial_path: None,
+            baud: 9600,
+            sample_s: 1.0,
+            grace_s: 2.0,
+        }
+    }
+}
+
+/// What ends the survey.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Finish {
+    /// Return to launch.
+    Rtl,
+    /// Land where the survey ended.
+    Land,
+}
+
+/// `[survey]`: how the grid sits in the world and how it is flown.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SurveySection {
+    /// Side of one cell, metres.
+    pub cell_m: f64,
+    /// Survey altitude above home, metres.
+    pub altitude_m: f64,
+    /// Wind direction, degrees clockwise from north, the direction it blows FROM.
+    pub wind_from_deg: f64,
+    /// North/east of the start cell in local NED metres; absent: the take-off point.
+    pub origin_ned_m: Option<[f64; 2]>,
+    /// A step counts as arrived within this distance, metres.
+    pub acceptance_radius_m: f64,
+    /// ... and below this horizontal speed, m/s.
+    pub settle_speed_m_s: f64,
+    /// Policy: infotaxis, n-step, space-aware, random, lawnmower, stay.
+    pub policy: String,
+    /// Lookahead depth of the n-step policy.
+    pub depth: usize,
+    /// Seed of random policies.
+    pub seed: u64,
+    /// After the last step: `rtl` or `land`.
+    pub finish: Finish,
+    /// Refuse to take off below this battery charge, percent.
+    pub min_battery_pct: f64,
+    /// Give up a move that takes longer than this, seconds.
+    pub move_timeout_s: f64,
+}
+
+impl Default for SurveySection {
+    fn default() -> Self {
+        SurveySection {
+            cell_m: 10.0,
+            altitude_m: 10.0,
+            wind_from_deg: 270.0,
+            origin_ned_m: None,
+            acceptance_radius_m: 1.0,
+            settle_speed_m_s: 0.5,
+            policy: "infotaxis".into(),
+            depth: 2,
+            seed: 1,
+            finish: Finish::Rtl,
+            min_battery_pct: 30.0,
+            move_timeout_s: 60.0,
+        }
+    }
+}
+
+/// `[log]`: the flight log.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LogSection {
+    /// JSON-lines flight log path.
+    pub path: PathBuf,
+}
+
+impl Default for LogSection {
+    fn default() -> Self {
+        LogSection { path: PathBuf::from("plumepilot-flight.jsonl") }
+    }
+}
+
+/// Checks the flight sections.
+pub fn validate(
+    link: &LinkSection,
+    sensor: &SensorSection,
+    survey: &SurveySection,
+) -> Result<(), ConfigError> {
+    let positive = |key: &str, x: f64| {
+        if x.is_finite() && x > 0.0 { Ok(()) } else { Err(invalid(key, x, "must be finite and > 0")) }
+    };
+    positive("link.setpoint_hz", link.setpoint_hz)?;
+    if link.setpoint_hz <= 2.0 {
+        return Err(invalid("link.setpoint_hz", link.setpoint_hz, "PX4 needs more than 2 Hz"));
+    }
+    positive("link.heartbeat_timeout_s", link.heartbeat_timeout_s)?;
+    positive("link.connect_timeout_s", link.connect_timeout_s)?;
+    if link.serial_path.is_some() && link.baud == 0 {
+        return Err(invalid("link.baud", link.baud, "must be > 0"));
+    }
+    if sensor.name.is_empty() || sensor.name.len() > 10 {
+        return Err(invalid("sensor.name", &sensor.name, "1 to 10 characters (a MAVLink NAMED_VALUE name)"));
+    }
+    if sensor.kind == SensorKind::Serial && sensor.serial_path.is_none() {
+        return Err(invalid("sensor.serial_path", "none", "a serial sensor needs a device path"));
+    }
+    positive("sensor.sample_s", sensor.sample_s)?;
+    if !(sensor.grace_s.is_finite() && sensor.grace_s >= 0.0) {
+        return Err(invalid("sensor.grace_s", sensor.grace_s, "must be finite and >= 0"));
+    }
+    positive("survey.cell_m", survey.cell_m)?;
+    positive("survey.altitude_m", survey.altitude_m)?;
+    positive("survey.acceptance_radius_m", survey.acceptance_radius_m)?;
+    positive("survey.settle_speed_m_s", survey.settle_speed_m_s)?;
+    positive("survey.move_timeout_s", survey.move_timeout_s)?;
+    if !survey.wind_from_deg.is_finite() {
+        return Err(invalid("survey.wind_from_deg", survey.wind_from_deg, "must be finite"));
+    }
+    if crate::policy::PolicyKind::parse(&survey.policy).is_none() {
+        return Err(invalid(
+            "survey.policy",
+            &survey.policy,
+            "infotaxis, n-step, space-aware, random, lawnmower or stay",
+        ));
+    }
+    if survey.depth == 0 {
+        return Err(invalid("survey.depth", survey.depth, "must be at least 1"));
+    }
+    if !(0.0..=100.0).contains(&survey.min_battery_pct) {
+        return Err(invalid("survey.min_battery_pct", survey.min_battery_pct, "must be 0..=100"));
+    }
+    Ok(())
+}

@@ -1,0 +1,153 @@
+//! `plumepilot demo`: a complete simulated survey against the built-in mock
+//! autopilot, in one process, on loopback.
+//!
+//! The true source is drawn from the seed, placed in the world with the same
+//! grid mapping the daemon uses, and handed to the sitl world, whose own
+//! plume and sensor produce the readings. The daemon flies the ordinary
+//! mission over UDP, exactly as it would against PX4 or ArduPilot.
+
+use crate::config::{FileConfig, LogSection, SurveySection};
+use crate::eval::episode_rng;
+use crate::grid::Cell;
+use crate::link::Endpoint;
+use crate::mission::grid_map::GridMap;
+use crate::mission::{self, MissionError, MissionSummary, StepReport};
+use plumepilot_sitl::plume::PlumeConfig;
+use plumepilot_sitl::{Autopilot, EndpointSpec, SitlConfig, TrackPoint};
+use rand::RngExt;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+use tokio_util::sync::CancellationToken;
+
+/// Options of a simulated survey.
+#[derive(Debug, Clone)]
+pub struct DemoOptions {
+    /// Mock personality.
+    pub autopilot: Autopilot,
+    /// Seed of the true source, the sensor and the world.
+    pub seed: u64,
+    /// Simulated seconds per wall second.
+    pub speedup: f64,
+    /// Survey settings (policy, geometry); the origin is home.
+    pub survey: SurveySection,
+    /// Flight log path.
+    pub log: PathBuf,
+    /// Model and the rest of the configuration.
+    pub base: FileConfig,
+}
+
+impl Default for DemoOptions {
+    fn default() -> Self {
+        DemoOptions {
+            autopilot: Autopilot::Px4,
+            seed: 1,
+            speedup: 20.0,
+            survey: SurveySection::default(),
+            log: PathBuf::from("plumepilot-demo.jsonl"),
+            base: FileConfig::default(),
+        }
+    }
+}
+
+/// The true source of a demo.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Truth {
+    /// Source cell, wind axis.
+    pub i: usize,
+    /// Source cell, crosswind.
+    pub j: usize,
+    /// Flux.
+    pub flux: f64,
+    /// Local NED north, metres.
+    pub north_m: f64,
+    /// Local NED east, metres.
+    pub east_m: f64,
+}
+
+/// The outcome of a demo.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DemoResult {
+    /// The mission's summary.
+    pub mission: MissionSummary,
+    /// The true source.
+    pub truth: Truth,
+    /// The estimate is the truth with at least the success probability.
+    pub success: bool,
+    /// The world's ground-truth track.
+    pub track: Vec<TrackPoint>,
+}
+
+/// Draws the true source from the seed: uniform over cells and fluxes.
+pub fn draw_truth(base: &FileConfig, survey: &SurveySection, seed: u64) -> Truth {
+    let m = &base.model;
+    let n = m.grid_size;
+    let mut rng = episode_rng(seed, 0, 0xDE30);
+    let hyp = rng.random_range(0..n * n * m.fluxes.len());
+    let (f, i, j) = (hyp / (n * n), (hyp % (n * n)) / n, hyp % n);
+    let start = m.start();
+    let map = GridMap {
+        origin_ne_m: [0.0, 0.0],
+        start: Cell::new(start[0], start[1]),
+        grid_size: n,
+        cell_m: survey.cell_m,
+        wind_from_deg: survey.wind_from_deg,
+        altitude_m: survey.altitude_m,
+    };
+    let ne = map.cell_ne_m(Cell::new(i, j));
+    Truth { i, j, flux: m.fluxes[f], north_m: ne[0], east_m: ne[1] }
+}
+
+/// Runs the simulated survey; `on_step` sees every observation.
+pub async fn run(
+    opts: &DemoOptions,
+    cancel: CancellationToken,
+    on_step: impl FnMut(&StepReport),
+) -> Result<DemoResult, MissionError> {
+    let truth = draw_truth(&opts.base, &opts.survey, opts.seed);
+    let m = &opts.base.model;
+    let sitl_cfg = SitlConfig {
+        autopilot: opts.autopilot,
+        endpoints: vec![EndpointSpec::UdpIn(std::net::SocketAddr::from(([127, 0, 0, 1], 0)))],
+        speedup: opts.speedup,
+        plume: PlumeConfig {
+            source_north_m: truth.north_m,
+            source_east_m: truth.east_m,
+            flux: truth.flux,
+            wind_from_deg: opts.survey.wind_from_deg,
+            cell_m: opts.survey.cell_m,
+            wind_speed: m.wind_speed,
+            diffusivity: m.diffusivity,
+            lifetime: m.lifetime,
+            agent_radius: m.agent_radius,
+            ..PlumeConfig::default()
+        },
+        sensor: plumepilot_sitl::SensorConfig {
+            name: opts.base.sensor.name.clone(),
+            interval_s: opts.base.sensor.sample_s,
+            ..Default::default()
+        },
+        seed: opts.seed,
+        ..SitlConfig::default()
+    };
+    let world = plumepilot_sitl::start(sitl_cfg).await.map_err(|e| {
+        MissionError::Link(crate::link::LinkError::Open {
+            endpoint: "sitl".into(),
+            source: std::io::Error::other(e.to_string()),
+        })
+    })?;
+    let addr = world.local_addr(0).unwrap_or_else(|| std::net::SocketAddr::from(([127, 0, 0, 1], 0)));
+    let mut cfg = opts.base.clone();
+    cfg.link.autopilot = Endpoint::UdpOut(addr);
+    cfg.link.connect_timeout_s = 30.0;
+    cfg.survey = SurveySection { origin_ned_m: None, ..opts.survey.clone() };
+    cfg.log = LogSection { path: opts.log.clone() };
+    let result = mission::fly(&cfg, opts.speedup, cancel, on_step).await;
+    let track = world.shutdown().await;
+    let mission = result?;
+    let e = &mission.estimate;
+    let success = e.i == truth.i
+        && e.j == truth.j
+        && (e.flux - truth.flux).abs() < 1e-12
+        && e.p >= opts.base.model.success_threshold;
+    Ok(DemoResult { mission, truth, success, track })
+}

@@ -1,0 +1,200 @@
+//! The flight log: JSON lines, one record per observation, each flushed and
+//! synced to disk before the next move, framed by a start record (with the
+//! whole configuration) and an end record (with the final estimate).
+//!
+//! A log cut short by a crash reads back up to its last complete line.
+
+use crate::belief::Hypothesis;
+use crate::config::FileConfig;
+use crate::grid::Action;
+use crate::link::Flavor;
+use crate::mission::grid_map::GridMap;
+use serde::{Deserialize, Serialize};
+use std::fs::File;
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+
+/// The final estimate of a survey.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Estimate {
+    /// Most probable source cell, wind axis.
+    pub i: usize,
+    /// Most probable source cell, crosswind.
+    pub j: usize,
+    /// Its flux.
+    pub flux: f64,
+    /// Its posterior probability.
+    pub p: f64,
+    /// Posterior entropy, nats.
+    pub entropy: f64,
+    /// The cell's centre, local NED north, metres.
+    pub north_m: f64,
+    /// The cell's centre, local NED east, metres.
+    pub east_m: f64,
+    /// Latitude of the cell's centre, when the vehicle reported a global position.
+    pub lat_deg: Option<f64>,
+    /// Longitude of the cell's centre, likewise.
+    pub lon_deg: Option<f64>,
+    /// Marginal over the source's `i`.
+    pub marginal_i: Vec<f64>,
+    /// Marginal over the source's `j`.
+    pub marginal_j: Vec<f64>,
+    /// Marginal over the flux.
+    pub marginal_flux: Vec<f64>,
+}
+
+/// One line of the flight log.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum LogRecord {
+    /// First line.
+    Start {
+        /// Seconds since the Unix epoch.
+        t_unix_s: f64,
+        /// plumepilot version.
+        version: String,
+        /// The whole configuration.
+        config: Box<FileConfig>,
+        /// The autopilot.
+        flavor: Flavor,
+        /// Where the grid is.
+        map: GridMap,
+        /// Vehicle seconds per wall second.
+        time_scale: f64,
+    },
+    /// One observation and what the planner made of it.
+    Observation {
+        /// Vehicle seconds since the start record.
+        t_s: f64,
+        /// Step (0 = the start observation).
+        step: usize,
+        /// The cell `[i, j]` the vehicle sampled from.
+        cell: [usize; 2],
+        /// Measured position at the sample, NED metres.
+        pos_m: [f64; 3],
+        /// The hit count used by the belief (rounded and clipped).
+        hits: usize,
+        /// The reading as the sensor sent it.
+        hits_raw: f64,
+        /// Posterior entropy after the update, nats.
+        entropy: f64,
+        /// Most probable hypothesis after the update.
+        map: Hypothesis,
+        /// The action chosen next (`None` after the last step).
+        action: Option<Action>,
+        /// Compute time of the update and the decision, microseconds.
+        #[serde(default)]
+        compute_us: f64,
+    },
+    /// Something the operator should know (failsafe, mode change, retry).
+    Event {
+        /// Vehicle seconds since the start record.
+        t_s: f64,
+        /// What happened.
+        what: String,
+    },
+    /// Last line.
+    End {
+        /// Vehicle seconds since the start record.
+        t_s: f64,
+        /// Why the mission ended.
+        reason: String,
+        /// Observations taken.
+        steps: usize,
+        /// The final estimate.
+        estimate: Estimate,
+    },
+}
+
+/// The log cannot be written or read.
+#[derive(Debug, thiserror::Error)]
+pub enum LogError {
+    /// I/O failure.
+    #[error("flight log {path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A line in the middle of the file is not a record.
+    #[error("flight log {path} line {line}: {source}")]
+    Parse {
+        /// The file.
+        path: String,
+        /// 1-based line.
+        line: usize,
+        /// The JSON error.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// No start record.
+    #[error("flight log {0} has no start record")]
+    NoStart(String),
+}
+
+/// An open flight log.
+pub struct FlightLog {
+    path: PathBuf,
+    file: File,
+}
+
+impl FlightLog {
+    /// Creates (or, to resume, appends to) the log at `path`.
+    pub fn open(path: &Path, append: bool) -> Result<Self, LogError> {
+        let io = |source| LogError::Io { path: path.display().to_string(), source };
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(io)?;
+        }
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .write(true)
+            .append(append)
+            .truncate(!append)
+            .open(path)
+            .map_err(io)?;
+        Ok(FlightLog { path: path.to_path_buf(), file })
+    }
+
+    /// The file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Appends a record, flushed and synced to disk before returning.
+    pub fn append(&mut self, rec: &LogRecord) -> Result<(), LogError> {
+        let io = |source| LogError::Io { path: self.path.display().to_string(), source };
+        let mut line = serde_json::to_vec(rec).map_err(|e| io(std::io::Error::other(e)))?;
+        line.push(b'\n');
+        self.file.write_all(&line).map_err(io)?;
+        self.file.flush().map_err(io)?;
+        self.file.sync_data().map_err(io)
+    }
+}
+
+/// Reads a log; a final line cut short (a crash mid-write) is ignored.
+pub fn read_log(path: &Path) -> Result<Vec<LogRecord>, LogError> {
+    let name = path.display().to_string();
+    let file = File::open(path).map_err(|source| LogError::Io { path: name.clone(), source })?;
+    let lines: Vec<String> = BufReader::new(file)
+        .lines()
+        .collect::<Result<_, _>>()
+        .map_err(|source| LogError::Io { path: name.clone(), source })?;
+    let mut out = Vec::new();
+    let last = lines.len().saturating_sub(1);
+    for (k, line) in lines.iter().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        match serde_json::from_str(line) {
+            Ok(rec) => out.push(rec),
+            Err(_) if k == last => tracing::warn!(path = %name, "ignoring a truncated last line"),
+            Err(source) => return Err(LogError::Parse { path: name, line: k + 1, source }),
+        }
+    }
+    if !matches!(out.first(), Some(LogRecord::Start { .. })) {
+        return Err(LogError::NoStart(name));
+    }
+    Ok(out)
+}

@@ -1,0 +1,544 @@
+//! The only module that imports `mavlink`: transports, framing, and the
+//! conversions between MAVLink messages and the daemon's typed messages.
+//!
+//! Errors are classified as rust-mavlink cannot do for us: a datagram that
+//! does not decode is counted and skipped (transient); a UDP send error is
+//! transient; an EOF or I/O error on a TCP or serial stream is fatal for that
+//! connection, and the supervisor reopens it after a back-off.
+
+use super::{
+    AckResult, CommandKind, Endpoint, Flavor, Inbound, Landed, LinkConfig, LinkError, LinkStatus, Outbound,
+    Setpoint, SetpointStream,
+};
+use mavlink::dialects::ardupilotmega::{
+    COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavFrame, MavLandedState, MavMessage,
+    MavModeFlag, MavResult, MavSeverity, MavState, MavType, NAMED_VALUE_FLOAT_DATA, PositionTargetTypemask,
+    SET_POSITION_TARGET_LOCAL_NED_DATA, STATUSTEXT_DATA,
+};
+use mavlink::{MavHeader, MavlinkVersion};
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::io::{AsyncRead, AsyncWrite, AsyncWriteExt};
+use tokio::net::{TcpStream, UdpSocket};
+use tokio::sync::{broadcast, mpsc, watch};
+use tokio_util::sync::CancellationToken;
+
+/// A running link: typed messages in and out.
+pub struct Link {
+    inbound: broadcast::Sender<Inbound>,
+    outbound: mpsc::Sender<Outbound>,
+    setpoint: watch::Sender<SetpointStream>,
+    status: watch::Receiver<LinkStatus>,
+    cancel: CancellationToken,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl Link {
+    /// A receiver of everything that arrives from now on.
+    pub fn subscribe(&self) -> broadcast::Receiver<Inbound> {
+        self.inbound.subscribe()
+    }
+
+    /// Queues a message; false if the link is closed.
+    pub async fn send(&self, msg: Outbound) -> bool {
+        self.outbound.send(msg).await.is_ok()
+    }
+
+    /// Sets the streamed setpoint (or none) and vouches for it `healthy_for`.
+    pub fn set_setpoint(&self, setpoint: Option<Setpoint>, healthy_for: Duration) {
+        self.setpoint.send_replace(SetpointStream { setpoint, healthy_until: Instant::now() + healthy_for });
+    }
+
+    /// Extends the planner-health deadline of the current setpoint.
+    pub fn refresh_health(&self, healthy_for: Duration) {
+        self.setpoint.send_modify(|s| s.healthy_until = Instant::now() + healthy_for);
+    }
+
+    /// The current setpoint.
+    pub fn setpoint(&self) -> Option<Setpoint> {
+        self.setpoint.borrow().setpoint
+    }
+
+    /// What the link knows now.
+    pub fn status(&self) -> LinkStatus {
+        *self.status.borrow()
+    }
+
+    /// A receiver of status changes.
+    pub fn status_watch(&self) -> watch::Receiver<LinkStatus> {
+        self.status.clone()
+    }
+
+    /// Stops the link's tasks and waits for them.
+    pub async fn close(mut self) {
+        self.cancel.cancel();
+        let _ = (&mut self.task).await;
+    }
+}
+
+impl Drop for Link {
+    /// A dropped link stops its tasks (without waiting for them).
+    fn drop(&mut self) {
+        self.cancel.cancel();
+    }
+}
+
+enum Io {
+    Udp { sock: Arc<UdpSocket>, peer: watch::Sender<Option<SocketAddr>> },
+    Stream { read: Box<dyn AsyncRead + Unpin + Send>, write: Box<dyn AsyncWrite + Unpin + Send> },
+}
+
+async fn open_io(endpoint: &Endpoint) -> std::io::Result<Io> {
+    match endpoint {
+        Endpoint::UdpIn(addr) => {
+            let sock = Arc::new(UdpSocket::bind(addr).await?);
+            Ok(Io::Udp { sock, peer: watch::channel(None).0 })
+        }
+        Endpoint::UdpOut(addr) => {
+            let bind = if addr.ip().is_loopback() { "127.0.0.1:0" } else { "0.0.0.0:0" };
+            let sock = Arc::new(UdpSocket::bind(bind).await?);
+            Ok(Io::Udp { sock, peer: watch::channel(Some(*addr)).0 })
+        }
+        Endpoint::TcpOut(addr) => {
+            let stream = tokio::time::timeout(Duration::from_secs(5), TcpStream::connect(addr))
+                .await
+                .map_err(|_| std::io::Error::new(std::io::ErrorKind::TimedOut, "connect timed out"))??;
+            stream.set_nodelay(true)?;
+            let (r, w) = stream.into_split();
+            Ok(Io::Stream { read: Box::new(r), write: Box::new(w) })
+        }
+        Endpoint::Serial { path, baud } => {
+            use tokio_serial::SerialPortBuilderExt;
+            let port = tokio_serial::new(path.to_string_lossy(), *baud)
+                .open_native_async()
+                .map_err(std::io::Error::other)?;
+            let (r, w) = tokio::io::split(port);
+            Ok(Io::Stream { read: Box::new(r), write: Box::new(w) })
+        }
+    }
+}
+
+/// Opens the endpoint and starts the link's tasks. The first open must
+/// succeed (a wrong serial path is an error at start-up); later failures are
+/// retried every second until [`Link::close`].
+pub async fn open(cfg: LinkConfig) -> Result<Link, LinkError> {
+    let io = open_io(&cfg.endpoint)
+        .await
+        .map_err(|source| LinkError::Open { endpoint: cfg.endpoint.to_string(), source })?;
+    let (inbound, _) = broadcast::channel(1024);
+    let (out_tx, out_rx) = mpsc::channel(256);
+    let (sp_tx, sp_rx) = watch::channel(SetpointStream { setpoint: None, healthy_until: Instant::now() });
+    let (status_tx, status_rx) = watch::channel(LinkStatus::default());
+    let cancel = CancellationToken::new();
+    let sup = Supervisor {
+        cfg,
+        inbound: inbound.clone(),
+        status: status_tx,
+        setpoint: sp_rx,
+        cancel: cancel.clone(),
+    };
+    let task = tokio::spawn(sup.run(io, out_rx));
+    Ok(Link { inbound, outbound: out_tx, setpoint: sp_tx, status: status_rx, cancel, task })
+}
+
+struct Supervisor {
+    cfg: LinkConfig,
+    inbound: broadcast::Sender<Inbound>,
+    status: watch::Sender<LinkStatus>,
+    setpoint: watch::Receiver<SetpointStream>,
+    cancel: CancellationToken,
+}
+
+impl Supervisor {
+    async fn run(self, first: Io, mut out_rx: mpsc::Receiver<Outbound>) {
+        let mut io = Some(first);
+        let mut seq = 0u8;
+        loop {
+            if let Some(current) = io.take() {
+                let why = self.serve(current, &mut out_rx, &mut seq).await;
+                if self.cancel.is_cancelled() {
+                    return;
+                }
+                tracing::warn!(endpoint = %self.cfg.endpoint, %why, "link failed; reopening");
+            }
+            tokio::select! {
+                _ = self.cancel.cancelled() => return,
+                _ = tokio::time::sleep(Duration::from_secs(1)) => {}
+            }
+            match open_io(&self.cfg.endpoint).await {
+                Ok(new) => {
+                    self.status.send_modify(|s| s.reconnects += 1);
+                    tracing::info!(endpoint = %self.cfg.endpoint, "link reopened");
+                    io = Some(new);
+                }
+                Err(e) => tracing::debug!(endpoint = %self.cfg.endpoint, error = %e, "reopen failed"),
+            }
+        }
+    }
+
+    /// Serves one open connection until it fails fatally or the link closes.
+    async fn serve(&self, io: Io, out_rx: &mut mpsc::Receiver<Outbound>, seq: &mut u8) -> String {
+        match io {
+            Io::Udp { sock, peer } => {
+                let reader = self.read_udp(sock.clone(), &peer);
+                let writer = self.write_loop(out_rx, seq, |bytes| {
+                    let sock = sock.clone();
+                    let to = *peer.borrow();
+                    async move {
+                        if let Some(to) = to {
+                            // Datagram errors are transient: the next frame may go through.
+                            if let Err(e) = sock.send_to(&bytes, to).await {
+                                tracing::debug!(error = %e, "udp send failed");
+                            }
+                        }
+                        Ok(())
+                    }
+                });
+                tokio::select! {
+                    _ = self.cancel.cancelled() => "closed".into(),
+                    r = reader => r,
+                    r = writer => r,
+                }
+            }
+            Io::Stream { read, write } => {
+                let write = Arc::new(tokio::sync::Mutex::new(write));
+                let reader = self.read_stream(read);
+                let writer = self.write_loop(out_rx, seq, |bytes| {
+                    let write = write.clone();
+                    async move { write.lock().await.write_all(&bytes).await }
+                });
+                tokio::select! {
+                    _ = self.cancel.cancelled() => "closed".into(),
+                    r = reader => r,
+                    r = writer => r,
+                }
+            }
+        }
+    }
+
+    async fn read_udp(&self, sock: Arc<UdpSocket>, peer: &watch::Sender<Option<SocketAddr>>) -> String {
+        let mut buf = vec![0u8; 65_536];
+        loop {
+            let (len, from) = match sock.recv_from(&mut buf).await {
+                Ok(x) => x,
+                Err(e) => {
+                    tracing::debug!(error = %e, "udp receive error");
+                    continue;
+                }
+            };
+            if *peer.borrow() != Some(from) {
+                peer.send_replace(Some(from));
+            }
+            let mut reader = mavlink::MavlinkReader::new(&buf[..len]);
+            for _ in 0..len {
+                match reader.read_any_message::<MavMessage>() {
+                    Ok((h, msg)) => self.deliver(h, msg),
+                    Err(mavlink::error::MessageReadError::Io(_)) => break,
+                    Err(_) => self.status.send_modify(|s| s.bad_frames += 1),
+                }
+            }
+        }
+    }
+
+    async fn read_stream(&self, read: Box<dyn AsyncRead + Unpin + Send>) -> String {
+        let mut reader = mavlink::AsyncMavlinkReader::new(read);
+        loop {
+            match reader.read_any_message::<MavMessage>().await {
+                Ok((h, msg)) => self.deliver(h, msg),
+                Err(mavlink::error::MessageReadError::Io(e)) => return format!("read: {e}"),
+                Err(_) => self.status.send_modify(|s| s.bad_frames += 1),
+            }
+        }
+    }
+
+    fn deliver(&self, header: MavHeader, msg: MavMessage) {
+        let our_sys = self.our_system_id();
+        let Some(inbound) = to_inbound(&header, msg, our_sys, self.cfg.component_id) else { return };
+        if let Inbound::Heartbeat { system_id, component_id, flavor, .. } = inbound {
+            self.status.send_modify(|s| {
+                s.last_heartbeat = Some(Instant::now());
+                s.vehicle = Some((system_id, component_id, flavor));
+            });
+        }
+        // No receiver yet is fine: nobody is listening.
+        let _ = self.inbound.send(inbound);
+    }
+
+    fn our_system_id(&self) -> u8 {
+        self.status.borrow().vehicle.map_or(self.cfg.default_system_id, |v| v.0)
+    }
+
+    fn target(&self) -> (u8, u8) {
+        self.status.borrow().vehicle.map_or((self.cfg.default_system_id, 1), |v| (v.0, v.1))
+    }
+
+    fn encode(&self, seq: &mut u8, msg: &MavMessage) -> Vec<u8> {
+        let header = MavHeader {
+            system_id: u32::from(self.our_system_id()),
+            component_id: self.cfg.component_id,
+            sequence: *seq,
+        };
+        *seq = seq.wrapping_add(1);
+        let mut out = Vec::with_capacity(64);
+        // Writing into a Vec cannot fail.
+        let _ = mavlink::write_versioned_msg(&mut out, MavlinkVersion::V2, header, msg);
+        out
+    }
+
+    async fn write_loop<F, Fut>(&self, out_rx: &mut mpsc::Receiver<Outbound>, seq: &mut u8, send: F) -> String
+    where
+        F: Fn(Vec<u8>) -> Fut,
+        Fut: std::future::Future<Output = std::io::Result<()>>,
+    {
+        let scale = self.cfg.time_scale.max(1e-6);
+        let mut hb = tokio::time::interval(Duration::from_secs_f64(1.0 / scale));
+        let mut sp = tokio::time::interval(Duration::from_secs_f64(1.0 / (self.cfg.setpoint_hz * scale)));
+        hb.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        sp.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        loop {
+            let msg = tokio::select! {
+                _ = hb.tick() => Some(heartbeat()),
+                _ = sp.tick() => {
+                    let s = *self.setpoint.borrow();
+                    match s.setpoint {
+                        // Tied to the planner's health: a hung mission stops the stream.
+                        Some(p) if Instant::now() < s.healthy_until => Some(self.setpoint_msg(p)),
+                        _ => None,
+                    }
+                }
+                o = out_rx.recv() => match o {
+                    Some(o) => Some(self.outbound_msg(o)),
+                    None => return "outbound queue closed".into(),
+                },
+            };
+            if let Some(m) = msg {
+                let bytes = self.encode(seq, &m);
+                if let Err(e) = send(bytes).await {
+                    return format!("write: {e}");
+                }
+            }
+        }
+    }
+
+    fn setpoint_msg(&self, p: Setpoint) -> MavMessage {
+        let (ts, tc) = self.target();
+        MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+            x: p.north_m,
+            y: p.east_m,
+            z: p.down_m,
+            // Position only (velocity, acceleration, yaw and yaw rate ignored).
+            type_mask: PositionTargetTypemask::from_bits_truncate(0x0DF8),
+            target_system: ts,
+            target_component: tc,
+            coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+            ..Default::default()
+        })
+    }
+
+    fn outbound_msg(&self, o: Outbound) -> MavMessage {
+        let (ts, tc) = self.target();
+        match o {
+            Outbound::Command { command, params: p, confirmation } => {
+                MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                    param1: p[0],
+                    param2: p[1],
+                    param3: p[2],
+                    param4: p[3],
+                    param5: p[4],
+                    param6: p[5],
+                    param7: p[6],
+                    command: to_mav_cmd(command),
+                    target_system: ts,
+                    target_component: tc,
+                    confirmation,
+                })
+            }
+            Outbound::StatusText { severity, text } => {
+                let cut: String = text.chars().take(50).collect();
+                MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+                    severity: severity_from(severity),
+                    text: cut.as_str().into(),
+                    id: 0,
+                    chunk_seq: 0,
+                })
+            }
+            Outbound::NamedFloat { name, value } => {
+                let cut: String = name.chars().take(10).collect();
+                MavMessage::NAMED_VALUE_FLOAT(NAMED_VALUE_FLOAT_DATA {
+                    time_boot_ms: 0,
+                    value,
+                    name: cut.as_str().into(),
+                })
+            }
+        }
+    }
+}
+
+fn heartbeat() -> MavMessage {
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        // Set flags explicitly: the default has the armed bit.
+        base_mode: MavModeFlag::empty(),
+        system_status: MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    })
+}
+
+fn severity_from(s: u8) -> MavSeverity {
+    match s {
+        0 => MavSeverity::MAV_SEVERITY_EMERGENCY,
+        1 => MavSeverity::MAV_SEVERITY_ALERT,
+        2 => MavSeverity::MAV_SEVERITY_CRITICAL,
+        3 => MavSeverity::MAV_SEVERITY_ERROR,
+        4 => MavSeverity::MAV_SEVERITY_WARNING,
+        5 => MavSeverity::MAV_SEVERITY_NOTICE,
+        6 => MavSeverity::MAV_SEVERITY_INFO,
+        _ => MavSeverity::MAV_SEVERITY_DEBUG,
+    }
+}
+
+fn to_mav_cmd(c: CommandKind) -> MavCmd {
+    match c {
+        CommandKind::ArmDisarm => MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        CommandKind::SetMode => MavCmd::MAV_CMD_DO_SET_MODE,
+        CommandKind::Takeoff => MavCmd::MAV_CMD_NAV_TAKEOFF,
+        CommandKind::Land => MavCmd::MAV_CMD_NAV_LAND,
+        CommandKind::ReturnToLaunch => MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH,
+        CommandKind::SetMessageInterval => MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        CommandKind::RequestMessage => MavCmd::MAV_CMD_REQUEST_MESSAGE,
+    }
+}
+
+fn from_mav_cmd(c: MavCmd) -> Option<CommandKind> {
+    Some(match c {
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => CommandKind::ArmDisarm,
+        MavCmd::MAV_CMD_DO_SET_MODE => CommandKind::SetMode,
+        MavCmd::MAV_CMD_NAV_TAKEOFF => CommandKind::Takeoff,
+        MavCmd::MAV_CMD_NAV_LAND => CommandKind::Land,
+        MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => CommandKind::ReturnToLaunch,
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => CommandKind::SetMessageInterval,
+        MavCmd::MAV_CMD_REQUEST_MESSAGE => CommandKind::RequestMessage,
+        _ => return None,
+    })
+}
+
+fn ack_result(r: MavResult) -> AckResult {
+    match r {
+        MavResult::MAV_RESULT_ACCEPTED => AckResult::Accepted,
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED => AckResult::TemporarilyRejected,
+        MavResult::MAV_RESULT_DENIED => AckResult::Denied,
+        MavResult::MAV_RESULT_UNSUPPORTED => AckResult::Unsupported,
+        MavResult::MAV_RESULT_FAILED => AckResult::Failed,
+        MavResult::MAV_RESULT_IN_PROGRESS => AckResult::InProgress,
+        _ => AckResult::Other,
+    }
+}
+
+fn text_of(bytes: &[u8]) -> String {
+    let end = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());
+    String::from_utf8_lossy(&bytes[..end]).into_owned()
+}
+
+/// Converts a received message to the daemon's view; `None` for messages
+/// the daemon does not use or that are not for it.
+fn to_inbound(h: &MavHeader, msg: MavMessage, our_sys: u8, our_comp: u8) -> Option<Inbound> {
+    let system_id = h.system_id as u8;
+    Some(match msg {
+        MavMessage::HEARTBEAT(hb) => {
+            let flavor = match hb.autopilot {
+                MavAutopilot::MAV_AUTOPILOT_PX4 => Flavor::Px4,
+                MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA => Flavor::Ardupilot,
+                MavAutopilot::MAV_AUTOPILOT_INVALID => return None,
+                _ => Flavor::Other,
+            };
+            if matches!(hb.mavtype, MavType::MAV_TYPE_GCS | MavType::MAV_TYPE_ONBOARD_CONTROLLER) {
+                return None;
+            }
+            Inbound::Heartbeat {
+                system_id,
+                component_id: h.component_id,
+                flavor,
+                custom_mode: hb.custom_mode,
+                armed: hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED),
+            }
+        }
+        MavMessage::LOCAL_POSITION_NED(p) => Inbound::LocalPosition {
+            pos_m: [f64::from(p.x), f64::from(p.y), f64::from(p.z)],
+            vel_m_s: [f64::from(p.vx), f64::from(p.vy), f64::from(p.vz)],
+        },
+        MavMessage::GLOBAL_POSITION_INT(g) => Inbound::GlobalPosition {
+            lat_deg: f64::from(g.lat) / 1e7,
+            lon_deg: f64::from(g.lon) / 1e7,
+            alt_amsl_m: f64::from(g.alt) / 1e3,
+        },
+        MavMessage::SYS_STATUS(s) => Inbound::Battery {
+            voltage_v: f64::from(s.voltage_battery) / 1e3,
+            remaining_pct: (s.battery_remaining >= 0).then_some(f64::from(s.battery_remaining)),
+        },
+        MavMessage::EXTENDED_SYS_STATE(e) => Inbound::Landed(match e.landed_state {
+            MavLandedState::MAV_LANDED_STATE_ON_GROUND => Landed::OnGround,
+            MavLandedState::MAV_LANDED_STATE_IN_AIR => Landed::InAir,
+            MavLandedState::MAV_LANDED_STATE_TAKEOFF => Landed::Takeoff,
+            MavLandedState::MAV_LANDED_STATE_LANDING => Landed::Landing,
+            _ => Landed::Undefined,
+        }),
+        MavMessage::COMMAND_ACK(a) => {
+            let for_us = (a.target_system == our_sys || a.target_system == 0)
+                && (a.target_component == our_comp || a.target_component == 0);
+            if !for_us {
+                return None;
+            }
+            Inbound::CommandAck { command: from_mav_cmd(a.command)?, result: ack_result(a.result) }
+        }
+        MavMessage::NAMED_VALUE_INT(v) => Inbound::NamedValue {
+            system_id,
+            component_id: h.component_id,
+            name: text_of(&v.name[..]),
+            value: f64::from(v.value),
+            time_boot_ms: v.time_boot_ms,
+        },
+        MavMessage::NAMED_VALUE_FLOAT(v) => Inbound::NamedValue {
+            system_id,
+            component_id: h.component_id,
+            name: text_of(&v.name[..]),
+            value: f64::from(v.value),
+            time_boot_ms: v.time_boot_ms,
+        },
+        MavMessage::STATUSTEXT(t) => {
+            Inbound::StatusText { severity: t.severity as u8, text: text_of(&t.text[..]) }
+        }
+        _ => return None,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn endpoints_parse_like_mavlink_tools() {
+        assert_eq!(
+            "serial:/dev/ttyAMA0:921600".parse::<Endpoint>().unwrap(),
+            Endpoint::Serial { path: "/dev/ttyAMA0".into(), baud: 921_600 }
+        );
+        let odd =
+            "serial:/dev/serial/by-id/usb-Hex_ProfiCNC:CubeOrange-if00:57600".parse::<Endpoint>().unwrap();
+        assert_eq!(
+            odd,
+            Endpoint::Serial {
+                path: "/dev/serial/by-id/usb-Hex_ProfiCNC:CubeOrange-if00".into(),
+                baud: 57_600
+            }
+        );
+        assert!(matches!("udpin:0.0.0.0:14540".parse::<Endpoint>().unwrap(), Endpoint::UdpIn(_)));
+        assert!(matches!("tcpout:127.0.0.1:5760".parse::<Endpoint>().unwrap(), Endpoint::TcpOut(_)));
+        for bad in ["udp:1.2.3.4:5", "serial:/dev/ttyS0", "udpin:localhost", "serial::0"] {
+            assert!(bad.parse::<Endpoint>().is_err(), "{bad}");
+        }
+        let e: Endpoint = "udpout:127.0.0.1:14550".parse().unwrap();
+        assert_eq!(e.to_string(), "udpout:127.0.0.1:14550");
+    }
+}

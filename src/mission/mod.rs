@@ -1,0 +1,488 @@
+//! The mission: connect, pre-flight, take off, survey the grid step by step,
+//! estimate, and return or land.
+//!
+//! The decisions live in [`survey::Survey`] (pure) and the geometry in
+//! [`grid_map::GridMap`] (pure); this module drives them with the vehicle's
+//! telemetry, the sensor's readings and a clock. Every await refreshes the
+//! planner-health deadline of the setpoint stream, so a hung mission stops
+//! the stream and PX4's own offboard failsafe engages.
+
+pub mod grid_map;
+pub mod survey;
+
+use crate::config::{FileConfig, Finish, SensorKind};
+use crate::flightlog::{Estimate, FlightLog, LogError, LogRecord};
+use crate::grid::{Action, Cell};
+use crate::link::{self, Flavor, LinkConfig, LinkError};
+use crate::model::HitKernel;
+use crate::policy::{PolicyKind, PolicySpec};
+use crate::sensor::{self, Reading, SensorError};
+use crate::vehicle::{CommandOutcome, FlightMode, Telemetry, Vehicle};
+use grid_map::GridMap;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use survey::{ObservationError, Survey};
+use tokio::sync::mpsc;
+use tokio_util::sync::CancellationToken;
+
+/// What one survey step produced (for the console and the tests).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StepReport {
+    /// Step (0 = start observation).
+    pub step: usize,
+    /// Cell sampled.
+    pub cell: [usize; 2],
+    /// Hits used.
+    pub hits: usize,
+    /// Entropy after the update, nats.
+    pub entropy: f64,
+    /// Most probable (i, j, flux) and its probability.
+    pub map: (usize, usize, f64, f64),
+    /// Next action.
+    pub action: Option<Action>,
+    /// Compute time of the Bayes update and the decision, microseconds.
+    pub compute_us: f64,
+}
+
+/// How the mission ended.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MissionSummary {
+    /// `completed`, or why it stopped.
+    pub reason: String,
+    /// Whether every step was flown.
+    pub completed: bool,
+    /// Observations in the log.
+    pub steps: usize,
+    /// The final estimate.
+    pub estimate: Estimate,
+    /// The flight log.
+    pub log: PathBuf,
+    /// The grid's placement.
+    pub map: GridMap,
+}
+
+/// The mission could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum MissionError {
+    /// The configuration's model cannot be built.
+    #[error(transparent)]
+    Kernel(#[from] crate::model::kernel::KernelError),
+    /// The link could not be opened.
+    #[error(transparent)]
+    Link(#[from] LinkError),
+    /// The sensor could not be opened.
+    #[error(transparent)]
+    Sensor(#[from] SensorError),
+    /// The flight log failed.
+    #[error(transparent)]
+    Log(#[from] LogError),
+    /// No autopilot heartbeat in time.
+    #[error("no autopilot heartbeat on {0} within {1} s")]
+    NoAutopilot(String, f64),
+    /// The autopilot is neither PX4 nor ArduPilot.
+    #[error("the autopilot is neither PX4 nor ArduPilot; refusing to fly")]
+    UnknownAutopilot,
+}
+
+/// Runs a mission with `cfg`; `time_scale` is the vehicle seconds per wall
+/// second (1 on a real vehicle); `on_step` sees every observation. The
+/// mission ends early, safely, when `cancel` fires.
+pub async fn fly(
+    cfg: &FileConfig,
+    time_scale: f64,
+    cancel: CancellationToken,
+    mut on_step: impl FnMut(&StepReport),
+) -> Result<MissionSummary, MissionError> {
+    let kernel = HitKernel::new(&cfg.model)?;
+    let endpoint = cfg.link.endpoint();
+    let link = Arc::new(
+        link::open(LinkConfig {
+            endpoint: endpoint.clone(),
+            component_id: cfg.link.component_id,
+            default_system_id: cfg.link.system_id,
+            setpoint_hz: cfg.link.setpoint_hz,
+            time_scale,
+        })
+        .await?,
+    );
+    let readings = match cfg.sensor.kind {
+        SensorKind::Mavlink => sensor::mavlink_named_value(
+            &link,
+            &cfg.sensor.name,
+            cfg.sensor.source_system,
+            cfg.sensor.source_component,
+            cancel.clone(),
+        ),
+        SensorKind::Serial => {
+            let path = cfg.sensor.serial_path.clone().unwrap_or_default();
+            sensor::serial_line(&path, cfg.sensor.baud, cancel.clone())?
+        }
+    };
+    let vehicle = Vehicle::new(link.clone(), time_scale);
+    let mut m = Mission { cfg, vehicle, readings, cancel, t0: Instant::now(), log: None, map: None };
+    let result = m.run(kernel, &mut on_step).await;
+    let link = m.vehicle.link().clone();
+    drop(m);
+    if let Ok(link) = Arc::try_unwrap(link) {
+        link.close().await;
+    }
+    result.map_err(|e| {
+        tracing::error!(error = %e, "mission failed");
+        e
+    })
+}
+
+struct Mission<'a> {
+    cfg: &'a FileConfig,
+    vehicle: Vehicle,
+    readings: mpsc::Receiver<Reading>,
+    cancel: CancellationToken,
+    t0: Instant,
+    log: Option<FlightLog>,
+    map: Option<GridMap>,
+}
+
+/// Why a phase stopped early.
+enum Stop {
+    Cancelled,
+    Failed(String),
+}
+
+impl Mission<'_> {
+    fn t_s(&self) -> f64 {
+        self.vehicle.since_s(self.t0)
+    }
+
+    /// Vouches for the setpoint stream for one more vehicle second.
+    fn alive(&self) {
+        self.vehicle.link().refresh_health(self.vehicle.wall(1.0));
+    }
+
+    fn event(&mut self, what: &str) {
+        tracing::info!(t_s = self.t_s(), "{what}");
+        let rec = LogRecord::Event { t_s: self.t_s(), what: what.to_string() };
+        if let Some(log) = &mut self.log
+            && let Err(e) = log.append(&rec)
+        {
+            tracing::error!(error = %e, "cannot write the flight log");
+        }
+    }
+
+    /// Waits up to `limit_s` vehicle seconds for `pred`, keeping the planner
+    /// alive; `Err` on cancel.
+    async fn wait(&self, limit_s: f64, mut pred: impl FnMut(&Telemetry) -> bool) -> Result<bool, Stop> {
+        let deadline = Instant::now() + self.vehicle.wall(limit_s);
+        loop {
+            self.alive();
+            if self.cancel.is_cancelled() {
+                return Err(Stop::Cancelled);
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Ok(false);
+            }
+            let slice = (left.as_secs_f64() * self.vehicle_rate()).min(0.2);
+            if self.vehicle.wait_until(slice, &mut pred).await {
+                return Ok(true);
+            }
+        }
+    }
+
+    fn vehicle_rate(&self) -> f64 {
+        self.vehicle.wall(1.0).as_secs_f64().recip()
+    }
+
+    async fn pause(&self, s: f64) -> Result<(), Stop> {
+        self.wait(s, |_| false).await.map(|_| ())
+    }
+
+    async fn run(
+        &mut self,
+        kernel: HitKernel,
+        on_step: &mut impl FnMut(&StepReport),
+    ) -> Result<MissionSummary, MissionError> {
+        let cfg = self.cfg;
+        let connect_s = cfg.link.connect_timeout_s;
+        let heard = self.wait(connect_s, |t| t.heartbeat_at.is_some()).await.unwrap_or(false);
+        let Some(flavor) = self.vehicle.telemetry().flavor.filter(|_| heard) else {
+            return Err(MissionError::NoAutopilot(cfg.link.endpoint().to_string(), connect_s));
+        };
+        if flavor == Flavor::Other {
+            return Err(MissionError::UnknownAutopilot);
+        }
+        tracing::info!(?flavor, "autopilot found");
+        for (id, hz) in [(32, 10.0), (33, 5.0), (1, 2.0), (245, 2.0)] {
+            let r = self.vehicle.set_message_rate(id, hz).await;
+            if !r.ok() {
+                tracing::warn!(id, ?r, "message rate not set");
+            }
+        }
+        let start = cfg.model.start();
+        let start = Cell::new(start[0], start[1]);
+        let spec = PolicySpec {
+            kind: PolicyKind::parse(&cfg.survey.policy).unwrap_or(PolicyKind::Infotaxis),
+            depth: cfg.survey.depth,
+            ..PolicySpec::default()
+        };
+        let mut survey = Survey::new(kernel, &spec, start, cfg.model.steps, cfg.survey.seed);
+        let outcome = self.preflight_and_survey(flavor, start, &mut survey, on_step).await;
+        let (reason, completed) = match &outcome {
+            Ok(()) => ("completed".to_string(), true),
+            Err(Stop::Cancelled) => ("cancelled".to_string(), false),
+            Err(Stop::Failed(why)) => (why.clone(), false),
+        };
+        // Whatever happened, the vehicle ends in a known safe state.
+        self.finish(completed).await;
+        let map = self.map.unwrap_or(GridMap {
+            origin_ne_m: [0.0, 0.0],
+            start,
+            grid_size: cfg.model.grid_size,
+            cell_m: cfg.survey.cell_m,
+            wind_from_deg: cfg.survey.wind_from_deg,
+            altitude_m: cfg.survey.altitude_m,
+        });
+        let estimate = survey.estimate(&map, self.vehicle.telemetry().global_deg);
+        let end = LogRecord::End {
+            t_s: self.t_s(),
+            reason: reason.clone(),
+            steps: survey.taken(),
+            estimate: estimate.clone(),
+        };
+        if let Some(log) = &mut self.log {
+            log.append(&end)?;
+        }
+        Ok(MissionSummary {
+            reason,
+            completed,
+            steps: survey.taken(),
+            estimate,
+            log: cfg.log.path.clone(),
+            map,
+        })
+    }
+
+    async fn preflight_and_survey(
+        &mut self,
+        flavor: Flavor,
+        start: Cell,
+        survey: &mut Survey,
+        on_step: &mut impl FnMut(&StepReport),
+    ) -> Result<(), Stop> {
+        let cfg = self.cfg;
+        let min_pct = cfg.survey.min_battery_pct;
+        let ready =
+            self.wait(60.0, |t| t.pos_m.is_some() && t.battery_pct.is_none_or(|b| b >= min_pct)).await?;
+        if !ready {
+            let t = self.vehicle.telemetry();
+            return Err(Stop::Failed(match t.pos_m {
+                None => "no position estimate".into(),
+                Some(_) => format!("battery {:.0}% below {min_pct}%", t.battery_pct.unwrap_or(0.0)),
+            }));
+        }
+        let here = self.vehicle.telemetry().pos_m.map_or([0.0; 3], |p| p.0);
+        let map = GridMap {
+            origin_ne_m: cfg.survey.origin_ned_m.unwrap_or([here[0], here[1]]),
+            start,
+            grid_size: cfg.model.grid_size,
+            cell_m: cfg.survey.cell_m,
+            wind_from_deg: cfg.survey.wind_from_deg,
+            altitude_m: cfg.survey.altitude_m,
+        };
+        self.map = Some(map);
+        let mut log = FlightLog::open(&cfg.log.path, false).map_err(|e| Stop::Failed(e.to_string()))?;
+        let t_unix_s = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0.0, |d| d.as_secs_f64());
+        log.append(&LogRecord::Start {
+            t_unix_s,
+            version: env!("CARGO_PKG_VERSION").into(),
+            config: Box::new(cfg.clone()),
+            flavor,
+            map,
+            time_scale: self.vehicle_rate(),
+        })
+        .map_err(|e| Stop::Failed(e.to_string()))?;
+        self.log = Some(log);
+        self.takeoff(flavor, &map, start).await?;
+        let mut cell = start;
+        loop {
+            self.goto(&map, cell).await?;
+            let (reading, pos) = self.sample().await?;
+            let compute = Instant::now();
+            let obs = survey
+                .observe(cell, reading.hits)
+                .map_err(|e: ObservationError| Stop::Failed(e.to_string()))?;
+            if obs.clipped {
+                self.event(&format!("reading {} clipped to {} hits", reading.hits, obs.hits));
+            }
+            let action = survey.decide(cell).map_err(|e| Stop::Failed(e.to_string()))?;
+            let compute_us = compute.elapsed().as_secs_f64() * 1e6;
+            let step = survey.taken() - 1;
+            let rec = LogRecord::Observation {
+                t_s: self.t_s(),
+                step,
+                cell: [cell.i, cell.j],
+                pos_m: pos,
+                hits: obs.hits,
+                hits_raw: reading.hits,
+                entropy: obs.entropy,
+                map: obs.map,
+                action,
+                compute_us,
+            };
+            if let Some(log) = &mut self.log {
+                log.append(&rec).map_err(|e| Stop::Failed(e.to_string()))?;
+            }
+            on_step(&StepReport {
+                step,
+                cell: [cell.i, cell.j],
+                hits: obs.hits,
+                entropy: obs.entropy,
+                map: (obs.map.i, obs.map.j, obs.map.flux, obs.map.p),
+                action,
+                compute_us,
+            });
+            let Some(action) = action else { return Ok(()) };
+            cell = cell
+                .step(action, cfg.model.grid_size)
+                .ok_or_else(|| Stop::Failed("policy left the grid".into()))?;
+        }
+    }
+
+    /// Switches to the companion-controlled mode and climbs to survey altitude
+    /// above the start cell.
+    async fn takeoff(&mut self, flavor: Flavor, map: &GridMap, start: Cell) -> Result<(), Stop> {
+        let link = self.vehicle.link().clone();
+        let sp = map.setpoint(start);
+        link.set_setpoint(Some(sp), self.vehicle.wall(1.0));
+        match flavor {
+            Flavor::Px4 => {
+                // PX4 accepts OFFBOARD only once the stream has run for a while.
+                self.pause(1.5).await?;
+                self.retry(
+                    "switch to OFFBOARD",
+                    10,
+                    |v| async move { v.set_mode(FlightMode::External).await },
+                )
+                .await?;
+                self.retry("arm", 5, |v| async move { v.arm().await }).await?;
+            }
+            Flavor::Ardupilot | Flavor::Other => {
+                // ArduPilot: GUIDED again before each arming attempt.
+                self.retry("arm in GUIDED", 8, |v| async move {
+                    let mode = v.set_mode(FlightMode::External).await;
+                    if !mode.ok() {
+                        return mode;
+                    }
+                    v.arm().await
+                })
+                .await?;
+                let alt = map.altitude_m;
+                self.retry("take off", 3, |v| async move { v.takeoff(alt).await }).await?;
+            }
+        }
+        self.event("armed; climbing to survey altitude");
+        let alt = map.altitude_m;
+        let climbed = self.wait(60.0, |t| t.pos_m.is_some_and(|(p, _)| -p[2] > alt - 1.0)).await?;
+        if !climbed {
+            return Err(Stop::Failed("did not reach survey altitude".into()));
+        }
+        Ok(())
+    }
+
+    async fn retry<F, Fut>(&mut self, what: &str, tries: usize, op: F) -> Result<(), Stop>
+    where
+        F: Fn(Vehicle) -> Fut,
+        Fut: std::future::Future<Output = CommandOutcome>,
+    {
+        let mut last = CommandOutcome::NotSent;
+        for attempt in 0..tries {
+            self.alive();
+            last = op(self.vehicle.clone()).await;
+            if last.ok() {
+                return Ok(());
+            }
+            tracing::info!(what, attempt, ?last, "retrying");
+            self.pause(1.0).await?;
+        }
+        Err(Stop::Failed(format!("{what}: {last:?}")))
+    }
+
+    /// Flies to `cell` and waits until within the acceptance radius and slow.
+    async fn goto(&mut self, map: &GridMap, cell: Cell) -> Result<(), Stop> {
+        let sp = map.setpoint(cell);
+        self.vehicle.link().set_setpoint(Some(sp), self.vehicle.wall(1.0));
+        let radius = self.cfg.survey.acceptance_radius_m;
+        let settle = self.cfg.survey.settle_speed_m_s;
+        let target = [f64::from(sp.north_m), f64::from(sp.east_m), f64::from(sp.down_m)];
+        let arrived = self
+            .wait(self.cfg.survey.move_timeout_s, |t| {
+                t.pos_m.is_some_and(|(p, _)| {
+                    (p[0] - target[0]).hypot(p[1] - target[1]) < radius
+                        && (p[2] - target[2]).abs() < 1.0
+                        && t.vel_m_s[0].hypot(t.vel_m_s[1]) < settle
+                })
+            })
+            .await?;
+        if arrived { Ok(()) } else { Err(Stop::Failed(format!("cell ({}, {}) not reached", cell.i, cell.j))) }
+    }
+
+    /// The first reading whose sampling window began after arrival.
+    async fn sample(&mut self) -> Result<(Reading, [f64; 3]), Stop> {
+        let dt = self.cfg.sensor.sample_s;
+        let arrived = Instant::now();
+        let earliest = arrived + self.vehicle.wall(dt * 0.98);
+        let limit = self.vehicle.wall(dt + self.cfg.sensor.grace_s);
+        loop {
+            self.alive();
+            let left = (arrived + limit).saturating_duration_since(Instant::now());
+            let slice = left.min(self.vehicle.wall(0.2));
+            let got = tokio::select! {
+                _ = self.cancel.cancelled() => return Err(Stop::Cancelled),
+                r = tokio::time::timeout(slice, self.readings.recv()) => r,
+            };
+            match got {
+                Ok(Some(r)) if r.received >= earliest => {
+                    let pos = self.vehicle.telemetry().pos_m.map_or([f64::NAN; 3], |p| p.0);
+                    return Ok((r, pos));
+                }
+                Ok(Some(_)) => {}
+                Ok(None) => return Err(Stop::Failed("sensor stopped".into())),
+                Err(_) if left.is_zero() => return Err(Stop::Failed("sensor silent".into())),
+                Err(_) => {}
+            }
+        }
+    }
+
+    /// Ends in a known safe state: return or land after a completed survey,
+    /// otherwise hold in the air (the operator decides), then stop streaming.
+    async fn finish(&mut self, completed: bool) {
+        let t = self.vehicle.telemetry();
+        let airborne = t.armed && t.pos_m.is_some_and(|(p, _)| -p[2] > 0.5);
+        if !airborne {
+            self.vehicle.link().set_setpoint(None, Duration::ZERO);
+            return;
+        }
+        let ours = t.mode == Some(FlightMode::External);
+        let (mode, what) = match (completed, self.cfg.survey.finish) {
+            (true, Finish::Rtl) => (FlightMode::Rtl, "returning to launch"),
+            (true, Finish::Land) => (FlightMode::Land, "landing"),
+            (false, _) => (FlightMode::Hold, "holding position"),
+        };
+        if ours || completed {
+            let r = match mode {
+                FlightMode::Rtl => self.vehicle.return_to_launch().await,
+                FlightMode::Land => self.vehicle.land().await,
+                _ => self.vehicle.set_mode(mode).await,
+            };
+            self.event(&format!("{what}: {r:?}"));
+        }
+        self.vehicle.link().set_setpoint(None, Duration::ZERO);
+        if completed {
+            let down = self.vehicle.wait_until(300.0, |t| !t.armed).await;
+            self.event(if down { "landed and disarmed" } else { "still armed after 300 s" });
+        }
+    }
+}

@@ -1,0 +1,147 @@
+//! The survey's brain, free of I/O: one observation in, the belief updated,
+//! the next action out. The flight daemon, `replay` and `--resume` all run
+//! this same code, so a log replays to exactly the estimate that was flown.
+
+use crate::belief::{Belief, BeliefError, Hypothesis};
+use crate::flightlog::{Estimate, LogRecord};
+use crate::grid::{Action, Cell};
+use crate::mission::grid_map::GridMap;
+use crate::model::HitKernel;
+use crate::policy::{DecisionContext, Policy, PolicyError, PolicySpec};
+
+/// A reading that cannot be an observation.
+#[derive(Debug, thiserror::Error)]
+pub enum ObservationError {
+    /// Negative, NaN or infinite.
+    #[error("sensor reading {0} is not a hit count")]
+    NotACount(f64),
+    /// The belief refused it.
+    #[error(transparent)]
+    Belief(#[from] BeliefError),
+}
+
+/// The survey's state.
+pub struct Survey {
+    kernel: HitKernel,
+    belief: Belief,
+    policy: Box<dyn Policy>,
+    steps: usize,
+    taken: usize,
+}
+
+/// What one observation did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Observed {
+    /// Hit count used (rounded, clipped to the kernel's range).
+    pub hits: usize,
+    /// Whether the reading was clipped to the top hit value.
+    pub clipped: bool,
+    /// Entropy after the update, nats.
+    pub entropy: f64,
+    /// Most probable hypothesis after the update.
+    pub map: Hypothesis,
+}
+
+impl Survey {
+    /// A fresh survey with a uniform prior; `steps` actions after the start
+    /// observation.
+    pub fn new(kernel: HitKernel, spec: &PolicySpec, start: Cell, steps: usize, seed: u64) -> Self {
+        let belief = Belief::uniform(&kernel);
+        let policy = spec.build(kernel.grid_size(), start, seed);
+        Survey { kernel, belief, policy, steps, taken: 0 }
+    }
+
+    /// Observations taken so far.
+    pub fn taken(&self) -> usize {
+        self.taken
+    }
+
+    /// Whether every step has been observed (start observation + `steps`).
+    pub fn done(&self) -> bool {
+        self.taken > self.steps
+    }
+
+    /// The belief.
+    pub fn belief(&self) -> &Belief {
+        &self.belief
+    }
+
+    /// Updates the belief with a reading taken from `cell`.
+    pub fn observe(&mut self, cell: Cell, reading: f64) -> Result<Observed, ObservationError> {
+        if !(reading.is_finite() && reading >= 0.0) {
+            return Err(ObservationError::NotACount(reading));
+        }
+        let top = self.kernel.n_hits() - 1;
+        let rounded = reading.round() as usize;
+        let hits = rounded.min(top);
+        self.belief.update(&self.kernel, cell, hits)?;
+        self.taken += 1;
+        Ok(Observed { hits, clipped: rounded > top, entropy: self.belief.entropy(), map: self.belief.map() })
+    }
+
+    /// The next action from `cell`, or `None` when the survey is complete.
+    pub fn decide(&mut self, cell: Cell) -> Result<Option<Action>, PolicyError> {
+        if self.done() {
+            return Ok(None);
+        }
+        let steps_left = self.steps + 1 - self.taken;
+        let ctx = DecisionContext { kernel: &self.kernel, belief: &self.belief, cell, steps_left };
+        self.policy.decide(&ctx).map(Some)
+    }
+
+    /// The estimate, placed in the world by `map`; `global` is the vehicle's
+    /// latest (lat, lon, local NED) fix for converting to latitude/longitude.
+    pub fn estimate(&self, map: &GridMap, global: Option<(f64, f64, [f64; 3])>) -> Estimate {
+        let h = self.belief.map();
+        let ne = map.cell_ne_m(Cell::new(h.i, h.j));
+        let (lat_deg, lon_deg) = match global {
+            Some((lat, lon, pos)) => {
+                let r = 6_378_137.0;
+                let lat2 = lat + ((ne[0] - pos[0]) / r).to_degrees();
+                let lon2 = lon + ((ne[1] - pos[1]) / (r * lat.to_radians().cos())).to_degrees();
+                (Some(lat2), Some(lon2))
+            }
+            None => (None, None),
+        };
+        Estimate {
+            i: h.i,
+            j: h.j,
+            flux: h.flux,
+            p: h.p,
+            entropy: self.belief.entropy(),
+            north_m: ne[0],
+            east_m: ne[1],
+            lat_deg,
+            lon_deg,
+            marginal_i: self.belief.marginal_i(),
+            marginal_j: self.belief.marginal_j(),
+            marginal_flux: self.belief.marginal_flux(),
+        }
+    }
+
+    /// Replays the observations of a log, checking that each logged action is
+    /// the one this code chooses; returns the survey and the last cell.
+    pub fn replay(
+        kernel: HitKernel,
+        spec: &PolicySpec,
+        start: Cell,
+        steps: usize,
+        seed: u64,
+        records: &[LogRecord],
+    ) -> Result<(Self, Cell, Vec<String>), ObservationError> {
+        let mut survey = Survey::new(kernel, spec, start, steps, seed);
+        let mut cell = start;
+        let mut mismatches = Vec::new();
+        for rec in records {
+            if let LogRecord::Observation { step, cell: c, hits, action, .. } = rec {
+                cell = Cell::new(c[0], c[1]);
+                survey.observe(cell, *hits as f64)?;
+                let chosen = survey.decide(cell).ok().flatten();
+                if chosen != *action {
+                    mismatches.push(format!("step {step}: logged {action:?}, replay chose {chosen:?}"));
+                }
+            }
+        }
+        Ok((survey, cell, mismatches))
+    }
+}

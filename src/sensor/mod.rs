@@ -1,0 +1,128 @@
+//! Gas sensors: every kind delivers [`Reading`]s on a channel, so the
+//! mission waits on one receiver whatever the hardware.
+//!
+//! - [`mavlink_named_value`]: NAMED_VALUE_INT/FLOAT with a configured name
+//!   (and optionally source ids) on the autopilot link; this is also how the
+//!   simulated world's sensor arrives.
+//! - [`serial_line`]: one integer per line on a serial port (serialport
+//!   crate, on its own thread).
+//!
+//! A sensor never invents a reading: silence is the mission's to handle.
+
+use crate::link::{Inbound, Link};
+use std::io::BufRead;
+use std::path::Path;
+use std::time::{Duration, Instant};
+use tokio::sync::mpsc;
+use tokio_util::sync::CancellationToken;
+
+/// One sensor reading.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reading {
+    /// Hits counted in the interval (as sent; may be fractional or negative
+    /// from a faulty sensor, which the mission rejects).
+    pub hits: f64,
+    /// When it arrived here.
+    pub received: Instant,
+    /// The sensor's own timestamp of the interval's end, ms, when it has one.
+    pub sensor_time_ms: Option<u32>,
+}
+
+/// A sensor could not be started.
+#[derive(Debug, thiserror::Error)]
+pub enum SensorError {
+    /// The serial port cannot be opened.
+    #[error("cannot open sensor serial port {path}: {source}")]
+    Serial {
+        /// The device.
+        path: String,
+        /// The cause.
+        #[source]
+        source: serialport::Error,
+    },
+}
+
+/// Readings named `name` (optionally only from `system`/`component`) on the link.
+pub fn mavlink_named_value(
+    link: &Link,
+    name: &str,
+    system: Option<u8>,
+    component: Option<u8>,
+    cancel: CancellationToken,
+) -> mpsc::Receiver<Reading> {
+    let (tx, rx) = mpsc::channel(64);
+    let mut inbound = link.subscribe();
+    let name = name.to_string();
+    tokio::spawn(async move {
+        loop {
+            let msg = tokio::select! {
+                _ = cancel.cancelled() => break,
+                m = inbound.recv() => m,
+            };
+            match msg {
+                Ok(Inbound::NamedValue { system_id, component_id, name: n, value, time_boot_ms }) => {
+                    let from_source =
+                        system.is_none_or(|s| s == system_id) && component.is_none_or(|c| c == component_id);
+                    if n == name && from_source {
+                        let r = Reading {
+                            hits: value,
+                            received: Instant::now(),
+                            sensor_time_ms: Some(time_boot_ms),
+                        };
+                        if tx.send(r).await.is_err() {
+                            break;
+                        }
+                    }
+                }
+                Ok(_) | Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {}
+                Err(tokio::sync::broadcast::error::RecvError::Closed) => break,
+            }
+        }
+    });
+    rx
+}
+
+/// Readings from a line sensor: one integer per line at `baud`. The port is
+/// opened here, so a wrong path is an error at start-up.
+pub fn serial_line(
+    path: &Path,
+    baud: u32,
+    cancel: CancellationToken,
+) -> Result<mpsc::Receiver<Reading>, SensorError> {
+    let port = serialport::new(path.to_string_lossy(), baud)
+        .timeout(Duration::from_millis(200))
+        .open()
+        .map_err(|source| SensorError::Serial { path: path.display().to_string(), source })?;
+    let (tx, rx) = mpsc::channel(64);
+    std::thread::spawn(move || {
+        let mut reader = std::io::BufReader::new(port);
+        let mut line = String::new();
+        while !cancel.is_cancelled() {
+            match reader.read_line(&mut line) {
+                Ok(0) => break,
+                Ok(_) => {
+                    if line.ends_with('\n') {
+                        match line.trim().parse::<f64>() {
+                            Ok(hits) => {
+                                let r = Reading { hits, received: Instant::now(), sensor_time_ms: None };
+                                if tx.blocking_send(r).is_err() {
+                                    break;
+                                }
+                            }
+                            Err(_) => {
+                                tracing::warn!(line = line.trim(), "sensor line is not a number; skipped")
+                            }
+                        }
+                        line.clear();
+                    }
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {}
+                Err(e) => {
+                    tracing::error!(error = %e, "sensor serial port failed");
+                    break;
+                }
+            }
+        }
+    });
+    Ok(rx)
+}

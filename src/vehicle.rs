@@ -1,0 +1,356 @@
+//! The vehicle as the mission sees it: typed commands matched to their
+//! COMMAND_ACK with timeouts and retries, flight modes per flavour, and the
+//! latest telemetry.
+//!
+//! Times are vehicle seconds; with a `time_scale` above 1 (the simulated
+//! survey) they pass faster than wall time.
+
+use crate::link::{AckResult, CommandKind, Flavor, Inbound, Landed, Link, Outbound};
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::sync::watch;
+
+/// The flight modes the daemon distinguishes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum FlightMode {
+    /// Following the companion: PX4 OFFBOARD, ArduPilot GUIDED.
+    External,
+    /// Holding: PX4 AUTO.LOITER, ArduPilot LOITER.
+    Hold,
+    /// Landing.
+    Land,
+    /// Returning to launch.
+    Rtl,
+    /// PX4 AUTO.TAKEOFF.
+    Takeoff,
+    /// A pilot mode: PX4 POSCTL/ALTCTL/MANUAL, ArduPilot STABILIZE/ALT_HOLD/POSHOLD.
+    Pilot,
+    /// Anything else (custom_mode word).
+    Other(u32),
+}
+
+impl FlightMode {
+    /// Decodes a heartbeat's `custom_mode`.
+    pub fn decode(flavor: Flavor, custom_mode: u32) -> Self {
+        match flavor {
+            Flavor::Px4 => match ((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF) {
+                (6, _) => FlightMode::External,
+                (4, 3) => FlightMode::Hold,
+                (4, 6) => FlightMode::Land,
+                (4, 5) => FlightMode::Rtl,
+                (4, 2) => FlightMode::Takeoff,
+                (1..=3, _) => FlightMode::Pilot,
+                _ => FlightMode::Other(custom_mode),
+            },
+            Flavor::Ardupilot => match custom_mode {
+                4 => FlightMode::External,
+                5 => FlightMode::Hold,
+                9 => FlightMode::Land,
+                6 => FlightMode::Rtl,
+                0 | 2 | 16 => FlightMode::Pilot,
+                other => FlightMode::Other(other),
+            },
+            Flavor::Other => FlightMode::Other(custom_mode),
+        }
+    }
+
+    /// DO_SET_MODE `param1..param3` for this mode.
+    pub fn set_mode_params(self, flavor: Flavor) -> Option<[f32; 3]> {
+        let custom = 1.0; // MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        match flavor {
+            Flavor::Px4 => match self {
+                FlightMode::External => Some([custom, 6.0, 0.0]),
+                FlightMode::Hold => Some([custom, 4.0, 3.0]),
+                FlightMode::Land => Some([custom, 4.0, 6.0]),
+                FlightMode::Rtl => Some([custom, 4.0, 5.0]),
+                FlightMode::Takeoff => Some([custom, 4.0, 2.0]),
+                FlightMode::Pilot => Some([custom, 3.0, 0.0]),
+                FlightMode::Other(_) => None,
+            },
+            Flavor::Ardupilot => match self {
+                FlightMode::External => Some([custom, 4.0, 0.0]),
+                FlightMode::Hold => Some([custom, 5.0, 0.0]),
+                FlightMode::Land => Some([custom, 9.0, 0.0]),
+                FlightMode::Rtl => Some([custom, 6.0, 0.0]),
+                FlightMode::Pilot => Some([custom, 0.0, 0.0]),
+                FlightMode::Takeoff | FlightMode::Other(_) => None,
+            },
+            Flavor::Other => None,
+        }
+    }
+}
+
+/// The typed result of a command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum CommandOutcome {
+    /// Accepted.
+    Accepted,
+    /// Temporarily rejected (retry later).
+    TemporarilyRejected,
+    /// Denied.
+    Denied,
+    /// Not supported by the autopilot.
+    Unsupported,
+    /// Failed.
+    Failed,
+    /// No ACK after every retry.
+    TimedOut,
+    /// The mode has no number in this flavour, or the link is closed.
+    NotSent,
+}
+
+impl CommandOutcome {
+    /// Accepted.
+    pub fn ok(self) -> bool {
+        self == CommandOutcome::Accepted
+    }
+}
+
+/// The latest telemetry.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Telemetry {
+    /// Flavour from the heartbeat.
+    pub flavor: Option<Flavor>,
+    /// Decoded flight mode.
+    pub mode: Option<FlightMode>,
+    /// Armed.
+    pub armed: bool,
+    /// Last autopilot heartbeat.
+    pub heartbeat_at: Option<Instant>,
+    /// Local position, NED metres, and when.
+    pub pos_m: Option<([f64; 3], Instant)>,
+    /// Local velocity, NED m/s.
+    pub vel_m_s: [f64; 3],
+    /// Latitude and longitude of the vehicle, degrees, when known.
+    pub global_deg: Option<(f64, f64, [f64; 3])>,
+    /// Battery remaining, percent.
+    pub battery_pct: Option<f64>,
+    /// Battery voltage, volts.
+    pub battery_v: Option<f64>,
+    /// Landed state.
+    pub landed: Landed,
+}
+
+impl Default for Telemetry {
+    fn default() -> Self {
+        Telemetry {
+            flavor: None,
+            mode: None,
+            armed: false,
+            heartbeat_at: None,
+            pos_m: None,
+            vel_m_s: [0.0; 3],
+            global_deg: None,
+            battery_pct: None,
+            battery_v: None,
+            landed: Landed::Undefined,
+        }
+    }
+}
+
+/// Commands and telemetry over a link.
+#[derive(Clone)]
+pub struct Vehicle {
+    link: Arc<Link>,
+    telemetry: watch::Receiver<Telemetry>,
+    time_scale: f64,
+}
+
+impl Vehicle {
+    /// Starts tracking telemetry on `link`.
+    pub fn new(link: Arc<Link>, time_scale: f64) -> Self {
+        let (tx, rx) = watch::channel(Telemetry::default());
+        let mut inbound = link.subscribe();
+        tokio::spawn(async move {
+            loop {
+                let msg = match inbound.recv().await {
+                    Ok(m) => m,
+                    Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => continue,
+                    Err(tokio::sync::broadcast::error::RecvError::Closed) => break,
+                };
+                tx.send_modify(|t| track(t, msg));
+                if tx.is_closed() {
+                    break;
+                }
+            }
+        });
+        Vehicle { link, telemetry: rx, time_scale }
+    }
+
+    /// The link.
+    pub fn link(&self) -> &Arc<Link> {
+        &self.link
+    }
+
+    /// Wall duration of `s` vehicle seconds.
+    pub fn wall(&self, s: f64) -> Duration {
+        Duration::from_secs_f64((s / self.time_scale).max(0.0))
+    }
+
+    /// Vehicle seconds since `t`.
+    pub fn since_s(&self, t: Instant) -> f64 {
+        t.elapsed().as_secs_f64() * self.time_scale
+    }
+
+    /// The latest telemetry.
+    pub fn telemetry(&self) -> Telemetry {
+        *self.telemetry.borrow()
+    }
+
+    /// A receiver of telemetry updates.
+    pub fn watch(&self) -> watch::Receiver<Telemetry> {
+        self.telemetry.clone()
+    }
+
+    /// Sends a command and waits for its ACK, resending with `confirmation`
+    /// incremented after each `ack_timeout_s` (vehicle seconds) of silence.
+    pub async fn command(
+        &self,
+        command: CommandKind,
+        params: [f32; 7],
+        tries: u8,
+        ack_timeout_s: f64,
+    ) -> CommandOutcome {
+        let mut acks = self.link.subscribe();
+        for confirmation in 0..tries.max(1) {
+            if !self.link.send(Outbound::Command { command, params, confirmation }).await {
+                return CommandOutcome::NotSent;
+            }
+            let wait = tokio::time::timeout(self.wall(ack_timeout_s), async {
+                loop {
+                    match acks.recv().await {
+                        Ok(Inbound::CommandAck { command: c, result }) if c == command => {
+                            return Some(result);
+                        }
+                        Ok(_) | Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {}
+                        Err(tokio::sync::broadcast::error::RecvError::Closed) => return None,
+                    }
+                }
+            })
+            .await;
+            match wait {
+                Ok(Some(AckResult::InProgress)) | Err(_) => continue,
+                Ok(Some(r)) => {
+                    return match r {
+                        AckResult::Accepted => CommandOutcome::Accepted,
+                        AckResult::TemporarilyRejected => CommandOutcome::TemporarilyRejected,
+                        AckResult::Denied => CommandOutcome::Denied,
+                        AckResult::Unsupported => CommandOutcome::Unsupported,
+                        AckResult::Failed | AckResult::Other | AckResult::InProgress => {
+                            CommandOutcome::Failed
+                        }
+                    };
+                }
+                Ok(None) => return CommandOutcome::NotSent,
+            }
+        }
+        CommandOutcome::TimedOut
+    }
+
+    /// Standard command with 4 tries of 1.5 s.
+    async fn cmd(&self, command: CommandKind, params: [f32; 7]) -> CommandOutcome {
+        self.command(command, params, 4, 1.5).await
+    }
+
+    /// DO_SET_MODE.
+    pub async fn set_mode(&self, mode: FlightMode) -> CommandOutcome {
+        let Some(flavor) = self.telemetry().flavor else { return CommandOutcome::NotSent };
+        let Some(p) = mode.set_mode_params(flavor) else { return CommandOutcome::NotSent };
+        self.cmd(CommandKind::SetMode, [p[0], p[1], p[2], 0.0, 0.0, 0.0, 0.0]).await
+    }
+
+    /// Arms.
+    pub async fn arm(&self) -> CommandOutcome {
+        self.cmd(CommandKind::ArmDisarm, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).await
+    }
+
+    /// NAV_TAKEOFF to `alt_m` above home (ArduPilot: relative in param7).
+    pub async fn takeoff(&self, alt_m: f64) -> CommandOutcome {
+        self.cmd(CommandKind::Takeoff, [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, alt_m as f32]).await
+    }
+
+    /// NAV_LAND here.
+    pub async fn land(&self) -> CommandOutcome {
+        self.cmd(CommandKind::Land, [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::NAN]).await
+    }
+
+    /// NAV_RETURN_TO_LAUNCH.
+    pub async fn return_to_launch(&self) -> CommandOutcome {
+        self.cmd(CommandKind::ReturnToLaunch, [0.0; 7]).await
+    }
+
+    /// SET_MESSAGE_INTERVAL for message `id` at `hz`.
+    pub async fn set_message_rate(&self, id: u32, hz: f64) -> CommandOutcome {
+        let us = (1e6 / hz) as f32;
+        self.command(CommandKind::SetMessageInterval, [id as f32, us, 0.0, 0.0, 0.0, 0.0, 0.0], 2, 1.0).await
+    }
+
+    /// Waits until `pred` holds on the telemetry, for at most `limit_s`
+    /// vehicle seconds; returns whether it did.
+    pub async fn wait_until(&self, limit_s: f64, mut pred: impl FnMut(&Telemetry) -> bool) -> bool {
+        let mut rx = self.telemetry.clone();
+        tokio::time::timeout(self.wall(limit_s), async {
+            loop {
+                if pred(&rx.borrow_and_update()) {
+                    return true;
+                }
+                if rx.changed().await.is_err() {
+                    return false;
+                }
+            }
+        })
+        .await
+        .unwrap_or(false)
+    }
+}
+
+fn track(t: &mut Telemetry, msg: Inbound) {
+    let now = Instant::now();
+    match msg {
+        Inbound::Heartbeat { flavor, custom_mode, armed, .. } => {
+            t.flavor = Some(flavor);
+            t.mode = Some(FlightMode::decode(flavor, custom_mode));
+            t.armed = armed;
+            t.heartbeat_at = Some(now);
+        }
+        Inbound::LocalPosition { pos_m, vel_m_s } => {
+            t.pos_m = Some((pos_m, now));
+            t.vel_m_s = vel_m_s;
+        }
+        Inbound::GlobalPosition { lat_deg, lon_deg, .. } => {
+            if let Some((p, _)) = t.pos_m {
+                t.global_deg = Some((lat_deg, lon_deg, p));
+            }
+        }
+        Inbound::Battery { voltage_v, remaining_pct } => {
+            t.battery_v = Some(voltage_v);
+            t.battery_pct = remaining_pct;
+        }
+        Inbound::Landed(l) => t.landed = l,
+        Inbound::CommandAck { .. } | Inbound::NamedValue { .. } | Inbound::StatusText { .. } => {}
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn modes_round_trip_per_flavor() {
+        for flavor in [Flavor::Px4, Flavor::Ardupilot] {
+            for mode in
+                [FlightMode::External, FlightMode::Hold, FlightMode::Land, FlightMode::Rtl, FlightMode::Pilot]
+            {
+                let p = mode.set_mode_params(flavor).unwrap();
+                let custom = match flavor {
+                    Flavor::Px4 => ((p[1] as u32) << 16) | ((p[2] as u32) << 24),
+                    _ => p[1] as u32,
+                };
+                assert_eq!(FlightMode::decode(flavor, custom), mode, "{flavor:?} {mode:?}");
+            }
+        }
+        assert_eq!(FlightMode::decode(Flavor::Px4, 6 << 16), FlightMode::External);
+        assert_eq!(FlightMode::decode(Flavor::Ardupilot, 3), FlightMode::Other(3));
+    }
+}

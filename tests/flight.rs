@@ -1,0 +1,127 @@
+//! End-to-end simulated surveys: the daemon flies the sitl world over UDP
+//! loopback, for both personalities.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use plumepilot::Belief;
+use plumepilot::config::FileConfig;
+use plumepilot::demo::{DemoOptions, run};
+use plumepilot::flightlog::{LogRecord, read_log};
+use plumepilot::mission::survey::Survey;
+use plumepilot::policy::PolicySpec;
+use plumepilot::{Cell, HitKernel};
+use plumepilot_sitl::Autopilot;
+use std::time::Duration;
+use tokio_util::sync::CancellationToken;
+
+async fn survey(autopilot: Autopilot, seed: u64) {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("flight.jsonl");
+    let opts = DemoOptions { autopilot, seed, speedup: 25.0, log: log.clone(), ..DemoOptions::default() };
+    let mut steps = Vec::new();
+    let result = tokio::time::timeout(
+        Duration::from_secs(120),
+        run(&opts, CancellationToken::new(), |s| steps.push(s.clone())),
+    )
+    .await
+    .expect("survey within two minutes")
+    .expect("survey runs");
+    let m = &result.mission;
+    assert!(m.completed, "{autopilot:?}: {}", m.reason);
+    assert_eq!(m.steps, 21);
+    assert_eq!(steps.len(), 21);
+
+    // The vehicle came home and disarmed.
+    let last = result.track.last().unwrap();
+    assert!(!last.armed && last.alt_m < 0.2, "{last:?}");
+    assert!(last.north_m.hypot(last.east_m) < 2.0, "returned to launch: {last:?}");
+    // The ground truth never left the grid (plus one cell of margin).
+    let flying: Vec<_> = result.track.iter().filter(|p| p.armed && p.alt_m > 1.0).collect();
+    assert!(flying.len() > 100);
+    for p in &flying {
+        assert!(m.map.inside([p.north_m, p.east_m], opts.survey.cell_m), "left the geofence: {p:?}");
+    }
+
+    // The log holds every observation, and replays to the same decisions.
+    let records = read_log(&log).unwrap();
+    let obs: Vec<_> = records
+        .iter()
+        .filter_map(|r| match r {
+            LogRecord::Observation { cell, hits, entropy, map, .. } => Some((*cell, *hits, *entropy, *map)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(obs.len(), 21);
+    assert!(matches!(records.last(), Some(LogRecord::End { .. })));
+    let cfg = FileConfig::default();
+    let kernel = HitKernel::new(&cfg.model).unwrap();
+    let (replayed, _, mismatches) =
+        Survey::replay(kernel.clone(), &PolicySpec::default(), Cell::new(5, 5), 20, 1, &records).unwrap();
+    assert!(mismatches.is_empty(), "{mismatches:?}");
+    let e = replayed.estimate(&m.map, None);
+    assert_eq!((e.i, e.j, e.flux), (m.estimate.i, m.estimate.j, m.estimate.flux));
+    assert!((e.p - m.estimate.p).abs() < 1e-12);
+    // ... and a bare belief fed the same hits gives the same posterior.
+    let mut b = Belief::uniform(&kernel);
+    for (cell, hits, entropy, map) in &obs {
+        b.update(&kernel, Cell::new(cell[0], cell[1]), *hits).unwrap();
+        assert!((b.entropy() - entropy).abs() < 1e-12);
+        let got = b.map();
+        assert_eq!((got.i, got.j, got.flux_index), (map.i, map.j, map.flux_index));
+        assert!((got.p - map.p).abs() < 1e-12);
+    }
+    // The estimate sits at the MAP cell's world position.
+    let ne = m.map.cell_ne_m(Cell::new(m.estimate.i, m.estimate.j));
+    assert!((ne[0] - m.estimate.north_m).abs() < 1e-9 && (ne[1] - m.estimate.east_m).abs() < 1e-9);
+    assert!(m.estimate.lat_deg.is_some());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn px4_survey_end_to_end() {
+    survey(Autopilot::Px4, 3).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn ardupilot_survey_end_to_end() {
+    survey(Autopilot::Ardupilot, 4).await;
+}
+
+#[test]
+fn demo_json_summary_from_the_binary() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("d.jsonl");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_plumepilot"))
+        .args(["demo", "--json", "--speedup", "25", "--seed", "7", "--log"])
+        .arg(&log)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for k in ["success", "estimate", "truth", "steps", "log"] {
+        assert!(v.get(k).is_some(), "missing {k}");
+    }
+    for k in ["i", "j", "flux", "p"] {
+        assert!(v["estimate"][k].is_number(), "estimate.{k}");
+    }
+    for k in ["i", "j", "flux"] {
+        assert!(v["truth"][k].is_number(), "truth.{k}");
+    }
+    assert_eq!(v["steps"], 21);
+    let replay = std::process::Command::new(env!("CARGO_BIN_EXE_plumepilot"))
+        .arg("replay")
+        .arg(&log)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&replay.stdout);
+    let flux = v["estimate"]["flux"].as_f64().unwrap();
+    let want = format!("cell ({}, {}) flux {flux}", v["estimate"]["i"], v["estimate"]["j"]);
+    assert!(text.contains(&want), "{text} vs {want}");
+}
+
+#[test]
+fn example_configs_are_valid() {
+    for name in ["px4.toml", "ardupilot.toml"] {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("docs").join(name);
+        FileConfig::load(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
+    }
+}
