@@ -64,6 +64,10 @@ pub struct DemoArgs {
     /// Print a JSON summary instead of the text report.
     #[arg(long)]
     pub json: bool,
+    /// Inject a fault into the world, repeatable: T:NAME[=VALUE][/DURATION]
+    /// in simulated seconds (see `plumepilot-sitl --help`), e.g. 40:blackout/5.
+    #[arg(long = "fault-at", value_name = "T:NAME")]
+    pub faults: Vec<String>,
     /// Logging.
     #[command(flatten)]
     pub logging: LogArgs,

@@ -77,6 +77,11 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
         bail!("invalid value for `--speedup`: {} (must be in (0, 100])", args.speedup);
     }
     let survey = SurveySection { policy: args.policy.clone(), ..base.survey.clone() };
+    let faults = args
+        .faults
+        .iter()
+        .map(|f| plumepilot_sitl::ScheduledFault::parse(f))
+        .collect::<Result<Vec<_>, _>>()?;
     let opts = DemoOptions {
         autopilot,
         seed: args.seed,
@@ -84,6 +89,7 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
         survey,
         log: args.log.clone(),
         base,
+        faults,
     };
     let rt = tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
     let json = args.json;

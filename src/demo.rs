@@ -34,6 +34,8 @@ pub struct DemoOptions {
     pub log: PathBuf,
     /// Model and the rest of the configuration.
     pub base: FileConfig,
+    /// Faults the world injects, at simulated seconds since it started.
+    pub faults: Vec<plumepilot_sitl::ScheduledFault>,
 }
 
 impl Default for DemoOptions {
@@ -45,6 +47,7 @@ impl Default for DemoOptions {
             survey: SurveySection::default(),
             log: PathBuf::from("plumepilot-demo.jsonl"),
             base: FileConfig::default(),
+            faults: Vec::new(),
         }
     }
 }
@@ -127,6 +130,7 @@ pub async fn run(
             ..Default::default()
         },
         seed: opts.seed,
+        faults: opts.faults.clone(),
         ..SitlConfig::default()
     };
     let world = plumepilot_sitl::start(sitl_cfg).await.map_err(|e| {

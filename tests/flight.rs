@@ -125,3 +125,48 @@ fn example_configs_are_valid() {
         FileConfig::load(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
     }
 }
+
+/// A 6 s link blackout mid-survey: the daemon stops commanding, waits, finds
+/// the vehicle holding on its own failsafe, retakes control and finishes,
+/// with every observation in the log exactly once.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn survives_a_link_blackout() {
+    for autopilot in [Autopilot::Px4, Autopilot::Ardupilot] {
+        let dir = tempfile::tempdir().unwrap();
+        let log = dir.path().join("flight.jsonl");
+        let opts = DemoOptions {
+            autopilot,
+            seed: 2,
+            speedup: 25.0,
+            log: log.clone(),
+            faults: vec![plumepilot_sitl::ScheduledFault::parse("40:blackout/6").unwrap()],
+            ..DemoOptions::default()
+        };
+        let result =
+            tokio::time::timeout(Duration::from_secs(120), run(&opts, CancellationToken::new(), |_| {}))
+                .await
+                .unwrap()
+                .unwrap();
+        assert!(result.mission.completed, "{autopilot:?}: {}", result.mission.reason);
+        let records = read_log(&log).unwrap();
+        let steps: Vec<usize> = records
+            .iter()
+            .filter_map(|r| match r {
+                LogRecord::Observation { step, .. } => Some(*step),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(steps, (0..21).collect::<Vec<_>>(), "{autopilot:?}: each observation once, in order");
+        let events: Vec<&str> = records
+            .iter()
+            .filter_map(|r| match r {
+                LogRecord::Event { what, .. } => Some(what.as_str()),
+                _ => None,
+            })
+            .collect();
+        assert!(events.iter().any(|e| e.contains("link lost")), "{autopilot:?}: {events:?}");
+        assert!(events.iter().any(|e| e.contains("resuming")), "{autopilot:?}: {events:?}");
+        let last = result.track.last().unwrap();
+        assert!(!last.armed && last.north_m.hypot(last.east_m) < 2.0, "{autopilot:?}: {last:?}");
+    }
+}

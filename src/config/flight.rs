@@ -31,6 +31,15 @@ pub struct LinkSection {
     pub heartbeat_timeout_s: f64,
     /// Give up if the autopilot is not heard within this long at start, seconds.
     pub connect_timeout_s: f64,
+    /// After losing the link in flight, wait this long for it to come back, seconds.
+    pub lost_wait_s: f64,
+    /// Resume the survey when the link returns with the vehicle still under
+    /// our control (else end the mission).
+    pub resume_after_loss: bool,
+    /// When the link returns with the vehicle in HOLD (PX4 AUTO.LOITER,
+    /// ArduPilot LOITER), take that as the autopilot's own link failsafe and
+    /// switch back to OFFBOARD/GUIDED. Any pilot mode always ends the mission.
+    pub retake_after_failsafe: bool,
 }
 
 impl Default for LinkSection {
@@ -44,6 +53,9 @@ impl Default for LinkSection {
             setpoint_hz: 10.0,
             heartbeat_timeout_s: 3.0,
             connect_timeout_s: 60.0,
+            lost_wait_s: 30.0,
+            resume_after_loss: true,
+            retake_after_failsafe: true,
         }
     }
 }
@@ -88,6 +100,9 @@ pub struct SensorSection {
     pub sample_s: f64,
     /// Extra wait beyond `Δt` before a reading counts as missing, seconds.
     pub grace_s: f64,
+    /// Missing readings at one cell tolerated (holding and retrying) before
+    /// the mission ends.
+    pub retries: usize,
 }
 
 impl Default for SensorSection {
@@ -101,6 +116,7 @@ impl Default for SensorSection {
             baud: 9600,
             sample_s: 1.0,
             grace_s: 2.0,
+            retries: 2,
         }
     }
 }
@@ -193,6 +209,7 @@ pub fn validate(
     }
     positive("link.heartbeat_timeout_s", link.heartbeat_timeout_s)?;
     positive("link.connect_timeout_s", link.connect_timeout_s)?;
+    positive("link.lost_wait_s", link.lost_wait_s)?;
     if link.serial_path.is_some() && link.baud == 0 {
         return Err(invalid("link.baud", link.baud, "must be > 0"));
     }

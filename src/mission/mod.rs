@@ -16,7 +16,7 @@ use crate::grid::{Action, Cell};
 use crate::link::{self, Flavor, LinkConfig, LinkError};
 use crate::model::HitKernel;
 use crate::policy::{PolicyKind, PolicySpec};
-use crate::sensor::{self, Reading, SensorError};
+use crate::sensor::{self, GasSensor, Reading, SensorError};
 use crate::vehicle::{CommandOutcome, FlightMode, Telemetry, Vehicle};
 use grid_map::GridMap;
 use serde::{Deserialize, Serialize};
@@ -107,21 +107,22 @@ pub async fn fly(
         })
         .await?,
     );
-    let readings = match cfg.sensor.kind {
-        SensorKind::Mavlink => sensor::mavlink_named_value(
+    let gas: Box<dyn GasSensor> = match cfg.sensor.kind {
+        SensorKind::Mavlink => Box::new(sensor::MavlinkNamedValue::new(
             &link,
             &cfg.sensor.name,
             cfg.sensor.source_system,
             cfg.sensor.source_component,
-            cancel.clone(),
-        ),
+        )),
         SensorKind::Serial => {
             let path = cfg.sensor.serial_path.clone().unwrap_or_default();
-            sensor::serial_line(&path, cfg.sensor.baud, cancel.clone())?
+            Box::new(sensor::SerialLine::open(&path, cfg.sensor.baud)?)
         }
     };
+    let readings = gas.start(cancel.clone());
     let vehicle = Vehicle::new(link.clone(), time_scale);
-    let mut m = Mission { cfg, vehicle, readings, cancel, t0: Instant::now(), log: None, map: None };
+    let mut m =
+        Mission { cfg, vehicle, readings, cancel, t0: Instant::now(), log: None, map: None, flying: false };
     let result = m.run(kernel, &mut on_step).await;
     let link = m.vehicle.link().clone();
     drop(m);
@@ -142,12 +143,18 @@ struct Mission<'a> {
     t0: Instant,
     log: Option<FlightLog>,
     map: Option<GridMap>,
+    /// Airborne under our control: the link watchdog applies.
+    flying: bool,
 }
 
 /// Why a phase stopped early.
 enum Stop {
     Cancelled,
     Failed(String),
+    /// The link came back mid-step: fly to the cell and sample again.
+    Retry,
+    /// No reading within the sampling interval plus the grace period.
+    SensorSilent,
 }
 
 impl Mission<'_> {
@@ -172,12 +179,18 @@ impl Mission<'_> {
 
     /// Waits up to `limit_s` vehicle seconds for `pred`, keeping the planner
     /// alive; `Err` on cancel.
-    async fn wait(&self, limit_s: f64, mut pred: impl FnMut(&Telemetry) -> bool) -> Result<bool, Stop> {
-        let deadline = Instant::now() + self.vehicle.wall(limit_s);
+    async fn wait(&mut self, limit_s: f64, mut pred: impl FnMut(&Telemetry) -> bool) -> Result<bool, Stop> {
+        let mut deadline = Instant::now() + self.vehicle.wall(limit_s);
         loop {
             self.alive();
             if self.cancel.is_cancelled() {
                 return Err(Stop::Cancelled);
+            }
+            if self.flying && self.link_stale() {
+                let lost_at = Instant::now();
+                self.link_lost().await?;
+                // Time without a link does not count against the wait.
+                deadline += lost_at.elapsed();
             }
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
@@ -190,11 +203,69 @@ impl Mission<'_> {
         }
     }
 
+    fn link_stale(&self) -> bool {
+        let timeout = self.cfg.link.heartbeat_timeout_s;
+        self.vehicle.telemetry().heartbeat_at.is_none_or(|t| self.vehicle.since_s(t) > timeout)
+    }
+
+    /// The link watchdog fired: stop commanding, keep the belief, wait for
+    /// the link; on its return re-check mode and position, then resume or end.
+    async fn link_lost(&mut self) -> Result<(), Stop> {
+        let setpoint = self.vehicle.link().setpoint();
+        self.vehicle.link().set_setpoint(None, Duration::ZERO);
+        self.event("autopilot link lost: stopped commanding, waiting");
+        let wait_s = self.cfg.link.lost_wait_s;
+        let v = self.vehicle.clone();
+        // Back: a heartbeat within the last 1.5 vehicle seconds.
+        let back = tokio::select! {
+            _ = self.cancel.cancelled() => return Err(Stop::Cancelled),
+            b = self.vehicle.wait_until(wait_s, |t| t.heartbeat_at.is_some_and(|h| v.since_s(h) < 1.5)) => b,
+        };
+        if !back {
+            return Err(Stop::Failed(format!("autopilot link lost for {wait_s} s")));
+        }
+        // Let fresh telemetry arrive before judging the vehicle's state.
+        let fresh = Instant::now();
+        self.vehicle.wait_until(2.0, |t| t.pos_m.is_some_and(|(_, at)| at > fresh)).await;
+        let t = self.vehicle.telemetry();
+        let positioned = t.pos_m.is_some_and(|(_, at)| at > fresh);
+        self.event(&format!(
+            "autopilot link back: mode {:?}, armed {}, position {}",
+            t.mode, t.armed, positioned
+        ));
+        let airborne = t.armed && t.pos_m.is_some_and(|(p, _)| -p[2] > 1.0);
+        let mut ours = t.mode == Some(FlightMode::External) && t.armed;
+        if !ours
+            && airborne
+            && positioned
+            && t.mode == Some(FlightMode::Hold)
+            && self.cfg.link.resume_after_loss
+            && self.cfg.link.retake_after_failsafe
+        {
+            // The autopilot held on its own failsafe: stream again, then take control back.
+            self.vehicle.link().set_setpoint(setpoint, self.vehicle.wall(1.0));
+            self.event("vehicle held on its failsafe: retaking control");
+            for _ in 0..15 {
+                self.alive();
+                tokio::time::sleep(self.vehicle.wall(0.1)).await;
+            }
+            ours = self.vehicle.set_mode(FlightMode::External).await.ok();
+        }
+        if ours && positioned && self.cfg.link.resume_after_loss {
+            self.vehicle.link().set_setpoint(setpoint, self.vehicle.wall(1.0));
+            self.event("resuming the survey");
+            Ok(())
+        } else {
+            self.flying = false;
+            Err(Stop::Failed(format!("link lost; on return the vehicle was in {:?}", t.mode)))
+        }
+    }
+
     fn vehicle_rate(&self) -> f64 {
         self.vehicle.wall(1.0).as_secs_f64().recip()
     }
 
-    async fn pause(&self, s: f64) -> Result<(), Stop> {
+    async fn pause(&mut self, s: f64) -> Result<(), Stop> {
         self.wait(s, |_| false).await.map(|_| ())
     }
 
@@ -232,6 +303,8 @@ impl Mission<'_> {
             Ok(()) => ("completed".to_string(), true),
             Err(Stop::Cancelled) => ("cancelled".to_string(), false),
             Err(Stop::Failed(why)) => (why.clone(), false),
+            Err(Stop::Retry) => ("interrupted".to_string(), false),
+            Err(Stop::SensorSilent) => ("sensor silent".to_string(), false),
         };
         // Whatever happened, the vehicle ends in a known safe state.
         self.finish(completed).await;
@@ -308,8 +381,27 @@ impl Mission<'_> {
         self.takeoff(flavor, &map, start).await?;
         let mut cell = start;
         loop {
-            self.goto(&map, cell).await?;
-            let (reading, pos) = self.sample().await?;
+            let mut silent = 0;
+            let (reading, pos) = loop {
+                match self.goto(&map, cell).await {
+                    Ok(()) => {}
+                    Err(Stop::Retry) => continue,
+                    Err(e) => return Err(e),
+                }
+                match self.sample().await {
+                    Ok(got) => break got,
+                    // The link dropped while sampling: the reading is discarded, never invented.
+                    Err(Stop::Retry) => continue,
+                    Err(Stop::SensorSilent) if silent < cfg.sensor.retries => {
+                        silent += 1;
+                        self.event(&format!(
+                            "sensor silent at cell ({}, {}): holding, retry {silent}",
+                            cell.i, cell.j
+                        ));
+                    }
+                    Err(e) => return Err(e),
+                }
+            };
             let compute = Instant::now();
             let obs = survey
                 .observe(cell, reading.hits)
@@ -384,6 +476,7 @@ impl Mission<'_> {
             }
         }
         self.event("armed; climbing to survey altitude");
+        self.flying = true;
         let alt = map.altitude_m;
         let climbed = self.wait(60.0, |t| t.pos_m.is_some_and(|(p, _)| -p[2] > alt - 1.0)).await?;
         if !climbed {
@@ -437,6 +530,10 @@ impl Mission<'_> {
         let limit = self.vehicle.wall(dt + self.cfg.sensor.grace_s);
         loop {
             self.alive();
+            if self.flying && self.link_stale() {
+                self.link_lost().await?;
+                return Err(Stop::Retry);
+            }
             let left = (arrived + limit).saturating_duration_since(Instant::now());
             let slice = left.min(self.vehicle.wall(0.2));
             let got = tokio::select! {
@@ -450,7 +547,19 @@ impl Mission<'_> {
                 }
                 Ok(Some(_)) => {}
                 Ok(None) => return Err(Stop::Failed("sensor stopped".into())),
-                Err(_) if left.is_zero() => return Err(Stop::Failed("sensor silent".into())),
+                Err(_) if left.is_zero() => {
+                    let hb_age = self
+                        .vehicle
+                        .telemetry()
+                        .heartbeat_at
+                        .map_or(f64::INFINITY, |t| self.vehicle.since_s(t));
+                    if self.flying && hb_age > 1.5 {
+                        // Silence on a silent link is the link's failure, not the sensor's.
+                        self.link_lost().await?;
+                        return Err(Stop::Retry);
+                    }
+                    return Err(Stop::SensorSilent);
+                }
                 Err(_) => {}
             }
         }

@@ -1,11 +1,14 @@
-//! Gas sensors: every kind delivers [`Reading`]s on a channel, so the
-//! mission waits on one receiver whatever the hardware.
+//! Gas sensors behind one trait, [`GasSensor`]: every kind delivers
+//! [`Reading`]s on a channel, so the mission waits on one receiver whatever
+//! the hardware.
 //!
-//! - [`mavlink_named_value`]: NAMED_VALUE_INT/FLOAT with a configured name
+//! - [`MavlinkNamedValue`]: NAMED_VALUE_INT/FLOAT with a configured name
 //!   (and optionally source ids) on the autopilot link; this is also how the
-//!   simulated world's sensor arrives.
-//! - [`serial_line`]: one integer per line on a serial port (serialport
+//!   simulated world's sensor (and `plumepilot-sitl sensor`) arrives.
+//! - [`SerialLine`]: one integer per line on a serial port (serialport
 //!   crate, on its own thread).
+//! - [`Injected`]: readings from any other producer (a simulator in the same
+//!   process, a test).
 //!
 //! A sensor never invents a reading: silence is the mission's to handle.
 
@@ -13,7 +16,7 @@ use crate::link::{Inbound, Link};
 use std::io::BufRead;
 use std::path::Path;
 use std::time::{Duration, Instant};
-use tokio::sync::mpsc;
+use tokio::sync::{broadcast, mpsc};
 use tokio_util::sync::CancellationToken;
 
 /// One sensor reading.
@@ -42,66 +45,88 @@ pub enum SensorError {
     },
 }
 
-/// Readings named `name` (optionally only from `system`/`component`) on the link.
-pub fn mavlink_named_value(
-    link: &Link,
-    name: &str,
-    system: Option<u8>,
-    component: Option<u8>,
-    cancel: CancellationToken,
-) -> mpsc::Receiver<Reading> {
-    let (tx, rx) = mpsc::channel(64);
-    let mut inbound = link.subscribe();
-    let name = name.to_string();
-    tokio::spawn(async move {
-        loop {
-            let msg = tokio::select! {
-                _ = cancel.cancelled() => break,
-                m = inbound.recv() => m,
-            };
-            match msg {
-                Ok(Inbound::NamedValue { system_id, component_id, name: n, value, time_boot_ms }) => {
-                    let from_source =
-                        system.is_none_or(|s| s == system_id) && component.is_none_or(|c| c == component_id);
-                    if n == name && from_source {
-                        let r = Reading {
-                            hits: value,
-                            received: Instant::now(),
-                            sensor_time_ms: Some(time_boot_ms),
-                        };
-                        if tx.send(r).await.is_err() {
-                            break;
-                        }
-                    }
-                }
-                Ok(_) | Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {}
-                Err(tokio::sync::broadcast::error::RecvError::Closed) => break,
-            }
-        }
-    });
-    rx
+/// A source of gas readings.
+pub trait GasSensor: Send {
+    /// Starts delivering readings until `cancel` fires.
+    fn start(self: Box<Self>, cancel: CancellationToken) -> mpsc::Receiver<Reading>;
 }
 
-/// Readings from a line sensor: one integer per line at `baud`. The port is
-/// opened here, so a wrong path is an error at start-up.
-pub fn serial_line(
-    path: &Path,
-    baud: u32,
-    cancel: CancellationToken,
-) -> Result<mpsc::Receiver<Reading>, SensorError> {
-    let port = serialport::new(path.to_string_lossy(), baud)
-        .timeout(Duration::from_millis(200))
-        .open()
-        .map_err(|source| SensorError::Serial { path: path.display().to_string(), source })?;
-    let (tx, rx) = mpsc::channel(64);
-    std::thread::spawn(move || {
-        let mut reader = std::io::BufReader::new(port);
-        let mut line = String::new();
-        while !cancel.is_cancelled() {
-            match reader.read_line(&mut line) {
-                Ok(0) => break,
-                Ok(_) => {
-                    if line.ends_with('\n') {
+/// NAMED_VALUE readings on the autopilot link.
+pub struct MavlinkNamedValue {
+    inbound: broadcast::Receiver<Inbound>,
+    name: String,
+    system: Option<u8>,
+    component: Option<u8>,
+}
+
+impl MavlinkNamedValue {
+    /// Readings named `name` (optionally only from `system`/`component`) on `link`.
+    pub fn new(link: &Link, name: &str, system: Option<u8>, component: Option<u8>) -> Self {
+        MavlinkNamedValue { inbound: link.subscribe(), name: name.to_string(), system, component }
+    }
+}
+
+impl GasSensor for MavlinkNamedValue {
+    fn start(self: Box<Self>, cancel: CancellationToken) -> mpsc::Receiver<Reading> {
+        let MavlinkNamedValue { mut inbound, name, system, component } = *self;
+        let (tx, rx) = mpsc::channel(64);
+        tokio::spawn(async move {
+            loop {
+                let msg = tokio::select! {
+                    _ = cancel.cancelled() => break,
+                    m = inbound.recv() => m,
+                };
+                match msg {
+                    Ok(Inbound::NamedValue { system_id, component_id, name: n, value, time_boot_ms }) => {
+                        let from_source = system.is_none_or(|s| s == system_id)
+                            && component.is_none_or(|c| c == component_id);
+                        if n == name && from_source {
+                            let r = Reading {
+                                hits: value,
+                                received: Instant::now(),
+                                sensor_time_ms: Some(time_boot_ms),
+                            };
+                            if tx.send(r).await.is_err() {
+                                break;
+                            }
+                        }
+                    }
+                    Ok(_) | Err(broadcast::error::RecvError::Lagged(_)) => {}
+                    Err(broadcast::error::RecvError::Closed) => break,
+                }
+            }
+        });
+        rx
+    }
+}
+
+/// A line sensor on a serial port: one integer per line.
+pub struct SerialLine {
+    port: Box<dyn serialport::SerialPort>,
+}
+
+impl SerialLine {
+    /// Opens the port now, so a wrong path is an error at start-up.
+    pub fn open(path: &Path, baud: u32) -> Result<Self, SensorError> {
+        let port = serialport::new(path.to_string_lossy(), baud)
+            .timeout(Duration::from_millis(200))
+            .open()
+            .map_err(|source| SensorError::Serial { path: path.display().to_string(), source })?;
+        Ok(SerialLine { port })
+    }
+}
+
+impl GasSensor for SerialLine {
+    fn start(self: Box<Self>, cancel: CancellationToken) -> mpsc::Receiver<Reading> {
+        let port = self.port;
+        let (tx, rx) = mpsc::channel(64);
+        std::thread::spawn(move || {
+            let mut reader = std::io::BufReader::new(port);
+            let mut line = String::new();
+            while !cancel.is_cancelled() {
+                match reader.read_line(&mut line) {
+                    Ok(0) => break,
+                    Ok(_) if line.ends_with('\n') => {
                         match line.trim().parse::<f64>() {
                             Ok(hits) => {
                                 let r = Reading { hits, received: Instant::now(), sensor_time_ms: None };
@@ -115,14 +140,24 @@ pub fn serial_line(
                         }
                         line.clear();
                     }
-                }
-                Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {}
-                Err(e) => {
-                    tracing::error!(error = %e, "sensor serial port failed");
-                    break;
+                    Ok(_) => {}
+                    Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {}
+                    Err(e) => {
+                        tracing::error!(error = %e, "sensor serial port failed");
+                        break;
+                    }
                 }
             }
-        }
-    });
-    Ok(rx)
+        });
+        rx
+    }
+}
+
+/// Readings pushed by another producer through a channel.
+pub struct Injected(pub mpsc::Receiver<Reading>);
+
+impl GasSensor for Injected {
+    fn start(self: Box<Self>, _cancel: CancellationToken) -> mpsc::Receiver<Reading> {
+        self.0
+    }
 }
