@@ -79,6 +79,10 @@ pub struct FlyArgs {
     /// The mission's config file ([model], [link], [sensor], [survey], [log]).
     #[arg(long, value_name = "FILE")]
     pub config: PathBuf,
+    /// Vehicle seconds per wall second: 1 on a real vehicle; the speed factor
+    /// of a SITL that runs faster than real time.
+    #[arg(long, default_value_t = 1.0)]
+    pub time_scale: f64,
     /// Logging.
     #[command(flatten)]
     pub logging: LogArgs,

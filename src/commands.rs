@@ -154,10 +154,13 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
 
 pub fn fly(args: &FlyArgs) -> Result<()> {
     let cfg = FileConfig::load(&args.config)?;
+    if !(args.time_scale > 0.0 && args.time_scale <= 100.0) {
+        bail!("invalid value for `--time-scale`: {} (must be in (0, 100])", args.time_scale);
+    }
     let rt = tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
     let summary = rt.block_on(async {
         let cancel = shutdown_token();
-        mission::fly(&cfg, 1.0, cancel, print_step).await
+        mission::fly(&cfg, args.time_scale, cancel, print_step).await
     })?;
     let e = &summary.estimate;
     println!(

@@ -108,6 +108,9 @@ pub struct SitlConfig {
     pub seed: u64,
     /// Faults to inject at given simulated times.
     pub faults: Vec<ScheduledFault>,
+    /// Forward frames between peers (as mavlink-router or PX4's
+    /// MAV_X_FORWARD does), so a ground station sees the companion's messages.
+    pub forward: bool,
 }
 
 impl Default for SitlConfig {
@@ -129,6 +132,7 @@ impl Default for SitlConfig {
             wind_speed_m_s: 3.0,
             seed: 1,
             faults: Vec::new(),
+            forward: true,
         }
     }
 }

@@ -26,11 +26,13 @@ pub enum EndpointSpec {
     UdpIn(SocketAddr),
     /// Accept TCP clients here.
     TcpIn(SocketAddr),
+    /// Connect to a TCP server here (reconnecting), e.g. ArduPilot SITL's 5760.
+    TcpOut(SocketAddr),
 }
 
 /// An endpoint string that cannot be used.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("invalid endpoint {0:?}: use udpout:HOST:PORT, udpin:HOST:PORT or tcpin:HOST:PORT")]
+#[error("invalid endpoint {0:?}: use udpout:HOST:PORT, udpin:HOST:PORT, tcpin:HOST:PORT or tcpout:HOST:PORT")]
 pub struct EndpointParseError(pub String);
 
 impl std::str::FromStr for EndpointSpec {
@@ -43,9 +45,19 @@ impl std::str::FromStr for EndpointSpec {
             "udpout" => Ok(EndpointSpec::UdpOut(addr)),
             "udpin" => Ok(EndpointSpec::UdpIn(addr)),
             "tcpin" => Ok(EndpointSpec::TcpIn(addr)),
+            "tcpout" => Ok(EndpointSpec::TcpOut(addr)),
             _ => Err(err()),
         }
     }
+}
+
+/// Who sent a frame that is being forwarded (it is not sent back there).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Origin {
+    /// A UDP peer of endpoint `.0`.
+    Udp(usize, SocketAddr),
+    /// TCP client `.1` of endpoint `.0`.
+    Tcp(usize, u64),
 }
 
 /// A frame to send, already encoded.
@@ -53,6 +65,8 @@ impl std::str::FromStr for EndpointSpec {
 pub struct Outgoing {
     /// The frame's bytes.
     pub bytes: Arc<Vec<u8>>,
+    /// For a forwarded frame, where it came from.
+    pub origin: Option<Origin>,
 }
 
 /// What endpoints share with the world.
@@ -70,6 +84,8 @@ pub struct EndpointCtx {
     pub cancel: CancellationToken,
     /// Base seed of the fault generators.
     pub seed: u64,
+    /// Forward frames between peers, as mavlink-router or PX4's forwarding does.
+    pub forward: bool,
 }
 
 /// Binds `spec` and starts its tasks; returns the bound local address.
@@ -94,6 +110,27 @@ pub async fn start(spec: EndpointSpec, index: usize, ctx: EndpointCtx) -> std::i
             let listener = TcpListener::bind(addr).await?;
             let local = listener.local_addr()?;
             tokio::spawn(accept_tcp(listener, index, ctx));
+            Ok(local)
+        }
+        EndpointSpec::TcpOut(addr) => {
+            // The first connection must succeed; later drops reconnect.
+            let stream = tokio::net::TcpStream::connect(addr).await?;
+            let local = stream.local_addr()?;
+            tokio::spawn(async move {
+                let mut stream = Some(stream);
+                let mut client = 0u64;
+                loop {
+                    if let Some(s) = stream.take() {
+                        client += 1;
+                        serve_tcp(s, index, client, ctx.clone()).await;
+                    }
+                    tokio::select! {
+                        _ = ctx.cancel.cancelled() => break,
+                        _ = tokio::time::sleep(Duration::from_secs(1)) => {}
+                    }
+                    stream = tokio::net::TcpStream::connect(addr).await.ok();
+                }
+            });
             Ok(local)
         }
     }
@@ -138,6 +175,10 @@ fn spawn_udp(sock: Arc<UdpSocket>, target: Option<SocketAddr>, index: usize, ctx
             if drop_in(&rctx.faults.borrow(), &mut rng) {
                 continue;
             }
+            if rctx.forward {
+                let origin = Some(Origin::Udp(index, from));
+                let _ = rctx.outgoing.send(Outgoing { bytes: Arc::new(buf[..len].to_vec()), origin });
+            }
             for frame in decode_datagram(&buf[..len]) {
                 // A full queue means the world is behind: drop, as a radio would.
                 let _ = rctx.incoming.try_send(frame);
@@ -162,7 +203,12 @@ fn spawn_udp(sock: Arc<UdpSocket>, target: Option<SocketAddr>, index: usize, ctx
             if drop_out(&faults, &mut rng) {
                 continue;
             }
-            let peers = peers_rx.borrow().clone();
+            let mut peers = peers_rx.borrow().clone();
+            if let Some(Origin::Udp(i, from)) = frame.origin
+                && i == index
+            {
+                peers.retain(|p| *p != from);
+            }
             if faults.latency_s > 0.0 {
                 let delay = Duration::from_secs_f64(faults.latency_s / ctx.speedup);
                 let sock = sock.clone();
@@ -191,51 +237,58 @@ async fn accept_tcp(listener: TcpListener, index: usize, ctx: EndpointCtx) {
         };
         let Ok((stream, _)) = accepted else { continue };
         client += 1;
-        let (read, mut write) = stream.into_split();
-        let rctx = ctx.clone();
-        let client_seed = client << 8;
-        tokio::spawn(async move {
-            let mut rng = rng_for(&rctx, index, 1 ^ client_seed);
-            let mut reader = mavlink::AsyncMavlinkReader::new(read);
-            loop {
-                let r = tokio::select! {
-                    _ = rctx.cancel.cancelled() => break,
-                    r = reader.read_any_message::<crate::wire::MavMessage>() => r,
-                };
-                match r {
-                    Ok((h, msg)) => {
-                        if drop_in(&rctx.faults.borrow(), &mut rng) {
-                            continue;
-                        }
-                        let frame = Frame { system_id: h.system_id as u8, component_id: h.component_id, msg };
-                        let _ = rctx.incoming.try_send(frame);
+        tokio::spawn(serve_tcp(stream, index, client, ctx.clone()));
+    }
+}
+
+/// Serves one TCP connection until it closes or the world stops.
+async fn serve_tcp(stream: tokio::net::TcpStream, index: usize, client: u64, ctx: EndpointCtx) {
+    let (read, mut write) = stream.into_split();
+    let rctx = ctx.clone();
+    let cancel = ctx.cancel.clone();
+    let client_seed = client << 8;
+    let reader = async move {
+        let mut rng = rng_for(&rctx, index, 1 ^ client_seed);
+        let mut reader = mavlink::AsyncMavlinkReader::new(read);
+        loop {
+            match reader.read_any_message::<crate::wire::MavMessage>().await {
+                Ok((h, msg)) => {
+                    if drop_in(&rctx.faults.borrow(), &mut rng) {
+                        continue;
                     }
-                    Err(mavlink::error::MessageReadError::Io(_)) => break,
-                    Err(_) => continue,
+                    let (sys, comp) = (h.system_id as u8, h.component_id);
+                    if rctx.forward {
+                        let bytes = crate::wire::encode(sys, comp, h.sequence, &msg);
+                        let origin = Some(Origin::Tcp(index, client));
+                        let _ = rctx.outgoing.send(Outgoing { bytes: Arc::new(bytes), origin });
+                    }
+                    let _ = rctx.incoming.try_send(Frame { system_id: sys, component_id: comp, msg });
                 }
+                Err(mavlink::error::MessageReadError::Io(_)) => break,
+                Err(_) => continue,
             }
-        });
-        let wctx = ctx.clone();
-        let mut out_rx = ctx.outgoing.subscribe();
-        tokio::spawn(async move {
-            let mut rng = rng_for(&wctx, index, 2 ^ client_seed);
-            loop {
-                let next = tokio::select! {
-                    _ = wctx.cancel.cancelled() => break,
-                    r = out_rx.recv() => r,
-                };
-                let frame = match next {
-                    Ok(f) => f,
-                    Err(broadcast::error::RecvError::Lagged(_)) => continue,
-                    Err(broadcast::error::RecvError::Closed) => break,
-                };
-                if drop_out(&wctx.faults.borrow(), &mut rng) {
-                    continue;
-                }
-                if write.write_all(&frame.bytes).await.is_err() {
-                    break;
-                }
+        }
+    };
+    let mut out_rx = ctx.outgoing.subscribe();
+    let writer = async move {
+        let mut rng = rng_for(&ctx, index, 2 ^ client_seed);
+        loop {
+            let frame = match out_rx.recv().await {
+                Ok(f) => f,
+                Err(broadcast::error::RecvError::Lagged(_)) => continue,
+                Err(broadcast::error::RecvError::Closed) => break,
+            };
+            if frame.origin == Some(Origin::Tcp(index, client)) || drop_out(&ctx.faults.borrow(), &mut rng) {
+                continue;
             }
-        });
+            if write.write_all(&frame.bytes).await.is_err() {
+                break;
+            }
+        }
+    };
+    tokio::select! {
+        _ = cancel.cancelled() => {}
+        _ = reader => {}
+        _ = writer => {}
     }
 }

@@ -32,6 +32,7 @@ mod messages;
 pub mod plume;
 #[cfg(unix)]
 mod pty;
+pub mod sensor_node;
 pub mod vehicle;
 pub mod wire;
 pub mod world;
@@ -163,6 +164,7 @@ pub async fn start(cfg: SitlConfig) -> Result<SitlHandle, SitlError> {
         speedup: cfg.speedup,
         cancel: cancel.clone(),
         seed: cfg.seed,
+        forward: cfg.forward,
     };
     let mut addrs = Vec::new();
     for (i, spec) in cfg.endpoints.iter().enumerate() {
@@ -227,7 +229,7 @@ pub async fn start(cfg: SitlConfig) -> Result<SitlHandle, SitlError> {
                 let s = &mut seq[usize::from(comp)];
                 let bytes = wire::encode(cfg.system_id, comp, *s, &msg);
                 *s = s.wrapping_add(1);
-                let _ = out_tx.send(Outgoing { bytes: Arc::new(bytes) });
+                let _ = out_tx.send(Outgoing { bytes: Arc::new(bytes), origin: None });
             }
         }
     });

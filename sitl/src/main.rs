@@ -17,39 +17,36 @@ use std::path::PathBuf;
 ///
 ///   plumepilot-sitl --mavlink udpout:127.0.0.1:14540 --mavlink udpin:127.0.0.1:14550 --speedup 20
 #[derive(Debug, Parser)]
-#[command(version, about, verbatim_doc_comment)]
-struct Args {
-    /// Endpoint, repeatable: udpout:HOST:PORT (the vehicle sends first),
-    /// udpin:HOST:PORT (answers every peer heard), tcpin:HOST:PORT.
-    #[arg(long = "mavlink", required = true, value_name = "ENDPOINT")]
-    mavlink: Vec<String>,
-    /// Personality: px4 or ardupilot.
-    #[arg(long, default_value = "px4")]
-    autopilot: String,
-    /// Simulated seconds per wall-clock second (vehicle clock and sensor together).
-    #[arg(long, default_value_t = 1.0)]
-    speedup: f64,
-    /// The vehicle's MAVLink system id.
-    #[arg(long, default_value_t = 1)]
-    system_id: u8,
-    /// Seed of every random draw (hits, hover noise, faults).
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// Home "LAT,LON,ALT_AMSL_M".
-    #[arg(long, value_delimiter = ',', num_args = 3, value_name = "LAT,LON,ALT")]
-    home: Option<Vec<f64>>,
+#[command(version, about, verbatim_doc_comment, args_conflicts_with_subcommands = true)]
+struct Cli {
+    /// `sensor`: only the gas sensor, for a real autopilot or SITL.
+    #[command(subcommand)]
+    command: Option<Sub>,
+    /// The simulated vehicle (when no subcommand is given).
+    #[command(flatten)]
+    vehicle: Args,
+}
+
+#[derive(Debug, clap::Subcommand)]
+enum Sub {
+    /// A synthetic gas sensor for PX4/ArduPilot SITL or a vehicle on a bench:
+    /// joins the autopilot's MAVLink endpoint as its own component, follows the
+    /// vehicle's position from its telemetry and publishes hit counts.
+    Sensor(SensorArgs),
+}
+
+/// The plume world and its sensor (shared by the vehicle and `sensor`).
+#[derive(Debug, clap::Args)]
+struct PlumeArgs {
     /// True source position "NORTH_M,EAST_M" relative to home.
-    #[arg(long, value_delimiter = ',', num_args = 2, value_name = "N,E", allow_negative_numbers = true)]
-    source_ned: Option<Vec<f64>>,
+    #[arg(long, value_name = "N,E", allow_hyphen_values = true, value_parser = floats::<2>)]
+    source_ned: Option<Nums>,
     /// True source flux.
     #[arg(long, default_value_t = 3.0)]
     flux: f64,
     /// Wind direction, degrees clockwise from north, the direction it comes FROM.
     #[arg(long, default_value_t = 270.0)]
     wind_from_deg: f64,
-    /// Wind speed reported in WIND/WIND_COV, m/s.
-    #[arg(long, default_value_t = 3.0)]
-    wind_speed_m_s: f64,
     /// Model cell size, metres.
     #[arg(long, default_value_t = 10.0)]
     cell_m: f64,
@@ -74,13 +71,101 @@ struct Args {
     /// Sampling interval of the sensor, simulated seconds.
     #[arg(long, default_value_t = 1.0)]
     sample_s: f64,
-    /// Publish no sensor readings.
-    #[arg(long)]
-    no_sensor: bool,
     /// Also print each reading as a text line on a new pseudo-terminal; its
     /// path is printed at start-up (for the daemon's serial-sensor path).
     #[arg(long)]
     sensor_pty: bool,
+}
+
+impl PlumeArgs {
+    fn plume(&self) -> PlumeConfig {
+        let defaults = PlumeConfig::default();
+        let (source_north_m, source_east_m) = match &self.source_ned {
+            Some(s) => (s[0], s[1]),
+            None => (defaults.source_north_m, defaults.source_east_m),
+        };
+        PlumeConfig {
+            source_north_m,
+            source_east_m,
+            flux: self.flux,
+            wind_from_deg: self.wind_from_deg,
+            cell_m: self.cell_m,
+            wind_speed: self.plume_v,
+            diffusivity: self.plume_d,
+            wind_offset_deg: self.wind_offset_deg,
+            zero_probability: self.zero_probability,
+            ..defaults
+        }
+    }
+
+    fn sensor(&self, enabled: bool) -> SensorConfig {
+        SensorConfig {
+            enabled,
+            name: self.sensor_name.clone(),
+            component_id: self.sensor_component,
+            interval_s: self.sample_s,
+            pty: self.sensor_pty,
+        }
+    }
+}
+
+/// `plumepilot-sitl sensor`.
+#[derive(Debug, clap::Args)]
+struct SensorArgs {
+    /// The autopilot's endpoint: udpout:HOST:PORT (send first, e.g. to PX4
+    /// SITL's 14580 or to mavlink-router), udpin:HOST:PORT, tcpout:HOST:PORT
+    /// (ArduPilot SITL's 5760 or 5762), tcpin:HOST:PORT.
+    #[arg(long = "mavlink", value_name = "ENDPOINT")]
+    mavlink: String,
+    /// Position source: local (LOCAL_POSITION_NED) or global (GLOBAL_POSITION_INT
+    /// against --origin).
+    #[arg(long, default_value = "local")]
+    position: String,
+    /// Origin "LAT,LON" of the global position source (the local frame's home).
+    #[arg(long, value_name = "LAT,LON", allow_hyphen_values = true, value_parser = floats::<2>)]
+    origin: Option<Nums>,
+    /// Simulated seconds per wall second of the autopilot (1 for real time).
+    #[arg(long, default_value_t = 1.0)]
+    speedup: f64,
+    /// Seed of the hit draws.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// The plume and its sensor.
+    #[command(flatten)]
+    plume: PlumeArgs,
+}
+
+/// The simulated vehicle's options.
+#[derive(Debug, clap::Args)]
+struct Args {
+    /// Endpoint, repeatable: udpout:HOST:PORT (the vehicle sends first),
+    /// udpin:HOST:PORT (answers every peer heard), tcpin:HOST:PORT, tcpout:HOST:PORT.
+    #[arg(long = "mavlink", value_name = "ENDPOINT")]
+    mavlink: Vec<String>,
+    /// Personality: px4 or ardupilot.
+    #[arg(long, default_value = "px4")]
+    autopilot: String,
+    /// Simulated seconds per wall-clock second (vehicle clock and sensor together).
+    #[arg(long, default_value_t = 1.0)]
+    speedup: f64,
+    /// The vehicle's MAVLink system id.
+    #[arg(long, default_value_t = 1)]
+    system_id: u8,
+    /// Seed of every random draw (hits, hover noise, faults).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Home "LAT,LON,ALT_AMSL_M".
+    #[arg(long, value_name = "LAT,LON,ALT", allow_hyphen_values = true, value_parser = floats::<3>)]
+    home: Option<Nums>,
+    /// Wind speed reported in WIND/WIND_COV, m/s.
+    #[arg(long, default_value_t = 3.0)]
+    wind_speed_m_s: f64,
+    /// The plume and its sensor.
+    #[command(flatten)]
+    plume: PlumeArgs,
+    /// Publish no sensor readings.
+    #[arg(long)]
+    no_sensor: bool,
     /// Seconds after boot before a position estimate exists (arming refused until then).
     #[arg(long, default_value_t = 3.0)]
     ekf_ready_s: f64,
@@ -90,6 +175,10 @@ struct Args {
     /// PX4 offboard-loss action: hold, land or rtl.
     #[arg(long, default_value = "hold")]
     offboard_loss: String,
+    /// Do not forward frames between peers (forwarding is on, as with
+    /// mavlink-router, so a ground station sees the companion's messages).
+    #[arg(long)]
+    no_forward: bool,
     /// Fault at a simulated time, repeatable: T:NAME[=VALUE][/DURATION].
     /// Names: loss, loss-in, loss-out (=P), latency (=S), acks (=P), ack-delay (=S),
     /// deny-arm, drain (=FACTOR), battery (=FRACTION), blackout (/S), reboot (/S),
@@ -102,6 +191,30 @@ struct Args {
     /// Stop after this many simulated seconds (default: run until Ctrl-C).
     #[arg(long)]
     duration_s: Option<f64>,
+}
+
+/// Comma-separated numbers from the command line.
+#[derive(Debug, Clone)]
+struct Nums(Vec<f64>);
+
+impl std::ops::Index<usize> for Nums {
+    type Output = f64;
+    fn index(&self, i: usize) -> &f64 {
+        &self.0[i]
+    }
+}
+
+/// Parses `N` comma-separated numbers ("-10,20").
+fn floats<const N: usize>(s: &str) -> Result<Nums, String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>().map_err(|_| format!("{x:?} is not a number")))
+        .collect::<Result<_, _>>()?;
+    if v.len() == N {
+        Ok(Nums(v))
+    } else {
+        Err(format!("expected {N} comma-separated numbers, got {}", v.len()))
+    }
 }
 
 fn config(a: &Args) -> Result<SitlConfig> {
@@ -119,11 +232,9 @@ fn config(a: &Args) -> Result<SitlConfig> {
         Some(h) => Home { lat_deg: h[0], lon_deg: h[1], alt_amsl_m: h[2] },
         None => Home::default(),
     };
-    let defaults = PlumeConfig::default();
-    let (source_north_m, source_east_m) = match &a.source_ned {
-        Some(s) => (s[0], s[1]),
-        None => (defaults.source_north_m, defaults.source_east_m),
-    };
+    if a.mavlink.is_empty() {
+        bail!("at least one --mavlink endpoint is needed");
+    }
     Ok(SitlConfig {
         autopilot,
         endpoints,
@@ -131,44 +242,63 @@ fn config(a: &Args) -> Result<SitlConfig> {
         system_id: a.system_id,
         home,
         vehicle: VehicleParams::default(),
-        plume: PlumeConfig {
-            source_north_m,
-            source_east_m,
-            flux: a.flux,
-            wind_from_deg: a.wind_from_deg,
-            cell_m: a.cell_m,
-            wind_speed: a.plume_v,
-            diffusivity: a.plume_d,
-            wind_offset_deg: a.wind_offset_deg,
-            zero_probability: a.zero_probability,
-            ..defaults
-        },
-        sensor: SensorConfig {
-            enabled: !a.no_sensor,
-            name: a.sensor_name.clone(),
-            component_id: a.sensor_component,
-            interval_s: a.sample_s,
-            pty: a.sensor_pty,
-        },
+        plume: a.plume.plume(),
+        sensor: a.plume.sensor(!a.no_sensor),
         battery: BatteryConfig { capacity_s: a.battery_s, ..BatteryConfig::default() },
         ekf_ready_s: a.ekf_ready_s,
         offboard_loss_mode,
         wind_speed_m_s: a.wind_speed_m_s,
         seed: a.seed,
         faults,
+        forward: !a.no_forward,
         ..SitlConfig::default()
     })
 }
 
+async fn run_sensor(a: &SensorArgs) -> Result<()> {
+    use plumepilot_sitl::sensor_node::{self, PositionSource, SensorNodeConfig};
+    let endpoint: EndpointSpec = a.mavlink.parse()?;
+    let position = match (a.position.as_str(), &a.origin) {
+        ("local", _) => PositionSource::Local,
+        ("global", Some(o)) => PositionSource::Global { lat_deg: o[0], lon_deg: o[1] },
+        ("global", None) => bail!("`--position global` needs `--origin LAT,LON`"),
+        (other, _) => bail!("invalid value for `--position`: {other:?} (local or global)"),
+    };
+    let node = sensor_node::start(SensorNodeConfig {
+        endpoint,
+        plume: a.plume.plume(),
+        sensor: a.plume.sensor(true),
+        position,
+        speedup: a.speedup,
+        max_position_age_s: 0.5,
+        seed: a.seed,
+    })
+    .await?;
+    let mut stdout = std::io::stdout();
+    writeln!(stdout, "sensor {}", node.local_addr())?;
+    if let Some(p) = node.pty_path() {
+        writeln!(stdout, "sensor-pty {}", p.display())?;
+    }
+    stdout.flush()?;
+    tracing::info!(endpoint = %a.mavlink, "sensor node running; Ctrl-C to stop");
+    tokio::signal::ctrl_c().await.context("cannot wait for Ctrl-C")?;
+    node.shutdown().await;
+    Ok(())
+}
+
 #[tokio::main]
 async fn main() -> Result<()> {
-    let args = Args::parse();
+    let cli = Cli::parse();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
         )
         .with_writer(std::io::stderr)
         .init();
+    if let Some(Sub::Sensor(a)) = &cli.command {
+        return run_sensor(a).await;
+    }
+    let args = cli.vehicle;
     let cfg = config(&args)?;
     let speedup = cfg.speedup;
     let handle = plumepilot_sitl::start(cfg.clone()).await?;
@@ -180,6 +310,7 @@ async fn main() -> Result<()> {
                 EndpointSpec::UdpOut(_) => "udpout",
                 EndpointSpec::UdpIn(_) => "udpin",
                 EndpointSpec::TcpIn(_) => "tcpin",
+                EndpointSpec::TcpOut(_) => "tcpout",
             };
             writeln!(stdout, "endpoint {kind} {addr}")?;
         }
