@@ -118,6 +118,8 @@ pub struct Telemetry {
     pub armed: bool,
     /// Last autopilot heartbeat.
     pub heartbeat_at: Option<Instant>,
+    /// Last message of any kind from the autopilot (the link watchdog's clock).
+    pub heard_at: Option<Instant>,
     /// Local position, NED metres, and when.
     pub pos_m: Option<([f64; 3], Instant)>,
     /// Local velocity, NED m/s.
@@ -139,6 +141,7 @@ impl Default for Telemetry {
             mode: None,
             armed: false,
             heartbeat_at: None,
+            heard_at: None,
             pos_m: None,
             vel_m_s: [0.0; 3],
             global_deg: None,
@@ -307,6 +310,9 @@ impl Vehicle {
 
 fn track(t: &mut Telemetry, msg: Inbound) {
     let now = Instant::now();
+    if !matches!(msg, Inbound::NamedValue { .. }) {
+        t.heard_at = Some(now);
+    }
     match msg {
         Inbound::Heartbeat { flavor, custom_mode, armed, .. } => {
             t.flavor = Some(flavor);

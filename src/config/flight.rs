@@ -159,6 +159,31 @@ pub struct SurveySection {
     pub min_battery_pct: f64,
     /// Give up a move that takes longer than this, seconds.
     pub move_timeout_s: f64,
+    /// Geofence: how far outside the grid's cells the vehicle may be, metres.
+    pub geofence_margin_m: f64,
+    /// Geofence: maximum altitude above home during the survey, metres.
+    pub max_altitude_m: f64,
+    /// Return to launch when the battery falls below this, percent (0 = off).
+    pub rtl_battery_pct: f64,
+    /// ... or below this voltage, volts (0 = off).
+    pub rtl_battery_v: f64,
+    /// After an operator's mode change, resume if they give control back
+    /// (switch to OFFBOARD/GUIDED again) within `override_wait_s`.
+    pub resume_after_override: bool,
+    /// How long to wait for control to come back, seconds.
+    pub override_wait_s: f64,
+    /// On SIGINT/SIGTERM: `hold` or `rtl`.
+    pub on_shutdown: ShutdownAction,
+}
+
+/// What a shutdown request does with an airborne vehicle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ShutdownAction {
+    /// Hold position (the operator decides).
+    Hold,
+    /// Return to launch.
+    Rtl,
 }
 
 impl Default for SurveySection {
@@ -176,6 +201,13 @@ impl Default for SurveySection {
             finish: Finish::Rtl,
             min_battery_pct: 30.0,
             move_timeout_s: 60.0,
+            geofence_margin_m: 10.0,
+            max_altitude_m: 60.0,
+            rtl_battery_pct: 25.0,
+            rtl_battery_v: 0.0,
+            resume_after_override: false,
+            override_wait_s: 60.0,
+            on_shutdown: ShutdownAction::Hold,
         }
     }
 }
@@ -238,6 +270,23 @@ pub fn validate(
             "infotaxis, n-step, space-aware, random, lawnmower or stay",
         ));
     }
+    if !(survey.geofence_margin_m.is_finite() && survey.geofence_margin_m >= 0.0) {
+        return Err(invalid("survey.geofence_margin_m", survey.geofence_margin_m, "must be finite and >= 0"));
+    }
+    if !(survey.max_altitude_m.is_finite() && survey.max_altitude_m >= survey.altitude_m) {
+        return Err(invalid(
+            "survey.max_altitude_m",
+            survey.max_altitude_m,
+            "must be at least survey.altitude_m",
+        ));
+    }
+    if !(0.0..=100.0).contains(&survey.rtl_battery_pct) {
+        return Err(invalid("survey.rtl_battery_pct", survey.rtl_battery_pct, "must be 0..=100"));
+    }
+    if !(survey.rtl_battery_v.is_finite() && survey.rtl_battery_v >= 0.0) {
+        return Err(invalid("survey.rtl_battery_v", survey.rtl_battery_v, "must be finite and >= 0"));
+    }
+    positive("survey.override_wait_s", survey.override_wait_s)?;
     if survey.depth == 0 {
         return Err(invalid("survey.depth", survey.depth, "must be at least 1"));
     }

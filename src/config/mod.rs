@@ -12,7 +12,7 @@
 
 pub mod flight;
 
-pub use flight::{Finish, LinkSection, LogSection, SensorKind, SensorSection, SurveySection};
+pub use flight::{Finish, LinkSection, LogSection, SensorKind, SensorSection, ShutdownAction, SurveySection};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 

@@ -10,7 +10,7 @@
 pub mod grid_map;
 pub mod survey;
 
-use crate::config::{FileConfig, Finish, SensorKind};
+use crate::config::{FileConfig, Finish, SensorKind, ShutdownAction};
 use crate::flightlog::{Estimate, FlightLog, LogError, LogRecord};
 use crate::grid::{Action, Cell};
 use crate::link::{self, Flavor, LinkConfig, LinkError};
@@ -147,6 +147,16 @@ struct Mission<'a> {
     flying: bool,
 }
 
+/// How the mission ends, for the final safe state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum End {
+    Completed,
+    Return,
+    NotOurs,
+    Shutdown,
+    Hold,
+}
+
 /// Why a phase stopped early.
 enum Stop {
     Cancelled,
@@ -155,6 +165,10 @@ enum Stop {
     Retry,
     /// No reading within the sampling interval plus the grace period.
     SensorSilent,
+    /// A failsafe wants the vehicle home (battery, geofence).
+    Return(String),
+    /// Someone else took control; never fight them.
+    Override(String),
 }
 
 impl Mission<'_> {
@@ -186,11 +200,10 @@ impl Mission<'_> {
             if self.cancel.is_cancelled() {
                 return Err(Stop::Cancelled);
             }
-            if self.flying && self.link_stale() {
-                let lost_at = Instant::now();
-                self.link_lost().await?;
-                // Time without a link does not count against the wait.
-                deadline += lost_at.elapsed();
+            let paused = Instant::now();
+            if self.guard().await? {
+                // Time without control does not count against the wait.
+                deadline += paused.elapsed();
             }
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
@@ -203,9 +216,78 @@ impl Mission<'_> {
         }
     }
 
+    /// The in-flight failsafes: link watchdog, operator override, geofence.
+    /// `Ok(true)` when control was interrupted and then regained.
+    async fn guard(&mut self) -> Result<bool, Stop> {
+        if !self.flying {
+            return Ok(false);
+        }
+        if self.link_stale() {
+            self.link_lost().await?;
+            return Ok(true);
+        }
+        let t = self.vehicle.telemetry();
+        if let Some(mode) = t.mode
+            && mode != FlightMode::External
+        {
+            return self.overridden(mode).await.map(|()| true);
+        }
+        if let (Some(map), Some((p, _))) = (self.map, t.pos_m) {
+            let s = &self.cfg.survey;
+            if !map.inside([p[0], p[1]], s.geofence_margin_m) || -p[2] > s.max_altitude_m {
+                self.event(&format!(
+                    "geofence: vehicle at N {:.1} E {:.1} alt {:.1} m; holding, then returning",
+                    p[0], p[1], -p[2]
+                ));
+                return Err(Stop::Return("geofence breached".into()));
+            }
+        }
+        Ok(false)
+    }
+
+    /// Someone else changed the mode: stop commanding at once and never
+    /// fight them; resume only if they give control back (when configured).
+    async fn overridden(&mut self, mode: FlightMode) -> Result<(), Stop> {
+        let setpoint = self.vehicle.link().setpoint();
+        self.vehicle.link().set_setpoint(None, Duration::ZERO);
+        self.event(&format!("operator override: mode {mode:?}; stopped commanding"));
+        let s = &self.cfg.survey;
+        if !s.resume_after_override {
+            self.flying = false;
+            return Err(Stop::Override(format!("operator override ({mode:?})")));
+        }
+        let wait_s = s.override_wait_s;
+        let back = tokio::select! {
+            _ = self.cancel.cancelled() => return Err(Stop::Cancelled),
+            b = self.vehicle.wait_until(wait_s, |t| t.mode == Some(FlightMode::External)) => b,
+        };
+        if !back {
+            self.flying = false;
+            return Err(Stop::Override(format!("operator override ({mode:?}), control not given back")));
+        }
+        self.vehicle.link().set_setpoint(setpoint, self.vehicle.wall(1.0));
+        self.event("control given back: resuming the survey");
+        Ok(())
+    }
+
+    fn battery_low(&self) -> Option<String> {
+        let t = self.vehicle.telemetry();
+        let s = &self.cfg.survey;
+        match (t.battery_pct, t.battery_v) {
+            (Some(p), _) if s.rtl_battery_pct > 0.0 && p < s.rtl_battery_pct => {
+                Some(format!("battery {p:.0}%"))
+            }
+            (_, Some(v)) if s.rtl_battery_v > 0.0 && v < s.rtl_battery_v => Some(format!("battery {v:.2} V")),
+            _ => None,
+        }
+    }
+
     fn link_stale(&self) -> bool {
         let timeout = self.cfg.link.heartbeat_timeout_s;
-        self.vehicle.telemetry().heartbeat_at.is_none_or(|t| self.vehicle.since_s(t) > timeout)
+        // Any message from the autopilot counts: on a lossy radio one lost
+        // heartbeat in a row is common, a silent second of 10 Hz telemetry is not.
+        let t = self.vehicle.telemetry();
+        t.heartbeat_at.is_none() || t.heard_at.is_none_or(|h| self.vehicle.since_s(h) > timeout)
     }
 
     /// The link watchdog fired: stop commanding, keep the belief, wait for
@@ -219,14 +301,18 @@ impl Mission<'_> {
         // Back: a heartbeat within the last 1.5 vehicle seconds.
         let back = tokio::select! {
             _ = self.cancel.cancelled() => return Err(Stop::Cancelled),
-            b = self.vehicle.wait_until(wait_s, |t| t.heartbeat_at.is_some_and(|h| v.since_s(h) < 1.5)) => b,
+            b = self.vehicle.wait_until(wait_s, |t| t.heard_at.is_some_and(|h| v.since_s(h) < 0.5)) => b,
         };
         if !back {
             return Err(Stop::Failed(format!("autopilot link lost for {wait_s} s")));
         }
         // Let fresh telemetry arrive before judging the vehicle's state.
         let fresh = Instant::now();
-        self.vehicle.wait_until(2.0, |t| t.pos_m.is_some_and(|(_, at)| at > fresh)).await;
+        self.vehicle
+            .wait_until(3.0, |t| {
+                t.heartbeat_at.is_some_and(|h| h > fresh) && t.pos_m.is_some_and(|(_, at)| at > fresh)
+            })
+            .await;
         let t = self.vehicle.telemetry();
         let positioned = t.pos_m.is_some_and(|(_, at)| at > fresh);
         self.event(&format!(
@@ -249,7 +335,8 @@ impl Mission<'_> {
                 self.alive();
                 tokio::time::sleep(self.vehicle.wall(0.1)).await;
             }
-            ours = self.vehicle.set_mode(FlightMode::External).await.ok();
+            ours = self.vehicle.set_mode(FlightMode::External).await.ok()
+                && self.vehicle.wait_until(3.0, |t| t.mode == Some(FlightMode::External)).await;
         }
         if ours && positioned && self.cfg.link.resume_after_loss {
             self.vehicle.link().set_setpoint(setpoint, self.vehicle.wall(1.0));
@@ -305,9 +392,18 @@ impl Mission<'_> {
             Err(Stop::Failed(why)) => (why.clone(), false),
             Err(Stop::Retry) => ("interrupted".to_string(), false),
             Err(Stop::SensorSilent) => ("sensor silent".to_string(), false),
+            Err(Stop::Return(why)) => (why.clone(), false),
+            Err(Stop::Override(why)) => (why.clone(), false),
         };
         // Whatever happened, the vehicle ends in a known safe state.
-        self.finish(completed).await;
+        let end = match &outcome {
+            Ok(()) => End::Completed,
+            Err(Stop::Return(_)) => End::Return,
+            Err(Stop::Override(_)) => End::NotOurs,
+            Err(Stop::Cancelled) => End::Shutdown,
+            Err(_) => End::Hold,
+        };
+        self.finish(end).await;
         let map = self.map.unwrap_or(GridMap {
             origin_ne_m: [0.0, 0.0],
             start,
@@ -437,6 +533,10 @@ impl Mission<'_> {
                 compute_us,
             });
             let Some(action) = action else { return Ok(()) };
+            if let Some(why) = self.battery_low() {
+                self.event(&format!("{why}: sample logged, returning to launch"));
+                return Err(Stop::Return(format!("{why} below the return threshold")));
+            }
             cell = cell
                 .step(action, cfg.model.grid_size)
                 .ok_or_else(|| Stop::Failed("policy left the grid".into()))?;
@@ -474,6 +574,11 @@ impl Mission<'_> {
                 let alt = map.altitude_m;
                 self.retry("take off", 3, |v| async move { v.takeoff(alt).await }).await?;
             }
+        }
+        // The failsafes watch the mode only once telemetry shows it ours.
+        let ours = self.wait(5.0, |t| t.armed && t.mode == Some(FlightMode::External)).await?;
+        if !ours {
+            return Err(Stop::Failed("armed, but the vehicle did not report OFFBOARD/GUIDED".into()));
         }
         self.event("armed; climbing to survey altitude");
         self.flying = true;
@@ -530,8 +635,8 @@ impl Mission<'_> {
         let limit = self.vehicle.wall(dt + self.cfg.sensor.grace_s);
         loop {
             self.alive();
-            if self.flying && self.link_stale() {
-                self.link_lost().await?;
+            if self.guard().await? {
+                // Control was lost and regained: sample again from the cell.
                 return Err(Stop::Retry);
             }
             let left = (arrived + limit).saturating_duration_since(Instant::now());
@@ -565,31 +670,40 @@ impl Mission<'_> {
         }
     }
 
-    /// Ends in a known safe state: return or land after a completed survey,
-    /// otherwise hold in the air (the operator decides), then stop streaming.
-    async fn finish(&mut self, completed: bool) {
+    /// Ends in a known safe state: return or land after a completed survey
+    /// or a failsafe, hold (or return, on shutdown if so configured) when
+    /// stopped early with control, and nothing at all when someone else has
+    /// taken control. Then the setpoint stream stops.
+    async fn finish(&mut self, end: End) {
+        self.flying = false;
         let t = self.vehicle.telemetry();
         let airborne = t.armed && t.pos_m.is_some_and(|(p, _)| -p[2] > 0.5);
-        if !airborne {
-            self.vehicle.link().set_setpoint(None, Duration::ZERO);
-            return;
-        }
         let ours = t.mode == Some(FlightMode::External);
-        let (mode, what) = match (completed, self.cfg.survey.finish) {
-            (true, Finish::Rtl) => (FlightMode::Rtl, "returning to launch"),
-            (true, Finish::Land) => (FlightMode::Land, "landing"),
-            (false, _) => (FlightMode::Hold, "holding position"),
+        let action = match end {
+            _ if !airborne => None,
+            End::NotOurs => None,
+            End::Completed => Some(match self.cfg.survey.finish {
+                Finish::Rtl => FlightMode::Rtl,
+                Finish::Land => FlightMode::Land,
+            }),
+            End::Return => Some(FlightMode::Rtl),
+            End::Shutdown if self.cfg.survey.on_shutdown == ShutdownAction::Rtl => Some(FlightMode::Rtl),
+            End::Shutdown | End::Hold => ours.then_some(FlightMode::Hold),
         };
-        if ours || completed {
+        if let Some(mode) = action {
+            if mode == FlightMode::Rtl && end == End::Return {
+                // Hold first (stop where we are), then return.
+                let _ = self.vehicle.set_mode(FlightMode::Hold).await;
+            }
             let r = match mode {
                 FlightMode::Rtl => self.vehicle.return_to_launch().await,
                 FlightMode::Land => self.vehicle.land().await,
                 _ => self.vehicle.set_mode(mode).await,
             };
-            self.event(&format!("{what}: {r:?}"));
+            self.event(&format!("{mode:?}: {r:?}"));
         }
         self.vehicle.link().set_setpoint(None, Duration::ZERO);
-        if completed {
+        if matches!(action, Some(FlightMode::Rtl | FlightMode::Land)) && end != End::Shutdown {
             let down = self.vehicle.wait_until(300.0, |t| !t.armed).await;
             self.event(if down { "landed and disarmed" } else { "still armed after 300 s" });
         }
