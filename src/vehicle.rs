@@ -251,9 +251,29 @@ impl Vehicle {
         CommandOutcome::TimedOut
     }
 
-    /// Standard command with 4 tries of 1.5 s.
+    /// Standard command: 6 tries of 1.5 s (enough for 40% loss each way).
     async fn cmd(&self, command: CommandKind, params: [f32; 7]) -> CommandOutcome {
-        self.command(command, params, 4, 1.5).await
+        self.command(command, params, 6, 1.5).await
+    }
+
+    /// Puts the vehicle in `mode` (RTL and LAND through their NAV commands)
+    /// and confirms it from the heartbeat; up to `attempts` rounds.
+    pub async fn ensure_mode(&self, mode: FlightMode, attempts: usize) -> CommandOutcome {
+        let mut last = CommandOutcome::NotSent;
+        for _ in 0..attempts.max(1) {
+            if self.telemetry().mode == Some(mode) {
+                return CommandOutcome::Accepted;
+            }
+            last = match mode {
+                FlightMode::Rtl => self.return_to_launch().await,
+                FlightMode::Land => self.land().await,
+                _ => self.set_mode(mode).await,
+            };
+            if last.ok() && self.wait_until(3.0, |t| t.mode == Some(mode)).await {
+                return CommandOutcome::Accepted;
+            }
+        }
+        if last.ok() { CommandOutcome::TimedOut } else { last }
     }
 
     /// DO_SET_MODE.

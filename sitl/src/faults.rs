@@ -50,6 +50,10 @@ pub enum FaultEvent {
     SensorSilence(f64),
     /// An operator switches the mode (PX4 POSCTL, ArduPilot LOITER).
     Takeover,
+    /// Probability per simulation step of sending junk: random bytes, a frame
+    /// with a bad CRC, a truncated frame, and a valid frame of a message id
+    /// the dialect does not define.
+    Junk(f64),
 }
 
 /// A fault at a simulated time since the world started.
@@ -110,6 +114,7 @@ impl ScheduledFault {
             "position" | "lose-position" => FaultEvent::LosePosition(dur(duration)?),
             "sensor" | "sensor-silence" => FaultEvent::SensorSilence(dur(duration)?),
             "takeover" => FaultEvent::Takeover,
+            "junk" => FaultEvent::Junk(prob(need(value, "P")?)?),
             _ => return Err(err("unknown fault name")),
         };
         Ok(ScheduledFault { at_s, event })

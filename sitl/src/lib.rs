@@ -225,6 +225,9 @@ pub async fn start(cfg: SitlConfig) -> Result<SitlHandle, SitlError> {
                 Some(frame) = in_rx.recv() => world.handle(frame),
                 Some(event) = control_rx.recv() => world.apply_fault(event),
             }
+            for bytes in world.junk_out.drain(..) {
+                let _ = out_tx.send(Outgoing { bytes: Arc::new(bytes), origin: None });
+            }
             for (comp, msg) in world.take_outgoing() {
                 let s = &mut seq[usize::from(comp)];
                 let bytes = wire::encode(cfg.system_id, comp, *s, &msg);

@@ -100,6 +100,9 @@ pub struct World {
     pub(crate) track: Vec<TrackPoint>,
     track_next_s: f64,
     low_battery_warned: bool,
+    junk: f64,
+    /// Raw junk bytes to send (the junk fault).
+    pub(crate) junk_out: Vec<Vec<u8>>,
 }
 
 impl World {
@@ -139,6 +142,8 @@ impl World {
             track: Vec::new(),
             track_next_s: 0.0,
             low_battery_warned: false,
+            junk: 0.0,
+            junk_out: Vec::new(),
             cfg,
         };
         w.reset_streams();
@@ -237,6 +242,7 @@ impl World {
             }
             FaultEvent::LosePosition(d) => self.position_lost_until = self.t_s + d,
             FaultEvent::SensorSilence(d) => self.sensor_silent_until = self.t_s + d,
+            FaultEvent::Junk(p) => self.junk = p,
             FaultEvent::Takeover => {
                 let mode = self.cfg.autopilot.takeover_mode();
                 self.set_mode(mode);
@@ -279,10 +285,33 @@ impl World {
             self.telemetry();
         }
         self.release_acks();
+        if self.junk > 0.0 && self.fault_rng.random::<f64>() < self.junk {
+            self.make_junk();
+        }
         if self.t_s >= self.track_next_s {
             self.track_next_s = self.t_s + 0.1;
             self.record_track();
         }
+    }
+
+    fn make_junk(&mut self) {
+        let mut noise = vec![0u8; 24];
+        for b in &mut noise {
+            *b = self.fault_rng.random();
+        }
+        // A real frame with its CRC broken, and one cut short.
+        let hb = crate::wire::encode(self.cfg.system_id, AUTOPILOT_COMPONENT, 0, &self.build(0).unwrap_or_else(|| {
+            crate::messages::statustext(MavSeverity::MAV_SEVERITY_DEBUG, "junk")
+        }));
+        let mut bad_crc = hb.clone();
+        if let Some(last) = bad_crc.last_mut() {
+            *last ^= 0xFF;
+        }
+        let truncated = hb[..hb.len() / 2].to_vec();
+        // MAVLink 2 frame of message id 0xFFFFFF (not in any dialect), 4-byte payload.
+        let mut unknown = vec![0xFD, 4, 0, 0, 0, self.cfg.system_id, AUTOPILOT_COMPONENT, 0xFF, 0xFF, 0xFF];
+        unknown.extend_from_slice(&[1, 2, 3, 4, 0x12, 0x34]);
+        self.junk_out.extend([noise, bad_crc, truncated, unknown]);
     }
 
     /// Appends the current state to the ground-truth track.

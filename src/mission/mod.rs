@@ -335,8 +335,7 @@ impl Mission<'_> {
                 self.alive();
                 tokio::time::sleep(self.vehicle.wall(0.1)).await;
             }
-            ours = self.vehicle.set_mode(FlightMode::External).await.ok()
-                && self.vehicle.wait_until(3.0, |t| t.mode == Some(FlightMode::External)).await;
+            ours = self.vehicle.ensure_mode(FlightMode::External, 3).await.ok();
         }
         if ours && positioned && self.cfg.link.resume_after_loss {
             self.vehicle.link().set_setpoint(setpoint, self.vehicle.wall(1.0));
@@ -695,11 +694,11 @@ impl Mission<'_> {
                 // Hold first (stop where we are), then return.
                 let _ = self.vehicle.set_mode(FlightMode::Hold).await;
             }
-            let r = match mode {
-                FlightMode::Rtl => self.vehicle.return_to_launch().await,
-                FlightMode::Land => self.vehicle.land().await,
-                _ => self.vehicle.set_mode(mode).await,
-            };
+            let mut r = self.vehicle.ensure_mode(mode, 5).await;
+            if !r.ok() && mode == FlightMode::Rtl {
+                self.event(&format!("return to launch not confirmed ({r:?}): landing instead"));
+                r = self.vehicle.ensure_mode(FlightMode::Land, 5).await;
+            }
             self.event(&format!("{mode:?}: {r:?}"));
         }
         self.vehicle.link().set_setpoint(None, Duration::ZERO);
