@@ -83,6 +83,11 @@ pub struct FlyArgs {
     /// of a SITL that runs faster than real time.
     #[arg(long, default_value_t = 1.0)]
     pub time_scale: f64,
+    /// Continue the survey of this flight log after a crash or reboot of the
+    /// companion: the belief is rebuilt from it and new observations are
+    /// appended to it.
+    #[arg(long, value_name = "LOG")]
+    pub resume: Option<PathBuf>,
     /// Logging.
     #[command(flatten)]
     pub logging: LogArgs,

@@ -160,7 +160,7 @@ pub fn fly(args: &FlyArgs) -> Result<()> {
     let rt = tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
     let summary = rt.block_on(async {
         let cancel = shutdown_token();
-        mission::fly(&cfg, args.time_scale, cancel, print_step).await
+        mission::fly(&cfg, args.time_scale, args.resume.as_deref(), cancel, print_step).await
     })?;
     let e = &summary.estimate;
     println!(

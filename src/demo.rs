@@ -145,7 +145,7 @@ pub async fn run(
     cfg.link.connect_timeout_s = 30.0;
     cfg.survey = SurveySection { origin_ned_m: None, ..opts.survey.clone() };
     cfg.log = LogSection { path: opts.log.clone() };
-    let result = mission::fly(&cfg, opts.speedup, cancel, on_step).await;
+    let result = mission::fly(&cfg, opts.speedup, None, cancel, on_step).await;
     let track = world.shutdown().await;
     let mission = result?;
     let e = &mission.estimate;

@@ -300,9 +300,14 @@ impl World {
             *b = self.fault_rng.random();
         }
         // A real frame with its CRC broken, and one cut short.
-        let hb = crate::wire::encode(self.cfg.system_id, AUTOPILOT_COMPONENT, 0, &self.build(0).unwrap_or_else(|| {
-            crate::messages::statustext(MavSeverity::MAV_SEVERITY_DEBUG, "junk")
-        }));
+        let hb = crate::wire::encode(
+            self.cfg.system_id,
+            AUTOPILOT_COMPONENT,
+            0,
+            &self
+                .build(0)
+                .unwrap_or_else(|| crate::messages::statustext(MavSeverity::MAV_SEVERITY_DEBUG, "junk")),
+        );
         let mut bad_crc = hb.clone();
         if let Some(last) = bad_crc.last_mut() {
             *last ^= 0xFF;

@@ -81,6 +81,9 @@ pub enum MissionError {
     /// No autopilot heartbeat in time.
     #[error("no autopilot heartbeat on {0} within {1} s")]
     NoAutopilot(String, f64),
+    /// The log to resume from does not fit this mission.
+    #[error("cannot resume: {0}")]
+    Resume(String),
     /// The autopilot is neither PX4 nor ArduPilot.
     #[error("the autopilot is neither PX4 nor ArduPilot; refusing to fly")]
     UnknownAutopilot,
@@ -92,10 +95,15 @@ pub enum MissionError {
 pub async fn fly(
     cfg: &FileConfig,
     time_scale: f64,
+    resume: Option<&std::path::Path>,
     cancel: CancellationToken,
     mut on_step: impl FnMut(&StepReport),
 ) -> Result<MissionSummary, MissionError> {
     let kernel = HitKernel::new(&cfg.model)?;
+    let resume = match resume {
+        Some(path) => Some(Resume::load(cfg, path)?),
+        None => None,
+    };
     let endpoint = cfg.link.endpoint();
     let link = Arc::new(
         link::open(LinkConfig {
@@ -121,8 +129,17 @@ pub async fn fly(
     };
     let readings = gas.start(cancel.clone());
     let vehicle = Vehicle::new(link.clone(), time_scale);
-    let mut m =
-        Mission { cfg, vehicle, readings, cancel, t0: Instant::now(), log: None, map: None, flying: false };
+    let mut m = Mission {
+        cfg,
+        vehicle,
+        readings,
+        cancel,
+        t0: Instant::now(),
+        log: None,
+        map: None,
+        flying: false,
+        resume,
+    };
     let result = m.run(kernel, &mut on_step).await;
     let link = m.vehicle.link().clone();
     drop(m);
@@ -145,6 +162,34 @@ struct Mission<'a> {
     map: Option<GridMap>,
     /// Airborne under our control: the link watchdog applies.
     flying: bool,
+    /// A log to continue from.
+    resume: Option<Resume>,
+}
+
+/// What `--resume` continues from.
+struct Resume {
+    path: PathBuf,
+    records: Vec<LogRecord>,
+    map: GridMap,
+}
+
+impl Resume {
+    fn load(cfg: &FileConfig, path: &std::path::Path) -> Result<Self, MissionError> {
+        let records = crate::flightlog::read_log(path)?;
+        let Some(LogRecord::Start { config, map, .. }) = records.first() else {
+            return Err(MissionError::Resume(format!("{} has no start record", path.display())));
+        };
+        if config.model != cfg.model {
+            return Err(MissionError::Resume(format!("{} was flown with another [model]", path.display())));
+        }
+        if config.survey.policy != cfg.survey.policy || config.survey.seed != cfg.survey.seed {
+            return Err(MissionError::Resume(format!(
+                "{} was flown with another policy or seed",
+                path.display()
+            )));
+        }
+        Ok(Resume { path: path.to_path_buf(), map: *map, records })
+    }
 }
 
 /// How the mission ends, for the final safe state.
@@ -383,8 +428,31 @@ impl Mission<'_> {
             depth: cfg.survey.depth,
             ..PolicySpec::default()
         };
-        let mut survey = Survey::new(kernel, &spec, start, cfg.model.steps, cfg.survey.seed);
-        let outcome = self.preflight_and_survey(flavor, start, &mut survey, on_step).await;
+        let (mut survey, next) = match &self.resume {
+            Some(r) => {
+                let (survey, last, mismatches) =
+                    Survey::replay(kernel, &spec, start, cfg.model.steps, cfg.survey.seed, &r.records)
+                        .map_err(|e| MissionError::Resume(e.to_string()))?;
+                for m in mismatches {
+                    tracing::warn!("{m}");
+                }
+                let planned = r.records.iter().rev().find_map(|rec| match rec {
+                    LogRecord::Observation { action, .. } => Some(*action),
+                    _ => None,
+                });
+                let next = match planned {
+                    Some(Some(a)) => last.step(a, cfg.model.grid_size),
+                    Some(None) => None,
+                    None => Some(start),
+                };
+                (survey, next)
+            }
+            None => (Survey::new(kernel, &spec, start, cfg.model.steps, cfg.survey.seed), Some(start)),
+        };
+        let outcome = match next {
+            Some(next) => self.preflight_and_survey(flavor, start, next, &mut survey, on_step).await,
+            None => Ok(()),
+        };
         let (reason, completed) = match &outcome {
             Ok(()) => ("completed".to_string(), true),
             Err(Stop::Cancelled) => ("cancelled".to_string(), false),
@@ -435,6 +503,7 @@ impl Mission<'_> {
         &mut self,
         flavor: Flavor,
         start: Cell,
+        first: Cell,
         survey: &mut Survey,
         on_step: &mut impl FnMut(&StepReport),
     ) -> Result<(), Stop> {
@@ -450,6 +519,18 @@ impl Mission<'_> {
             }));
         }
         let here = self.vehicle.telemetry().pos_m.map_or([0.0; 3], |p| p.0);
+        if let Some(r) = &self.resume {
+            // Same grid, same log: continue where the last observation left off.
+            let (map, path, n) = (r.map, r.path.clone(), survey.taken());
+            self.map = Some(map);
+            self.log = Some(FlightLog::open(&path, true).map_err(|e| Stop::Failed(e.to_string()))?);
+            self.event(&format!(
+                "resumed from the log: {n} observations replayed, next cell ({}, {})",
+                first.i, first.j
+            ));
+            self.rejoin(flavor, &map, start).await?;
+            return self.survey_loop(&map, first, survey, on_step).await;
+        }
         let map = GridMap {
             origin_ne_m: cfg.survey.origin_ned_m.unwrap_or([here[0], here[1]]),
             start,
@@ -474,7 +555,40 @@ impl Mission<'_> {
         .map_err(|e| Stop::Failed(e.to_string()))?;
         self.log = Some(log);
         self.takeoff(flavor, &map, start).await?;
-        let mut cell = start;
+        self.survey_loop(&map, first, survey, on_step).await
+    }
+
+    /// After a restart: airborne, take control back from where the vehicle
+    /// is; on the ground, take off again.
+    async fn rejoin(&mut self, flavor: Flavor, map: &GridMap, start: Cell) -> Result<(), Stop> {
+        let t = self.vehicle.telemetry();
+        let airborne = t.armed && t.pos_m.is_some_and(|(p, _)| -p[2] > 1.0);
+        if !airborne {
+            return self.takeoff(flavor, map, start).await;
+        }
+        let p = t.pos_m.map_or([0.0; 3], |p| p.0);
+        let here = crate::link::Setpoint { north_m: p[0] as f32, east_m: p[1] as f32, down_m: p[2] as f32 };
+        self.vehicle.link().set_setpoint(Some(here), self.vehicle.wall(1.0));
+        self.pause(1.5).await?;
+        let r = self.vehicle.ensure_mode(FlightMode::External, 5).await;
+        if !r.ok() {
+            return Err(Stop::Failed(format!("cannot retake control after restart: {r:?}")));
+        }
+        self.event("control retaken after restart");
+        self.flying = true;
+        Ok(())
+    }
+
+    async fn survey_loop(
+        &mut self,
+        map: &GridMap,
+        first: Cell,
+        survey: &mut Survey,
+        on_step: &mut impl FnMut(&StepReport),
+    ) -> Result<(), Stop> {
+        let cfg = self.cfg;
+        let map = *map;
+        let mut cell = first;
         loop {
             let mut silent = 0;
             let (reading, pos) = loop {
