@@ -64,6 +64,10 @@ pub struct DemoArgs {
     /// Print a JSON summary instead of the text report.
     #[arg(long)]
     pub json: bool,
+    /// Send the daemon's telemetry, and relay the vehicle's, to a ground
+    /// station here (e.g. udpout:127.0.0.1:14550 for QGroundControl).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub gcs: Option<String>,
     /// Inject a fault into the world, repeatable: T:NAME[=VALUE][/DURATION]
     /// in simulated seconds (see `plumepilot-sitl --help`), e.g. 40:blackout/5.
     #[arg(long = "fault-at", value_name = "T:NAME")]

@@ -63,10 +63,13 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
     let autopilot = plumepilot_sitl::Autopilot::parse(&args.autopilot).with_context(|| {
         format!("invalid value for `--autopilot`: {:?} (px4 or ardupilot)", args.autopilot)
     })?;
-    let base = match &args.config {
+    let mut base = match &args.config {
         Some(path) => FileConfig::load(path)?,
         None => FileConfig::default(),
     };
+    if let Some(gcs) = &args.gcs {
+        base.link.gcs = Some(gcs.parse().with_context(|| format!("invalid value for `--gcs`: {gcs:?}"))?);
+    }
     if PolicyKind::parse(&args.policy).is_none() {
         bail!(
             "unknown policy {:?}: use infotaxis, n-step, space-aware, random, lawnmower or stay",

@@ -39,6 +39,7 @@ pub mod model;
 pub mod plot;
 pub mod policy;
 pub mod sensor;
+pub mod telemetry;
 pub mod trace;
 pub mod vehicle;
 

@@ -17,6 +17,9 @@ fn invalid(key: &str, value: impl std::fmt::Debug, reason: &str) -> ConfigError 
 pub struct LinkSection {
     /// Connection string: `serial:PATH:BAUD`, `udpin:`, `udpout:`, `tcpout:`.
     pub autopilot: Endpoint,
+    /// A ground station to send the daemon's telemetry to, relaying the
+    /// vehicle's (e.g. `udpout:192.168.1.10:14550`); none by default.
+    pub gcs: Option<Endpoint>,
     /// Serial device path with colons in its name (overrides `autopilot`).
     pub serial_path: Option<PathBuf>,
     /// Baud rate with `serial_path`.
@@ -46,6 +49,7 @@ impl Default for LinkSection {
     fn default() -> Self {
         LinkSection {
             autopilot: Endpoint::UdpIn(std::net::SocketAddr::from(([0, 0, 0, 0], 14540))),
+            gcs: None,
             serial_path: None,
             baud: 921_600,
             component_id: 191,

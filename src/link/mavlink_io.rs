@@ -27,6 +27,7 @@ use tokio_util::sync::CancellationToken;
 /// A running link: typed messages in and out.
 pub struct Link {
     inbound: broadcast::Sender<Inbound>,
+    raw: broadcast::Sender<Arc<Vec<u8>>>,
     outbound: mpsc::Sender<Outbound>,
     setpoint: watch::Sender<SetpointStream>,
     status: watch::Receiver<LinkStatus>,
@@ -38,6 +39,12 @@ impl Link {
     /// A receiver of everything that arrives from now on.
     pub fn subscribe(&self) -> broadcast::Receiver<Inbound> {
         self.inbound.subscribe()
+    }
+
+    /// A receiver of every frame that arrives, re-encoded with its original
+    /// header (for relaying to a ground station).
+    pub fn subscribe_raw(&self) -> broadcast::Receiver<Arc<Vec<u8>>> {
+        self.raw.subscribe()
     }
 
     /// Queues a message; false if the link is closed.
@@ -127,6 +134,7 @@ pub async fn open(cfg: LinkConfig) -> Result<Link, LinkError> {
         .await
         .map_err(|source| LinkError::Open { endpoint: cfg.endpoint.to_string(), source })?;
     let (inbound, _) = broadcast::channel(1024);
+    let (raw, _) = broadcast::channel(1024);
     let (out_tx, out_rx) = mpsc::channel(256);
     let (sp_tx, sp_rx) = watch::channel(SetpointStream { setpoint: None, healthy_until: Instant::now() });
     let (status_tx, status_rx) = watch::channel(LinkStatus::default());
@@ -134,17 +142,19 @@ pub async fn open(cfg: LinkConfig) -> Result<Link, LinkError> {
     let sup = Supervisor {
         cfg,
         inbound: inbound.clone(),
+        raw: raw.clone(),
         status: status_tx,
         setpoint: sp_rx,
         cancel: cancel.clone(),
     };
     let task = tokio::spawn(sup.run(io, out_rx));
-    Ok(Link { inbound, outbound: out_tx, setpoint: sp_tx, status: status_rx, cancel, task })
+    Ok(Link { inbound, raw, outbound: out_tx, setpoint: sp_tx, status: status_rx, cancel, task })
 }
 
 struct Supervisor {
     cfg: LinkConfig,
     inbound: broadcast::Sender<Inbound>,
+    raw: broadcast::Sender<Arc<Vec<u8>>>,
     status: watch::Sender<LinkStatus>,
     setpoint: watch::Receiver<SetpointStream>,
     cancel: CancellationToken,
@@ -253,6 +263,11 @@ impl Supervisor {
     }
 
     fn deliver(&self, header: MavHeader, msg: MavMessage) {
+        if self.raw.receiver_count() > 0 {
+            let mut bytes = Vec::with_capacity(64);
+            let _ = mavlink::write_versioned_msg(&mut bytes, MavlinkVersion::V2, header, &msg);
+            let _ = self.raw.send(Arc::new(bytes));
+        }
         let our_sys = self.our_system_id();
         let Some(inbound) = to_inbound(&header, msg, our_sys, self.cfg.component_id) else { return };
         if let Inbound::Heartbeat { system_id, component_id, flavor, .. } = inbound {
@@ -308,6 +323,12 @@ impl Supervisor {
                     }
                 }
                 o = out_rx.recv() => match o {
+                    Some(Outbound::Raw(bytes)) => {
+                        if let Err(e) = send(bytes.as_ref().clone()).await {
+                            return format!("write: {e}");
+                        }
+                        None
+                    }
                     Some(o) => Some(self.outbound_msg(o)),
                     None => return "outbound queue closed".into(),
                 },
@@ -371,6 +392,8 @@ impl Supervisor {
                     name: cut.as_str().into(),
                 })
             }
+            // Raw frames are written by the writer loop without re-encoding.
+            Outbound::Raw(_) => heartbeat(),
         }
     }
 }

@@ -256,6 +256,8 @@ pub enum Outbound {
         /// Value.
         value: f32,
     },
+    /// A frame already encoded elsewhere, sent unchanged (relaying).
+    Raw(std::sync::Arc<Vec<u8>>),
 }
 
 /// A position setpoint in LOCAL_NED, metres.

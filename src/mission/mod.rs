@@ -13,7 +13,7 @@ pub mod survey;
 use crate::config::{FileConfig, Finish, SensorKind, ShutdownAction};
 use crate::flightlog::{Estimate, FlightLog, LogError, LogRecord};
 use crate::grid::{Action, Cell};
-use crate::link::{self, Flavor, LinkConfig, LinkError};
+use crate::link::{self, Flavor, LinkConfig, LinkError, Outbound};
 use crate::model::HitKernel;
 use crate::policy::{PolicyKind, PolicySpec};
 use crate::sensor::{self, GasSensor, Reading, SensorError};
@@ -128,6 +128,41 @@ pub async fn fly(
         }
     };
     let readings = gas.start(cancel.clone());
+    let gcs = match &cfg.link.gcs {
+        Some(endpoint) => {
+            let g = link::open(LinkConfig {
+                endpoint: endpoint.clone(),
+                component_id: cfg.link.component_id,
+                default_system_id: cfg.link.system_id,
+                setpoint_hz: cfg.link.setpoint_hz,
+                time_scale,
+            })
+            .await?;
+            let g = Arc::new(g);
+            // Relay the vehicle's frames to the ground station.
+            let mut frames = link.subscribe_raw();
+            let (to, stop) = (g.clone(), cancel.clone());
+            tokio::spawn(async move {
+                loop {
+                    let frame = tokio::select! {
+                        _ = stop.cancelled() => break,
+                        f = frames.recv() => f,
+                    };
+                    match frame {
+                        Ok(bytes) => {
+                            if !to.send(Outbound::Raw(bytes)).await {
+                                break;
+                            }
+                        }
+                        Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {}
+                        Err(tokio::sync::broadcast::error::RecvError::Closed) => break,
+                    }
+                }
+            });
+            Some(g)
+        }
+        None => None,
+    };
     let vehicle = Vehicle::new(link.clone(), time_scale);
     let mut m = Mission {
         cfg,
@@ -139,12 +174,16 @@ pub async fn fly(
         map: None,
         flying: false,
         resume,
+        gcs: gcs.clone(),
     };
     let result = m.run(kernel, &mut on_step).await;
     let link = m.vehicle.link().clone();
     drop(m);
     if let Ok(link) = Arc::try_unwrap(link) {
         link.close().await;
+    }
+    if let Some(g) = gcs.and_then(|g| Arc::try_unwrap(g).ok()) {
+        g.close().await;
     }
     result.map_err(|e| {
         tracing::error!(error = %e, "mission failed");
@@ -164,6 +203,8 @@ struct Mission<'a> {
     flying: bool,
     /// A log to continue from.
     resume: Option<Resume>,
+    /// The ground station's link, if any.
+    gcs: Option<Arc<link::Link>>,
 }
 
 /// What `--resume` continues from.
@@ -226,7 +267,31 @@ impl Mission<'_> {
         self.vehicle.link().refresh_health(self.vehicle.wall(1.0));
     }
 
+    /// Sends telemetry to the autopilot link (whose router forwards it) and
+    /// to the ground station's link, without waiting on either.
+    fn telemeter(&self, msgs: Vec<Outbound>) {
+        // One task per link keeps the messages in order.
+        for l in std::iter::once(self.vehicle.link()).chain(self.gcs.as_ref()) {
+            let (l, msgs) = (l.clone(), msgs.clone());
+            tokio::spawn(async move {
+                for m in msgs {
+                    l.send(m).await;
+                }
+            });
+        }
+    }
+
     fn event(&mut self, what: &str) {
+        let lower = what.to_ascii_lowercase();
+        let sev = if ["lost", "override", "geofence", "battery", "silent", "cannot", "not confirmed"]
+            .iter()
+            .any(|k| lower.contains(k))
+        {
+            crate::telemetry::severity::WARNING
+        } else {
+            crate::telemetry::severity::NOTICE
+        };
+        self.telemeter(crate::telemetry::status(sev, what));
         tracing::info!(t_s = self.t_s(), "{what}");
         let rec = LogRecord::Event { t_s: self.t_s(), what: what.to_string() };
         if let Some(log) = &mut self.log
@@ -480,6 +545,19 @@ impl Mission<'_> {
             altitude_m: cfg.survey.altitude_m,
         });
         let estimate = survey.estimate(&map, self.vehicle.telemetry().global_deg);
+        // The final estimate is sent before the links close, not spawned.
+        let text = format!(
+            "estimate {},{} flux {} p={:.2} N{:.0} E{:.0}",
+            estimate.i, estimate.j, estimate.flux, estimate.p, estimate.north_m, estimate.east_m
+        );
+        for m in crate::telemetry::status(crate::telemetry::severity::NOTICE, &text) {
+            self.vehicle.link().send(m.clone()).await;
+            if let Some(g) = &self.gcs {
+                g.send(m).await;
+            }
+        }
+        // Give the writers a moment to put it on the wire.
+        tokio::time::sleep(Duration::from_millis(50)).await;
         let end = LogRecord::End {
             t_s: self.t_s(),
             reason: reason.clone(),
@@ -636,6 +714,15 @@ impl Mission<'_> {
             if let Some(log) = &mut self.log {
                 log.append(&rec).map_err(|e| Stop::Failed(e.to_string()))?;
             }
+            let est_ne = map.cell_ne_m(Cell::new(obs.map.i, obs.map.j));
+            self.telemeter(crate::telemetry::estimate(
+                step,
+                obs.hits,
+                obs.entropy,
+                &obs.map,
+                est_ne[0],
+                est_ne[1],
+            ));
             on_step(&StepReport {
                 step,
                 cell: [cell.i, cell.j],

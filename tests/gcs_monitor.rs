@@ -1,0 +1,62 @@
+//! A ground station follows a simulated survey: `docs/gcs_monitor.py`
+//! (pymavlink) listens on UDP, `plumepilot demo --gcs` sends it the
+//! daemon's telemetry, and what it printed must match the survey.
+//!
+//! Needs `PLUMEPILOT_PYTHON` (set by tests/run-all.sh); skipped with a
+//! message without it, except in CI, where it fails.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::io::{BufRead, BufReader, Read};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+#[test]
+fn pymavlink_monitor_prints_the_live_estimate() {
+    let Some(python) = std::env::var_os("PLUMEPILOT_PYTHON") else {
+        assert!(std::env::var_os("CI").is_none(), "CI must run the monitor test: run tests/run-all.sh");
+        eprintln!("skipped: PLUMEPILOT_PYTHON is not set (tests/run-all.sh sets it)");
+        return;
+    };
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/docs/gcs_monitor.py");
+    let mut monitor = Command::new(python)
+        .args([script, "--listen", "udpin:127.0.0.1:0", "--exit-on-estimate", "--timeout", "120"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut out = BufReader::new(monitor.stdout.take().unwrap());
+    let mut first = String::new();
+    out.read_line(&mut first).unwrap();
+    let addr = first.trim().strip_prefix("listening ").expect("monitor prints its port").to_string();
+    let dir = tempfile::tempdir().unwrap();
+    let demo = Command::new(env!("CARGO_BIN_EXE_plumepilot"))
+        .args([
+            "demo",
+            "--json",
+            "--seed",
+            "3",
+            "--speedup",
+            "25",
+            "--gcs",
+            &format!("udpout:{addr}"),
+            "--log",
+        ])
+        .arg(dir.path().join("d.jsonl"))
+        .output()
+        .unwrap();
+    assert!(demo.status.success(), "{}", String::from_utf8_lossy(&demo.stderr));
+    let summary: serde_json::Value = serde_json::from_slice(&demo.stdout).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while monitor.try_wait().unwrap().is_none() {
+        assert!(Instant::now() < deadline, "monitor did not see the final estimate");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let mut printed = String::new();
+    out.read_to_string(&mut printed).unwrap();
+    let steps = printed.lines().filter(|l| l.starts_with("step ")).count();
+    assert!(steps >= 19, "{steps} of 21 live estimates over loopback UDP:\n{printed}");
+    let e = &summary["estimate"];
+    let want = format!("PP: estimate {},{} flux {}", e["i"], e["j"], e["flux"].as_f64().unwrap());
+    assert!(printed.contains(&want), "{want} not in:\n{printed}");
+    assert!(printed.contains("status[5] PP: armed; climbing to survey altitude"), "{printed}");
+}
