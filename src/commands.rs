@@ -178,7 +178,8 @@ pub fn fly(args: &FlyArgs) -> Result<()> {
         summary.reason,
         summary.log.display()
     );
-    if !summary.completed {
+    // A requested stop (SIGINT/SIGTERM) is a clean exit.
+    if !summary.completed && summary.reason != "cancelled" {
         bail!("mission did not complete: {}", summary.reason);
     }
     Ok(())

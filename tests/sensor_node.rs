@@ -98,3 +98,76 @@ fn fly_against_a_separate_vehicle_and_sensor_node() {
     assert!(hits.iter().any(|&h| h > 0), "{hits:?}");
     assert!(matches!(records.last(), Some(LogRecord::End { reason, .. }) if reason == "completed"));
 }
+
+#[test]
+fn sigint_holds_flushes_and_exits_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    let sitl = sitl();
+    let mut vehicle = Command::new(&sitl)
+        .args(["--mavlink", "udpin:127.0.0.1:0", "--speedup", "20"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let line = first_line(&mut vehicle);
+    let _vehicle = Proc(vehicle);
+    let addr = line.trim().strip_prefix("endpoint udpin ").unwrap().to_string();
+    let log = dir.path().join("fly.jsonl");
+    let cfg = dir.path().join("fly.toml");
+    std::fs::write(&cfg, format!("[link]\nautopilot = \"udpout:{addr}\"\n\n[log]\npath = \"{}\"\n", log.display()))
+        .unwrap();
+    let mut fly = Command::new(env!("CARGO_BIN_EXE_plumepilot"))
+        .args(["fly", "--time-scale", "20", "--config"])
+        .arg(&cfg)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait for three observations in the log, then ask the daemon to stop.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    loop {
+        let n = std::fs::read_to_string(&log).map_or(0, |t| t.matches("\"observation\"").count());
+        if n >= 3 {
+            break;
+        }
+        assert!(std::time::Instant::now() < deadline, "no observations");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    Command::new("kill").args(["-INT", &fly.id().to_string()]).status().unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    let status = loop {
+        if let Some(s) = fly.try_wait().unwrap() {
+            break s;
+        }
+        assert!(std::time::Instant::now() < deadline, "daemon did not exit");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    assert!(status.success(), "clean exit: {status:?}");
+    let records = read_log(&log).unwrap();
+    assert!(matches!(records.last(), Some(LogRecord::End { reason, .. }) if reason == "cancelled"));
+    assert!(records.iter().any(|r| matches!(r, LogRecord::Event { what, .. } if what.starts_with("Hold: Accepted"))));
+}
+
+#[test]
+fn unreachable_ports_are_one_line_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    for (toml, needle) in [
+        ("[link]\nautopilot = \"serial:/dev/plumepilot-missing:57600\"\n", "cannot open serial:/dev/plumepilot-missing:57600"),
+        (
+            "[link]\nautopilot = \"udpout:127.0.0.1:9\"\n[sensor]\nkind = \"serial\"\nserial_path = \"/dev/plumepilot-missing\"\n",
+            "cannot open sensor serial port /dev/plumepilot-missing",
+        ),
+        ("[sensor]\nkind = \"sniffer\"\n", "sniffer"),
+        ("[sensor]\nname = \"GAS_HITS_TOO_LONG\"\n", "sensor.name"),
+        ("[survey]\npolicy = \"dowsing\"\n", "survey.policy"),
+        ("[link]\nautopilot = \"udp:1.2.3.4\"\n", "invalid endpoint"),
+    ] {
+        let cfg = dir.path().join("bad.toml");
+        std::fs::write(&cfg, toml).unwrap();
+        let out = Command::new(env!("CARGO_BIN_EXE_plumepilot")).args(["fly", "--config"]).arg(&cfg).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{toml}");
+        assert!(err.contains(needle), "{toml}: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
+}
