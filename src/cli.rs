@@ -68,6 +68,10 @@ pub struct DemoArgs {
     /// station here (e.g. udpout:127.0.0.1:14550 for QGroundControl).
     #[arg(long, value_name = "ENDPOINT")]
     pub gcs: Option<String>,
+    /// Inject a named fault mid-survey, repeatable: loss20, loss40, acks,
+    /// blackout, reboot, takeover, battery, position, sensor, junk.
+    #[arg(long = "fault", value_name = "NAME")]
+    pub named_faults: Vec<String>,
     /// Inject a fault into the world, repeatable: T:NAME[=VALUE][/DURATION]
     /// in simulated seconds (see `plumepilot-sitl --help`), e.g. 40:blackout/5.
     #[arg(long = "fault-at", value_name = "T:NAME")]

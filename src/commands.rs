@@ -58,6 +58,25 @@ fn print_step(s: &StepReport) {
     );
 }
 
+/// The fault matrix by name, each at a time in the middle of a survey.
+fn named_fault(name: &str) -> Result<&'static str> {
+    Ok(match name {
+        "loss20" => "5:loss=0.2",
+        "loss40" => "5:loss=0.4",
+        "acks" => "1:acks=0.5",
+        "blackout" => "40:blackout/5",
+        "reboot" => "40:reboot/4",
+        "takeover" => "50:takeover",
+        "battery" => "40:battery=0.2",
+        "position" => "40:position/60",
+        "sensor" => "30:sensor/60",
+        "junk" => "1:junk=0.5",
+        other => bail!(
+            "unknown fault {other:?}: use loss20, loss40, acks, blackout, reboot, takeover, battery, position, sensor or junk (or --fault-at T:NAME)"
+        ),
+    })
+}
+
 pub fn demo(args: &DemoArgs) -> Result<()> {
     init_logging(&args.logging);
     let autopilot = plumepilot_sitl::Autopilot::parse(&args.autopilot).with_context(|| {
@@ -80,11 +99,13 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
         bail!("invalid value for `--speedup`: {} (must be in (0, 100])", args.speedup);
     }
     let survey = SurveySection { policy: args.policy.clone(), ..base.survey.clone() };
-    let faults = args
-        .faults
-        .iter()
-        .map(|f| plumepilot_sitl::ScheduledFault::parse(f))
-        .collect::<Result<Vec<_>, _>>()?;
+    let mut specs = Vec::new();
+    for name in &args.named_faults {
+        specs.push(named_fault(name)?.to_string());
+    }
+    specs.extend(args.faults.iter().cloned());
+    let faults =
+        specs.iter().map(|f| plumepilot_sitl::ScheduledFault::parse(f)).collect::<Result<Vec<_>, _>>()?;
     let opts = DemoOptions {
         autopilot,
         seed: args.seed,
