@@ -131,6 +131,8 @@ pub async fn run(
         },
         seed: opts.seed,
         faults: opts.faults.clone(),
+        // The mock autopilot shares the daemon's signing key, if any.
+        signing_key: opts.base.link.signing_key().map_err(MissionError::Config)?,
         ..SitlConfig::default()
     };
     let world = plumepilot_sitl::start(sitl_cfg).await.map_err(|e| {

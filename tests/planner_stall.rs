@@ -27,6 +27,7 @@ async fn a_stalled_planner_lets_px4_fail_safe() {
             default_system_id: 1,
             setpoint_hz: 10.0,
             time_scale: 20.0,
+            signing: None,
         })
         .await
         .unwrap(),

@@ -114,8 +114,11 @@ fn sigint_holds_flushes_and_exits_cleanly() {
     let addr = line.trim().strip_prefix("endpoint udpin ").unwrap().to_string();
     let log = dir.path().join("fly.jsonl");
     let cfg = dir.path().join("fly.toml");
-    std::fs::write(&cfg, format!("[link]\nautopilot = \"udpout:{addr}\"\n\n[log]\npath = \"{}\"\n", log.display()))
-        .unwrap();
+    std::fs::write(
+        &cfg,
+        format!("[link]\nautopilot = \"udpout:{addr}\"\n\n[log]\npath = \"{}\"\n", log.display()),
+    )
+    .unwrap();
     let mut fly = Command::new(env!("CARGO_BIN_EXE_plumepilot"))
         .args(["fly", "--time-scale", "20", "--config"])
         .arg(&cfg)
@@ -145,14 +148,21 @@ fn sigint_holds_flushes_and_exits_cleanly() {
     assert!(status.success(), "clean exit: {status:?}");
     let records = read_log(&log).unwrap();
     assert!(matches!(records.last(), Some(LogRecord::End { reason, .. }) if reason == "cancelled"));
-    assert!(records.iter().any(|r| matches!(r, LogRecord::Event { what, .. } if what.starts_with("Hold: Accepted"))));
+    assert!(
+        records
+            .iter()
+            .any(|r| matches!(r, LogRecord::Event { what, .. } if what.starts_with("Hold: Accepted")))
+    );
 }
 
 #[test]
 fn unreachable_ports_are_one_line_errors() {
     let dir = tempfile::tempdir().unwrap();
     for (toml, needle) in [
-        ("[link]\nautopilot = \"serial:/dev/plumepilot-missing:57600\"\n", "cannot open serial:/dev/plumepilot-missing:57600"),
+        (
+            "[link]\nautopilot = \"serial:/dev/plumepilot-missing:57600\"\n",
+            "cannot open serial:/dev/plumepilot-missing:57600",
+        ),
         (
             "[link]\nautopilot = \"udpout:127.0.0.1:9\"\n[sensor]\nkind = \"serial\"\nserial_path = \"/dev/plumepilot-missing\"\n",
             "cannot open sensor serial port /dev/plumepilot-missing",
@@ -164,7 +174,11 @@ fn unreachable_ports_are_one_line_errors() {
     ] {
         let cfg = dir.path().join("bad.toml");
         std::fs::write(&cfg, toml).unwrap();
-        let out = Command::new(env!("CARGO_BIN_EXE_plumepilot")).args(["fly", "--config"]).arg(&cfg).output().unwrap();
+        let out = Command::new(env!("CARGO_BIN_EXE_plumepilot"))
+            .args(["fly", "--config"])
+            .arg(&cfg)
+            .output()
+            .unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success(), "{toml}");
         assert!(err.contains(needle), "{toml}: {err}");

@@ -111,6 +111,8 @@ pub struct SitlConfig {
     /// Forward frames between peers (as mavlink-router or PX4's
     /// MAV_X_FORWARD does), so a ground station sees the companion's messages.
     pub forward: bool,
+    /// MAVLink 2 signing key: frames out are signed, frames in must verify.
+    pub signing_key: Option<[u8; 32]>,
 }
 
 impl Default for SitlConfig {
@@ -133,6 +135,7 @@ impl Default for SitlConfig {
             seed: 1,
             faults: Vec::new(),
             forward: true,
+            signing_key: None,
         }
     }
 }

@@ -6,7 +6,7 @@
 //! blackout) to every frame, with its own seeded generator.
 
 use crate::faults::LinkFaults;
-use crate::wire::{Frame, decode_datagram};
+use crate::wire::{Frame, decode_datagram_signed};
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
 use std::net::SocketAddr;
@@ -86,6 +86,8 @@ pub struct EndpointCtx {
     pub seed: u64,
     /// Forward frames between peers, as mavlink-router or PX4's forwarding does.
     pub forward: bool,
+    /// MAVLink 2 signing: incoming frames must verify.
+    pub signing: Option<Arc<mavlink::SigningData>>,
 }
 
 /// Binds `spec` and starts its tasks; returns the bound local address.
@@ -179,7 +181,7 @@ fn spawn_udp(sock: Arc<UdpSocket>, target: Option<SocketAddr>, index: usize, ctx
                 let origin = Some(Origin::Udp(index, from));
                 let _ = rctx.outgoing.send(Outgoing { bytes: Arc::new(buf[..len].to_vec()), origin });
             }
-            for frame in decode_datagram(&buf[..len]) {
+            for frame in decode_datagram_signed(&buf[..len], rctx.signing.as_deref()) {
                 // A full queue means the world is behind: drop, as a radio would.
                 let _ = rctx.incoming.try_send(frame);
             }
@@ -251,7 +253,7 @@ async fn serve_tcp(stream: tokio::net::TcpStream, index: usize, client: u64, ctx
         let mut rng = rng_for(&rctx, index, 1 ^ client_seed);
         let mut reader = mavlink::AsyncMavlinkReader::new(read);
         loop {
-            match reader.read_any_message::<crate::wire::MavMessage>().await {
+            match reader.read_any_message_signed::<crate::wire::MavMessage>(rctx.signing.as_deref()).await {
                 Ok((h, msg)) => {
                     if drop_in(&rctx.faults.borrow(), &mut rng) {
                         continue;

@@ -157,7 +157,11 @@ pub async fn start(cfg: SitlConfig) -> Result<SitlHandle, SitlError> {
     let (faults_tx, faults_rx) = watch::channel(world.link_faults());
     let (snap_tx, snap_rx) = watch::channel(world.snapshot());
     let (control_tx, mut control_rx) = mpsc::channel(64);
+    let signing = cfg
+        .signing_key
+        .map(|k| Arc::new(mavlink::SigningData::from_config(mavlink::SigningConfig::new(k, 0, true, false))));
     let ctx = EndpointCtx {
+        signing: signing.clone(),
         incoming: in_tx,
         outgoing: out_tx.clone(),
         faults: faults_rx,
@@ -230,7 +234,7 @@ pub async fn start(cfg: SitlConfig) -> Result<SitlHandle, SitlError> {
             }
             for (comp, msg) in world.take_outgoing() {
                 let s = &mut seq[usize::from(comp)];
-                let bytes = wire::encode(cfg.system_id, comp, *s, &msg);
+                let bytes = wire::encode_signed(cfg.system_id, comp, *s, &msg, signing.as_deref());
                 *s = s.wrapping_add(1);
                 let _ = out_tx.send(Outgoing { bytes: Arc::new(bytes), origin: None });
             }

@@ -112,6 +112,7 @@ pub async fn start(cfg: SensorNodeConfig) -> Result<SensorNode, SitlError> {
         cancel: cancel.clone(),
         seed: cfg.seed,
         forward: false,
+        signing: None,
     };
     let local_addr = endpoint::start(cfg.endpoint, 0, ctx)
         .await

@@ -2,14 +2,25 @@
 //! with bytes on the wire.
 
 pub use mavlink::dialects::ardupilotmega::MavMessage;
-use mavlink::{MavHeader, MavlinkReader, MavlinkVersion};
+use mavlink::{MavHeader, MavlinkReader, MavlinkVersion, SigningData};
 
 /// Encodes one MAVLink 2 frame.
 pub fn encode(system_id: u8, component_id: u8, sequence: u8, msg: &MavMessage) -> Vec<u8> {
+    encode_signed(system_id, component_id, sequence, msg, None)
+}
+
+/// Encodes one MAVLink 2 frame, signed when `signing` is given.
+pub fn encode_signed(
+    system_id: u8,
+    component_id: u8,
+    sequence: u8,
+    msg: &MavMessage,
+    signing: Option<&SigningData>,
+) -> Vec<u8> {
     let header = MavHeader { system_id: u32::from(system_id), component_id, sequence };
-    let mut out = Vec::with_capacity(64);
+    let mut out = Vec::with_capacity(80);
     // Writing into a Vec cannot fail.
-    let _ = mavlink::write_versioned_msg(&mut out, MavlinkVersion::V2, header, msg);
+    let _ = mavlink::write_versioned_msg_signed(&mut out, MavlinkVersion::V2, header, msg, signing);
     out
 }
 
@@ -27,11 +38,17 @@ pub struct Frame {
 /// Decodes every valid MAVLink 1 or 2 frame in a datagram; bytes that are
 /// not a valid frame (bad CRC, unknown message, junk) are skipped.
 pub fn decode_datagram(buf: &[u8]) -> Vec<Frame> {
+    decode_datagram_signed(buf, None)
+}
+
+/// [`decode_datagram`], keeping only frames whose signature verifies when
+/// `signing` is given (unsigned ones too if its configuration allows).
+pub fn decode_datagram_signed(buf: &[u8], signing: Option<&SigningData>) -> Vec<Frame> {
     let mut reader = MavlinkReader::new(buf);
     let mut frames = Vec::new();
     // Each iteration consumes at least one byte or ends the datagram.
     for _ in 0..buf.len() {
-        match reader.read_any_message::<MavMessage>() {
+        match reader.read_any_message_signed::<MavMessage>(signing) {
             Ok((h, msg)) => {
                 frames.push(Frame { system_id: h.system_id as u8, component_id: h.component_id, msg })
             }

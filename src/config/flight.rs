@@ -20,6 +20,11 @@ pub struct LinkSection {
     /// A ground station to send the daemon's telemetry to, relaying the
     /// vehicle's (e.g. `udpout:192.168.1.10:14550`); none by default.
     pub gcs: Option<Endpoint>,
+    /// MAVLink 2 signing on the autopilot link: a file holding the 32-byte
+    /// key as 64 hex digits (or 32 raw bytes); none = unsigned.
+    pub signing_key_file: Option<PathBuf>,
+    /// With signing: also accept unsigned frames from the autopilot.
+    pub signing_allow_unsigned: bool,
     /// Serial device path with colons in its name (overrides `autopilot`).
     pub serial_path: Option<PathBuf>,
     /// Baud rate with `serial_path`.
@@ -50,6 +55,8 @@ impl Default for LinkSection {
         LinkSection {
             autopilot: Endpoint::UdpIn(std::net::SocketAddr::from(([0, 0, 0, 0], 14540))),
             gcs: None,
+            signing_key_file: None,
+            signing_allow_unsigned: false,
             serial_path: None,
             baud: 921_600,
             component_id: 191,
@@ -65,6 +72,27 @@ impl Default for LinkSection {
 }
 
 impl LinkSection {
+    /// Reads the signing key, if one is configured.
+    pub fn signing_key(&self) -> Result<Option<[u8; 32]>, ConfigError> {
+        let Some(path) = &self.signing_key_file else { return Ok(None) };
+        let bytes = std::fs::read(path)
+            .map_err(|source| ConfigError::Read { path: path.display().to_string(), source })?;
+        let text = String::from_utf8_lossy(&bytes);
+        let hex = text.trim();
+        let mut key = [0u8; 32];
+        if hex.len() == 64 && hex.chars().all(|c| c.is_ascii_hexdigit()) {
+            for (k, chunk) in key.iter_mut().zip(hex.as_bytes().chunks(2)) {
+                let s = std::str::from_utf8(chunk).unwrap_or("00");
+                *k = u8::from_str_radix(s, 16).unwrap_or(0);
+            }
+        } else if bytes.len() == 32 {
+            key.copy_from_slice(&bytes);
+        } else {
+            return Err(invalid("link.signing_key_file", path, "must hold 64 hex digits or 32 raw bytes"));
+        }
+        Ok(Some(key))
+    }
+
     /// The endpoint to open.
     pub fn endpoint(&self) -> Endpoint {
         match &self.serial_path {

@@ -139,8 +139,17 @@ pub async fn open(cfg: LinkConfig) -> Result<Link, LinkError> {
     let (sp_tx, sp_rx) = watch::channel(SetpointStream { setpoint: None, healthy_until: Instant::now() });
     let (status_tx, status_rx) = watch::channel(LinkStatus::default());
     let cancel = CancellationToken::new();
+    let signing = cfg.signing.map(|s| {
+        Arc::new(mavlink::SigningData::from_config(mavlink::SigningConfig::new(
+            s.key,
+            s.link_id,
+            true,
+            s.allow_unsigned,
+        )))
+    });
     let sup = Supervisor {
         cfg,
+        signing,
         inbound: inbound.clone(),
         raw: raw.clone(),
         status: status_tx,
@@ -153,6 +162,7 @@ pub async fn open(cfg: LinkConfig) -> Result<Link, LinkError> {
 
 struct Supervisor {
     cfg: LinkConfig,
+    signing: Option<Arc<mavlink::SigningData>>,
     inbound: broadcast::Sender<Inbound>,
     raw: broadcast::Sender<Arc<Vec<u8>>>,
     status: watch::Sender<LinkStatus>,
@@ -242,7 +252,7 @@ impl Supervisor {
             }
             let mut reader = mavlink::MavlinkReader::new(&buf[..len]);
             for _ in 0..len {
-                match reader.read_any_message::<MavMessage>() {
+                match reader.read_any_message_signed::<MavMessage>(self.signing.as_deref()) {
                     Ok((h, msg)) => self.deliver(h, msg),
                     Err(mavlink::error::MessageReadError::Io(_)) => break,
                     Err(_) => self.status.send_modify(|s| s.bad_frames += 1),
@@ -254,7 +264,7 @@ impl Supervisor {
     async fn read_stream(&self, read: Box<dyn AsyncRead + Unpin + Send>) -> String {
         let mut reader = mavlink::AsyncMavlinkReader::new(read);
         loop {
-            match reader.read_any_message::<MavMessage>().await {
+            match reader.read_any_message_signed::<MavMessage>(self.signing.as_deref()).await {
                 Ok((h, msg)) => self.deliver(h, msg),
                 Err(mavlink::error::MessageReadError::Io(e)) => return format!("read: {e}"),
                 Err(_) => self.status.send_modify(|s| s.bad_frames += 1),
@@ -297,7 +307,13 @@ impl Supervisor {
         *seq = seq.wrapping_add(1);
         let mut out = Vec::with_capacity(64);
         // Writing into a Vec cannot fail.
-        let _ = mavlink::write_versioned_msg(&mut out, MavlinkVersion::V2, header, msg);
+        let _ = mavlink::write_versioned_msg_signed(
+            &mut out,
+            MavlinkVersion::V2,
+            header,
+            msg,
+            self.signing.as_deref(),
+        );
         out
     }
 

@@ -293,6 +293,19 @@ pub struct LinkConfig {
     pub setpoint_hz: f64,
     /// Vehicle seconds per wall second (1 on a real vehicle).
     pub time_scale: f64,
+    /// MAVLink 2 signing: sign what we send, verify what we receive.
+    pub signing: Option<Signing>,
+}
+
+/// A MAVLink 2 signing key and policy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Signing {
+    /// The 32-byte secret key.
+    pub key: [u8; 32],
+    /// Our link id in the signature.
+    pub link_id: u8,
+    /// Accept unsigned frames from the autopilot too.
+    pub allow_unsigned: bool,
 }
 
 /// The link could not be opened.

@@ -81,6 +81,9 @@ pub enum MissionError {
     /// No autopilot heartbeat in time.
     #[error("no autopilot heartbeat on {0} within {1} s")]
     NoAutopilot(String, f64),
+    /// A configuration file referenced by the config cannot be used.
+    #[error(transparent)]
+    Config(crate::config::ConfigError),
     /// The log to resume from does not fit this mission.
     #[error("cannot resume: {0}")]
     Resume(String),
@@ -105,6 +108,11 @@ pub async fn fly(
         None => None,
     };
     let endpoint = cfg.link.endpoint();
+    let signing = cfg.link.signing_key().map_err(MissionError::Config)?.map(|key| link::Signing {
+        key,
+        link_id: 0,
+        allow_unsigned: cfg.link.signing_allow_unsigned,
+    });
     let link = Arc::new(
         link::open(LinkConfig {
             endpoint: endpoint.clone(),
@@ -112,6 +120,7 @@ pub async fn fly(
             default_system_id: cfg.link.system_id,
             setpoint_hz: cfg.link.setpoint_hz,
             time_scale,
+            signing,
         })
         .await?,
     );
@@ -136,6 +145,7 @@ pub async fn fly(
                 default_system_id: cfg.link.system_id,
                 setpoint_hz: cfg.link.setpoint_hz,
                 time_scale,
+                signing: None,
             })
             .await?;
             let g = Arc::new(g);
