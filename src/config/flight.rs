@@ -61,7 +61,7 @@ impl Default for LinkSection {
             baud: 921_600,
             component_id: 191,
             system_id: 1,
-            setpoint_hz: 10.0,
+            setpoint_hz: 20.0,
             heartbeat_timeout_s: 3.0,
             connect_timeout_s: 60.0,
             lost_wait_s: 30.0,
