@@ -49,6 +49,14 @@ fn shutdown_token() -> CancellationToken {
     token
 }
 
+/// The final estimate in one line.
+fn estimate_line(e: &plumepilot::flightlog::Estimate) -> String {
+    format!(
+        "estimate: cell ({}, {}) flux {} p={:.3} entropy {:.3} at N {:.1} m E {:.1} m",
+        e.i, e.j, e.flux, e.p, e.entropy, e.north_m, e.east_m
+    )
+}
+
 fn print_step(s: &StepReport) {
     let (i, j, flux, p) = s.map;
     let action = s.action.map_or("end".to_string(), |a| format!("{a:?}"));
@@ -187,18 +195,7 @@ pub fn fly(args: &FlyArgs) -> Result<()> {
         mission::fly(&cfg, args.time_scale, args.resume.as_deref(), cancel, print_step).await
     })?;
     let e = &summary.estimate;
-    println!(
-        "estimate: cell ({}, {}) flux {} p={:.3} entropy {:.3} at N {:.1} m E {:.1} m ({}); log {}",
-        e.i,
-        e.j,
-        e.flux,
-        e.p,
-        e.entropy,
-        e.north_m,
-        e.east_m,
-        summary.reason,
-        summary.log.display()
-    );
+    println!("{} ({}; log {})", estimate_line(e), summary.reason, summary.log.display());
     // A requested stop (SIGINT/SIGTERM) is a clean exit.
     if !summary.completed && summary.reason != "cancelled" {
         bail!("mission did not complete: {}", summary.reason);
@@ -240,17 +237,7 @@ pub fn replay(args: &ReplayArgs) -> Result<()> {
     if args.json {
         println!("{}", serde_json::to_string_pretty(&e)?);
     } else {
-        println!(
-            "estimate: cell ({}, {}) flux {} p={:.3} entropy {:.3} at N {:.1} m E {:.1} m ({} observations)",
-            e.i,
-            e.j,
-            e.flux,
-            e.p,
-            e.entropy,
-            e.north_m,
-            e.east_m,
-            survey.taken()
-        );
+        println!("{} ({} observations)", estimate_line(&e), survey.taken());
     }
     if let Some(out) = &args.plot {
         let trace = plumepilot::trace::Trace::from_flight_log(&records)
