@@ -69,7 +69,7 @@ pub struct DemoArgs {
     #[arg(long, value_name = "ENDPOINT")]
     pub gcs: Option<String>,
     /// Inject a named fault mid-survey, repeatable: loss20, loss40, acks,
-    /// blackout, reboot, takeover, battery, position, sensor, junk.
+    /// blackout, reboot, takeover, battery, position, sensor, junk, geofence.
     #[arg(long = "fault", value_name = "NAME")]
     pub named_faults: Vec<String>,
     /// Inject a fault into the world, repeatable: T:NAME[=VALUE][/DURATION]

@@ -79,8 +79,9 @@ fn named_fault(name: &str) -> Result<&'static str> {
         "position" => "40:position/60",
         "sensor" => "30:sensor/60",
         "junk" => "1:junk=0.5",
+        "geofence" => "40:push=120",
         other => bail!(
-            "unknown fault {other:?}: use loss20, loss40, acks, blackout, reboot, takeover, battery, position, sensor or junk (or --fault-at T:NAME)"
+            "unknown fault {other:?}: use loss20, loss40, acks, blackout, reboot, takeover, battery, position, sensor, junk or geofence (or --fault-at T:NAME)"
         ),
     })
 }

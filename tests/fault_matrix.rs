@@ -56,9 +56,12 @@ async fn check(autopilot: Autopilot, fault: &str, want: SafeEnd) {
         .collect();
     assert_eq!(steps, (0..m.steps).collect::<Vec<_>>(), "{ctx}");
     assert!(matches!(records.last(), Some(LogRecord::End { .. })), "{ctx}: end record");
-    // The ground truth never left the geofence (grid plus one cell).
-    for p in r.track.iter().filter(|p| p.armed && p.alt_m > 1.0) {
-        assert!(m.map.inside([p.north_m, p.east_m], 10.0) && p.alt_m < 60.0, "{ctx}: geofence {p:?}");
+    // The ground truth never left the geofence (grid plus one cell), unless
+    // the fault itself pushed the vehicle out.
+    if !fault.contains("push") {
+        for p in r.track.iter().filter(|p| p.armed && p.alt_m > 1.0) {
+            assert!(m.map.inside([p.north_m, p.east_m], 10.0) && p.alt_m < 60.0, "{ctx}: geofence {p:?}");
+        }
     }
     let last = r.track.last().unwrap();
     let home = last.north_m.hypot(last.east_m) < 2.0;
@@ -107,4 +110,5 @@ matrix! {
     operator_override_ardupilot: Autopilot::Ardupilot, "50:takeover" => SafeEnd::Yielded(Mode::Hold);
     position_estimate_lost: Autopilot::Ardupilot, "40:position/60" => SafeEnd::Yielded(Mode::Land);
     autopilot_reboot: Autopilot::Px4, "40:reboot/4" => SafeEnd::Yielded(Mode::Land);
+    geofence_breach: Autopilot::Px4, "40:push=120" => SafeEnd::Returned;
 }

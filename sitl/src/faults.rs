@@ -50,6 +50,9 @@ pub enum FaultEvent {
     SensorSilence(f64),
     /// An operator switches the mode (PX4 POSCTL, ArduPilot LOITER).
     Takeover,
+    /// The vehicle is displaced this many metres north at once (a gust, an
+    /// estimator reset), to exercise the companion's geofence.
+    Push(f64),
     /// Probability per simulation step of sending junk: random bytes, a frame
     /// with a bad CRC, a truncated frame, and a valid frame of a message id
     /// the dialect does not define.
@@ -115,6 +118,7 @@ impl ScheduledFault {
             "sensor" | "sensor-silence" => FaultEvent::SensorSilence(dur(duration)?),
             "takeover" => FaultEvent::Takeover,
             "junk" => FaultEvent::Junk(prob(need(value, "P")?)?),
+            "push" => FaultEvent::Push(need(value, "METRES")?),
             _ => return Err(err("unknown fault name")),
         };
         Ok(ScheduledFault { at_s, event })

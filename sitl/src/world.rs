@@ -243,6 +243,13 @@ impl World {
             FaultEvent::LosePosition(d) => self.position_lost_until = self.t_s + d,
             FaultEvent::SensorSilence(d) => self.sensor_silent_until = self.t_s + d,
             FaultEvent::Junk(p) => self.junk = p,
+            FaultEvent::Push(north_m) => {
+                self.vehicle.pos_m[0] += north_m;
+                // Position modes hold the new place, as after an estimator reset.
+                let mode = self.vehicle.mode;
+                self.vehicle.set_mode(Mode::Hold);
+                self.vehicle.set_mode(mode);
+            }
             FaultEvent::Takeover => {
                 let mode = self.cfg.autopilot.takeover_mode();
                 self.set_mode(mode);
