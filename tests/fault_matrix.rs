@@ -5,6 +5,8 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+
 use plumepilot::demo::{DemoOptions, DemoResult, run};
 use plumepilot::flightlog::{LogRecord, read_log};
 use plumepilot_sitl::{Autopilot, Mode, ScheduledFault};
@@ -47,13 +49,7 @@ async fn check(autopilot: Autopilot, fault: &str, want: SafeEnd) {
     let m = &r.mission;
     let ctx = format!("{autopilot:?} {fault}: {} after {} observations", m.reason, m.steps);
     // Every observation taken is in the log exactly once, in order.
-    let steps: Vec<usize> = records
-        .iter()
-        .filter_map(|rec| match rec {
-            LogRecord::Observation { step, .. } => Some(*step),
-            _ => None,
-        })
-        .collect();
+    let steps = common::logged_steps(&records);
     assert_eq!(steps, (0..m.steps).collect::<Vec<_>>(), "{ctx}");
     assert!(matches!(records.last(), Some(LogRecord::End { .. })), "{ctx}: end record");
     // The ground truth never left the geofence (grid plus one cell), unless

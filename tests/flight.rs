@@ -3,6 +3,8 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+
 use plumepilot::Belief;
 use plumepilot::config::FileConfig;
 use plumepilot::demo::{DemoOptions, run};
@@ -149,13 +151,7 @@ async fn survives_a_link_blackout() {
                 .unwrap();
         assert!(result.mission.completed, "{autopilot:?}: {}", result.mission.reason);
         let records = read_log(&log).unwrap();
-        let steps: Vec<usize> = records
-            .iter()
-            .filter_map(|r| match r {
-                LogRecord::Observation { step, .. } => Some(*step),
-                _ => None,
-            })
-            .collect();
+        let steps = common::logged_steps(&records);
         assert_eq!(steps, (0..21).collect::<Vec<_>>(), "{autopilot:?}: each observation once, in order");
         let events: Vec<&str> = records
             .iter()

@@ -4,6 +4,8 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+
 use plumepilot::config::FileConfig;
 use plumepilot::flightlog::{LogRecord, read_log};
 use plumepilot::link::Endpoint;
@@ -67,13 +69,7 @@ async fn killed_and_resumed_from_its_log() {
     assert!(summary.completed, "{}", summary.reason);
     assert_eq!(summary.steps, 21);
     let records = read_log(&log).unwrap();
-    let steps: Vec<usize> = records
-        .iter()
-        .filter_map(|r| match r {
-            LogRecord::Observation { step, .. } => Some(*step),
-            _ => None,
-        })
-        .collect();
+    let steps = common::logged_steps(&records);
     assert_eq!(steps, (0..21).collect::<Vec<_>>(), "no observation lost or counted twice");
     assert_eq!(records.iter().filter(|r| matches!(r, LogRecord::Start { .. })).count(), 1);
     assert!(
