@@ -8,6 +8,7 @@
 //! the stream and PX4's own offboard failsafe engages.
 
 mod failsafe;
+mod flight;
 pub mod grid_map;
 pub mod survey;
 
@@ -18,13 +19,13 @@ use crate::link::{self, Flavor, LinkConfig, LinkError, Outbound};
 use crate::model::HitKernel;
 use crate::policy::{PolicyKind, PolicySpec};
 use crate::sensor::{self, GasSensor, Reading, SensorError};
-use crate::vehicle::{CommandOutcome, FlightMode, Telemetry, Vehicle};
+use crate::vehicle::{Telemetry, Vehicle};
 use grid_map::GridMap;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use survey::{ObservationError, Survey};
+use survey::Survey;
 use tokio::sync::mpsc;
 use tokio_util::sync::CancellationToken;
 
@@ -514,239 +515,5 @@ impl Mission<'_> {
         self.log = Some(log);
         self.takeoff(flavor, &map, start).await?;
         self.survey_loop(&map, first, survey, on_step).await
-    }
-
-    /// After a restart: airborne, take control back from where the vehicle
-    /// is; on the ground, take off again.
-    async fn rejoin(&mut self, flavor: Flavor, map: &GridMap, start: Cell) -> Result<(), Stop> {
-        let t = self.vehicle.telemetry();
-        let airborne = t.armed && t.pos_m.is_some_and(|(p, _)| -p[2] > 1.0);
-        if !airborne {
-            return self.takeoff(flavor, map, start).await;
-        }
-        let p = t.pos_m.map_or([0.0; 3], |p| p.0);
-        let here = crate::link::Setpoint { north_m: p[0] as f32, east_m: p[1] as f32, down_m: p[2] as f32 };
-        self.vehicle.link().set_setpoint(Some(here), self.vehicle.wall(1.0));
-        self.pause(1.5).await?;
-        let r = self.vehicle.ensure_mode(FlightMode::External, 5).await;
-        if !r.ok() {
-            return Err(Stop::Failed(format!("cannot retake control after restart: {r:?}")));
-        }
-        self.event("control retaken after restart");
-        self.flying = true;
-        Ok(())
-    }
-
-    async fn survey_loop(
-        &mut self,
-        map: &GridMap,
-        first: Cell,
-        survey: &mut Survey,
-        on_step: &mut impl FnMut(&StepReport),
-    ) -> Result<(), Stop> {
-        let cfg = self.cfg;
-        let map = *map;
-        let mut cell = first;
-        loop {
-            let mut silent = 0;
-            let (reading, pos) = loop {
-                match self.goto(&map, cell).await {
-                    Ok(()) => {}
-                    Err(Stop::Retry) => continue,
-                    Err(e) => return Err(e),
-                }
-                match self.sample().await {
-                    Ok(got) => break got,
-                    // The link dropped while sampling: the reading is discarded, never invented.
-                    Err(Stop::Retry) => continue,
-                    Err(Stop::SensorSilent) if silent < cfg.sensor.retries => {
-                        silent += 1;
-                        self.event(&format!(
-                            "sensor silent at cell ({}, {}): holding, retry {silent}",
-                            cell.i, cell.j
-                        ));
-                    }
-                    Err(e) => return Err(e),
-                }
-            };
-            let compute = Instant::now();
-            let obs = survey
-                .observe(cell, reading.hits)
-                .map_err(|e: ObservationError| Stop::Failed(e.to_string()))?;
-            if obs.clipped {
-                self.event(&format!("reading {} clipped to {} hits", reading.hits, obs.hits));
-            }
-            let action = survey.decide(cell).map_err(|e| Stop::Failed(e.to_string()))?;
-            let compute_us = compute.elapsed().as_secs_f64() * 1e6;
-            let step = survey.taken() - 1;
-            let rec = LogRecord::Observation {
-                t_s: self.t_s(),
-                step,
-                cell: [cell.i, cell.j],
-                pos_m: pos,
-                hits: obs.hits,
-                hits_raw: reading.hits,
-                entropy: obs.entropy,
-                map: obs.map,
-                action,
-                compute_us,
-            };
-            if let Some(log) = &mut self.log {
-                log.append(&rec).map_err(|e| Stop::Failed(e.to_string()))?;
-            }
-            let est_ne = map.cell_ne_m(Cell::new(obs.map.i, obs.map.j));
-            self.telemeter(crate::telemetry::estimate(
-                step,
-                obs.hits,
-                obs.entropy,
-                &obs.map,
-                est_ne[0],
-                est_ne[1],
-            ));
-            on_step(&StepReport {
-                step,
-                cell: [cell.i, cell.j],
-                hits: obs.hits,
-                entropy: obs.entropy,
-                map: (obs.map.i, obs.map.j, obs.map.flux, obs.map.p),
-                action,
-                compute_us,
-            });
-            let Some(action) = action else { return Ok(()) };
-            if let Some(why) = self.battery_low() {
-                self.event(&format!("{why}: sample logged, returning to launch"));
-                return Err(Stop::Return(format!("{why} below the return threshold")));
-            }
-            cell = cell
-                .step(action, cfg.model.grid_size)
-                .ok_or_else(|| Stop::Failed("policy left the grid".into()))?;
-        }
-    }
-
-    /// Switches to the companion-controlled mode and climbs to survey altitude
-    /// above the start cell.
-    async fn takeoff(&mut self, flavor: Flavor, map: &GridMap, start: Cell) -> Result<(), Stop> {
-        let link = self.vehicle.link().clone();
-        let sp = map.setpoint(start);
-        link.set_setpoint(Some(sp), self.vehicle.wall(1.0));
-        match flavor {
-            Flavor::Px4 => {
-                // PX4 accepts OFFBOARD only once the stream has run for a while.
-                self.pause(1.5).await?;
-                self.retry(
-                    "switch to OFFBOARD",
-                    10,
-                    |v| async move { v.set_mode(FlightMode::External).await },
-                )
-                .await?;
-                self.retry("arm", 5, |v| async move { v.arm().await }).await?;
-            }
-            Flavor::Ardupilot | Flavor::Other => {
-                // ArduPilot: GUIDED again before each arming attempt.
-                self.retry("arm in GUIDED", 8, |v| async move {
-                    let mode = v.set_mode(FlightMode::External).await;
-                    if !mode.ok() {
-                        return mode;
-                    }
-                    v.arm().await
-                })
-                .await?;
-                let alt = map.altitude_m;
-                self.retry("take off", 3, |v| async move { v.takeoff(alt).await }).await?;
-            }
-        }
-        // The failsafes watch the mode only once telemetry shows it ours.
-        let ours = self.wait(5.0, |t| t.armed && t.mode == Some(FlightMode::External)).await?;
-        if !ours {
-            return Err(Stop::Failed("armed, but the vehicle did not report OFFBOARD/GUIDED".into()));
-        }
-        self.event("armed; climbing to survey altitude");
-        self.flying = true;
-        let alt = map.altitude_m;
-        let climbed = self.wait(60.0, |t| t.pos_m.is_some_and(|(p, _)| -p[2] > alt - 1.0)).await?;
-        if !climbed {
-            return Err(Stop::Failed("did not reach survey altitude".into()));
-        }
-        Ok(())
-    }
-
-    async fn retry<F, Fut>(&mut self, what: &str, tries: usize, op: F) -> Result<(), Stop>
-    where
-        F: Fn(Vehicle) -> Fut,
-        Fut: std::future::Future<Output = CommandOutcome>,
-    {
-        let mut last = CommandOutcome::NotSent;
-        for attempt in 0..tries {
-            self.alive();
-            last = op(self.vehicle.clone()).await;
-            if last.ok() {
-                return Ok(());
-            }
-            tracing::info!(what, attempt, ?last, "retrying");
-            self.pause(1.0).await?;
-        }
-        Err(Stop::Failed(format!("{what}: {last:?}")))
-    }
-
-    /// Flies to `cell` and waits until within the acceptance radius and slow.
-    async fn goto(&mut self, map: &GridMap, cell: Cell) -> Result<(), Stop> {
-        let sp = map.setpoint(cell);
-        self.vehicle.link().set_setpoint(Some(sp), self.vehicle.wall(1.0));
-        let radius = self.cfg.survey.acceptance_radius_m;
-        let settle = self.cfg.survey.settle_speed_m_s;
-        let target = [f64::from(sp.north_m), f64::from(sp.east_m), f64::from(sp.down_m)];
-        let arrived = self
-            .wait(self.cfg.survey.move_timeout_s, |t| {
-                t.pos_m.is_some_and(|(p, _)| {
-                    (p[0] - target[0]).hypot(p[1] - target[1]) < radius
-                        && (p[2] - target[2]).abs() < 1.0
-                        && t.vel_m_s[0].hypot(t.vel_m_s[1]) < settle
-                })
-            })
-            .await?;
-        if arrived { Ok(()) } else { Err(Stop::Failed(format!("cell ({}, {}) not reached", cell.i, cell.j))) }
-    }
-
-    /// The first reading whose sampling window began after arrival.
-    async fn sample(&mut self) -> Result<(Reading, [f64; 3]), Stop> {
-        let dt = self.cfg.sensor.sample_s;
-        let arrived = Instant::now();
-        let earliest = arrived + self.vehicle.wall(dt * 0.98);
-        let limit = self.vehicle.wall(dt + self.cfg.sensor.grace_s);
-        loop {
-            self.alive();
-            if self.guard().await? {
-                // Control was lost and regained: sample again from the cell.
-                return Err(Stop::Retry);
-            }
-            let left = (arrived + limit).saturating_duration_since(Instant::now());
-            let slice = left.min(self.vehicle.wall(0.2));
-            let got = tokio::select! {
-                _ = self.cancel.cancelled() => return Err(Stop::Cancelled),
-                r = tokio::time::timeout(slice, self.readings.recv()) => r,
-            };
-            match got {
-                Ok(Some(r)) if r.received >= earliest => {
-                    let pos = self.vehicle.telemetry().pos_m.map_or([f64::NAN; 3], |p| p.0);
-                    return Ok((r, pos));
-                }
-                Ok(Some(_)) => {}
-                Ok(None) => return Err(Stop::Failed("sensor stopped".into())),
-                Err(_) if left.is_zero() => {
-                    let hb_age = self
-                        .vehicle
-                        .telemetry()
-                        .heartbeat_at
-                        .map_or(f64::INFINITY, |t| self.vehicle.since_s(t));
-                    if self.flying && hb_age > 1.5 {
-                        // Silence on a silent link is the link's failure, not the sensor's.
-                        self.link_lost().await?;
-                        return Err(Stop::Retry);
-                    }
-                    return Err(Stop::SensorSilent);
-                }
-                Err(_) => {}
-            }
-        }
     }
 }
