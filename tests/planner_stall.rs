@@ -37,8 +37,12 @@ async fn a_stalled_planner_lets_px4_fail_safe() {
     let sp = Setpoint { north_m: 0.0, east_m: 0.0, down_m: -5.0 };
     // A healthy planner: vouch for the stream for a long time.
     link.set_setpoint(Some(sp), Duration::from_secs(60));
-    tokio::time::sleep(Duration::from_millis(100)).await; // 2 vehicle seconds of stream
-    assert!(v.ensure_mode(FlightMode::External, 5).await.ok());
+    // PX4 accepts OFFBOARD once the stream has run for a second: ask until it does.
+    let offboard = tokio::time::timeout(Duration::from_secs(10), async {
+        while !v.ensure_mode(FlightMode::External, 1).await.ok() {}
+    })
+    .await;
+    assert!(offboard.is_ok(), "OFFBOARD accepted");
     assert!(v.arm().await.ok());
     assert!(v.wait_until(30.0, |t| t.pos_m.is_some_and(|(p, _)| p[2] < -4.5)).await, "climbed");
     // The planner stalls: its last vouch runs out after one vehicle second.

@@ -37,6 +37,21 @@ impl Drop for Proc {
     }
 }
 
+/// Starts `plumepilot-sitl ARGS`, piping stdout.
+fn spawn(sitl: &std::path::Path, args: &[&str]) -> Child {
+    Command::new(sitl).args(args).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap()
+}
+
+/// Starts the sitl vehicle on a free UDP port: the process and its address.
+fn vehicle(sitl: &std::path::Path, extra: &[&str]) -> (Proc, String) {
+    let mut args = vec!["--mavlink", "udpin:127.0.0.1:0", "--speedup", "20"];
+    args.extend_from_slice(extra);
+    let mut child = spawn(sitl, &args);
+    let line = first_line(&mut child);
+    let addr = line.trim().strip_prefix("endpoint udpin ").expect("endpoint line").to_string();
+    (Proc(child), addr)
+}
+
 fn first_line(child: &mut Child) -> String {
     let mut line = String::new();
     BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
@@ -47,23 +62,24 @@ fn first_line(child: &mut Child) -> String {
 fn fly_against_a_separate_vehicle_and_sensor_node() {
     let dir = tempfile::tempdir().unwrap();
     let sitl = sitl();
-    let mut vehicle = Command::new(&sitl)
-        .args(["--mavlink", "udpin:127.0.0.1:0", "--no-sensor", "--speedup", "20"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let line = first_line(&mut vehicle);
-    let _vehicle = Proc(vehicle);
-    let addr = line.trim().strip_prefix("endpoint udpin ").unwrap().to_string();
+    let (_vehicle, addr) = vehicle(&sitl, &["--no-sensor"]);
     // The source two cells downwind and one across of the start (wind from the west).
-    let mut sensor = Command::new(&sitl)
-        .args(["sensor", "--mavlink", &format!("udpout:{addr}"), "--speedup", "20"])
-        .args(["--source-ned=-10,20", "--flux", "4", "--wind-from-deg", "270"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let target = format!("udpout:{addr}");
+    let mut sensor = spawn(
+        &sitl,
+        &[
+            "sensor",
+            "--mavlink",
+            &target,
+            "--speedup",
+            "20",
+            "--source-ned=-10,20",
+            "--flux",
+            "4",
+            "--wind-from-deg",
+            "270",
+        ],
+    );
     assert!(first_line(&mut sensor).starts_with("sensor 127.0.0.1:"));
     let _sensor = Proc(sensor);
     let log = dir.path().join("fly.jsonl");
@@ -103,15 +119,7 @@ fn fly_against_a_separate_vehicle_and_sensor_node() {
 fn sigint_holds_flushes_and_exits_cleanly() {
     let dir = tempfile::tempdir().unwrap();
     let sitl = sitl();
-    let mut vehicle = Command::new(&sitl)
-        .args(["--mavlink", "udpin:127.0.0.1:0", "--speedup", "20"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let line = first_line(&mut vehicle);
-    let _vehicle = Proc(vehicle);
-    let addr = line.trim().strip_prefix("endpoint udpin ").unwrap().to_string();
+    let (_vehicle, addr) = vehicle(&sitl, &[]);
     let log = dir.path().join("fly.jsonl");
     let cfg = dir.path().join("fly.toml");
     std::fs::write(

@@ -136,10 +136,6 @@ impl World {
     pub(crate) fn build(&self, id: u32) -> Option<MavMessage> {
         let v = &self.vehicle;
         let position = self.position_valid();
-        let (wn, we) = {
-            let to = (self.cfg.plume.wind_from_deg + 180.0).to_radians();
-            (self.cfg.wind_speed_m_s * to.cos(), self.cfg.wind_speed_m_s * to.sin())
-        };
         Some(match id {
             0 => self.heartbeat(),
             1 => self.sys_status(),
@@ -207,17 +203,21 @@ impl World {
                 speed: self.cfg.wind_speed_m_s as f32,
                 speed_z: 0.0,
             }),
-            WIND_COV_ID if self.cfg.autopilot == Autopilot::Px4 => MavMessage::WIND_COV(WIND_COV_DATA {
-                time_usec: (self.t_boot_s * 1e6) as u64,
-                wind_x: wn as f32,
-                wind_y: we as f32,
-                wind_z: 0.0,
-                var_horiz: 0.1,
-                var_vert: 0.1,
-                wind_alt: (self.cfg.home.alt_amsl_m - v.pos_m[2]) as f32,
-                horiz_accuracy: 0.5,
-                vert_accuracy: 0.5,
-            }),
+            WIND_COV_ID if self.cfg.autopilot == Autopilot::Px4 => {
+                let to = (self.cfg.plume.wind_from_deg + 180.0).to_radians();
+                let (wn, we) = (self.cfg.wind_speed_m_s * to.cos(), self.cfg.wind_speed_m_s * to.sin());
+                MavMessage::WIND_COV(WIND_COV_DATA {
+                    time_usec: (self.t_boot_s * 1e6) as u64,
+                    wind_x: wn as f32,
+                    wind_y: we as f32,
+                    wind_z: 0.0,
+                    var_horiz: 0.1,
+                    var_vert: 0.1,
+                    wind_alt: (self.cfg.home.alt_amsl_m - v.pos_m[2]) as f32,
+                    horiz_accuracy: 0.5,
+                    vert_accuracy: 0.5,
+                })
+            }
             _ => return None,
         })
     }

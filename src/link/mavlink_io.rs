@@ -47,6 +47,16 @@ impl Link {
         self.raw.subscribe()
     }
 
+    /// Waits until every message queued so far has been written (at most
+    /// `limit`); false if the link closed or the limit passed.
+    pub async fn flush(&self, limit: Duration) -> bool {
+        let done = Arc::new(tokio::sync::Notify::new());
+        if !self.send(Outbound::Flush(done.clone())).await {
+            return false;
+        }
+        tokio::time::timeout(limit, done.notified()).await.is_ok()
+    }
+
     /// Queues a message; false if the link is closed.
     pub async fn send(&self, msg: Outbound) -> bool {
         self.outbound.send(msg).await.is_ok()
@@ -345,7 +355,12 @@ impl Supervisor {
                         }
                         None
                     }
-                    Some(o) => Some(self.outbound_msg(o)),
+                    // The queue is in order: everything before this is written.
+                    Some(Outbound::Flush(done)) => {
+                        done.notify_one();
+                        None
+                    }
+                    Some(o) => self.outbound_msg(o),
                     None => return "outbound queue closed".into(),
                 },
             };
@@ -373,9 +388,10 @@ impl Supervisor {
         })
     }
 
-    fn outbound_msg(&self, o: Outbound) -> MavMessage {
+    /// The MAVLink message of `o`; `None` for what the writer handles itself.
+    fn outbound_msg(&self, o: Outbound) -> Option<MavMessage> {
         let (ts, tc) = self.target();
-        match o {
+        Some(match o {
             Outbound::Command { command, params: p, confirmation } => {
                 MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
                     param1: p[0],
@@ -408,9 +424,8 @@ impl Supervisor {
                     name: cut.as_str().into(),
                 })
             }
-            // Raw frames are written by the writer loop without re-encoding.
-            Outbound::Raw(_) => heartbeat(),
-        }
+            Outbound::Raw(_) | Outbound::Flush(_) => return None,
+        })
     }
 }
 

@@ -231,7 +231,7 @@ pub enum Inbound {
 
 /// A message the daemon sends (besides heartbeats and setpoints, which the
 /// writer produces itself).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub enum Outbound {
     /// COMMAND_LONG to the vehicle.
     Command {
@@ -258,6 +258,8 @@ pub enum Outbound {
     },
     /// A frame already encoded elsewhere, sent unchanged (relaying).
     Raw(std::sync::Arc<Vec<u8>>),
+    /// Notified once every message queued before it has been written.
+    Flush(std::sync::Arc<tokio::sync::Notify>),
 }
 
 /// A position setpoint in LOCAL_NED, metres.

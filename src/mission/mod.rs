@@ -437,8 +437,11 @@ impl Mission<'_> {
                 g.send(m).await;
             }
         }
-        // Give the writers a moment to put it on the wire.
-        tokio::time::sleep(Duration::from_millis(50)).await;
+        // On the wire before the links close.
+        self.vehicle.link().flush(Duration::from_secs(1)).await;
+        if let Some(g) = &self.gcs {
+            g.flush(Duration::from_secs(1)).await;
+        }
         let end = LogRecord::End {
             t_s: self.t_s(),
             reason: reason.clone(),
