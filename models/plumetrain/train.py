@@ -1,0 +1,247 @@
+"""Model-based value iteration (the paper's Eq. 12) with a frozen target
+net, a replay memory, epsilon-greedy exploration and full backups over all
+actions and hit values, vectorised over parallel episodes."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import torch
+from tqdm import tqdm
+
+from . import nets
+from .physics import Physics
+from .planning import q_values, run_episodes, summary, value_fn
+
+
+@dataclass
+class TrainConfig:
+    """Hyper-parameters; the defaults are the ones the shipped FC net used."""
+
+    arch: str = "fc"
+    width: int = 32
+    iterations: int = 4000
+    episodes_per_iteration: int = 20
+    memory: int = 8000
+    batch: int = 128
+    grad_steps: int = 12
+    lr: float = 3e-4
+    lr_final: float = 3e-5
+    entropy_input: bool = True  # FC: H(s)/ln K and t*H as extra inputs
+    input_scale: float = 0.0  # the belief's factor inside the net; 0 = the number of hypotheses
+    grad_clip: float = 10.0
+    eps_start: float = 1.0
+    eps_decay_iterations: float = 600.0
+    eps_min: float = 0.01
+    prune_p: float = 1e-6
+    mirror: bool = True
+    seed: int = 1
+    eval_every: int = 250
+    eval_episodes: int = 2000
+    eval_seed: int = 12345
+    checkpoint_every_s: float = 120.0
+    threads: int = 1
+
+    def epsilon(self, it: int) -> float:
+        return max(self.eps_start * math.exp(-it / self.eps_decay_iterations), self.eps_min)
+
+    def learning_rate(self, it: int) -> float:
+        """Cosine decay from ``lr`` to ``lr_final`` over the run."""
+        frac = min(it / max(self.iterations, 1), 1.0)
+        return self.lr_final + 0.5 * (self.lr - self.lr_final) * (1 + math.cos(math.pi * frac))
+
+
+@dataclass
+class Memory:
+    """Ring buffer of decision states (belief, position, actions left)."""
+
+    belief: torch.Tensor
+    pos: torch.Tensor
+    steps: torch.Tensor
+    head: int = 0
+    filled: int = 0
+
+    @staticmethod
+    def empty(size: int, k: int) -> "Memory":
+        return Memory(torch.zeros(size, k), torch.zeros(size, dtype=torch.long), torch.ones(size, dtype=torch.long))
+
+    def push(self, belief: torch.Tensor, pos: torch.Tensor, t: int) -> None:
+        n, size = belief.shape[0], self.pos.shape[0]
+        idx = (torch.arange(n) + self.head) % size
+        self.belief[idx] = belief.float()
+        self.pos[idx] = pos
+        self.steps[idx] = t
+        self.head = (self.head + n) % size
+        self.filled = min(self.filled + n, size)
+
+
+@dataclass
+class Run:
+    """A training run's folder: checkpoint, log, config."""
+
+    folder: Path
+    cfg: TrainConfig
+    phys: Physics
+    net: nets.ValueNet
+    target: nets.ValueNet
+    opt: torch.optim.Optimizer
+    memory: Memory
+    gen: torch.Generator
+    iteration: int = 0
+    wall_s: float = 0.0
+    history: list = field(default_factory=list)
+    baseline: dict | None = None
+
+    @property
+    def checkpoint(self) -> Path:
+        return self.folder / "checkpoint.pt"
+
+    @staticmethod
+    def create(folder: Path, cfg: TrainConfig, phys: Physics) -> "Run":
+        torch.manual_seed(cfg.seed)
+        net = nets.build(cfg.arch, phys.n_flux, phys.m, phys.steps, cfg.width, cfg.entropy_input)
+        if cfg.input_scale > 0:
+            net.in_scale = cfg.input_scale
+        gen = torch.Generator().manual_seed(cfg.seed)
+        run = Run(folder, cfg, phys, net, copy.deepcopy(net), torch.optim.Adam(net.parameters(), lr=cfg.lr),
+                  Memory.empty(cfg.memory, phys.k), gen)
+        return run
+
+    @staticmethod
+    def resume(folder: Path, phys: Physics, iterations: int | None = None) -> "Run":
+        state = torch.load(folder / "checkpoint.pt", weights_only=False)
+        cfg = TrainConfig(**state["config"])
+        if iterations is not None:
+            cfg.iterations = iterations
+        if state["signature"] != phys.signature:
+            raise ValueError("the checkpoint was trained for another configuration (signature differs)")
+        run = Run.create(folder, cfg, phys)
+        run.net.load_state_dict(state["net"])
+        run.target.load_state_dict(state["net"])
+        run.opt.load_state_dict(state["opt"])
+        m = state["memory"]
+        run.memory = Memory(m["belief"], m["pos"], m["steps"], m["head"], m["filled"])
+        run.gen.set_state(state["gen"])
+        run.iteration, run.wall_s = state["iteration"], state["wall_s"]
+        run.history, run.baseline = state["history"], state["baseline"]
+        return run
+
+    def save(self) -> None:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        m = self.memory
+        state = {
+            "config": asdict(self.cfg),
+            "signature": self.phys.signature,
+            "net": self.net.state_dict(),
+            "opt": self.opt.state_dict(),
+            "memory": {"belief": m.belief, "pos": m.pos, "steps": m.steps, "head": m.head, "filled": m.filled},
+            "gen": self.gen.get_state(),
+            "iteration": self.iteration,
+            "wall_s": self.wall_s,
+            "history": self.history,
+            "baseline": self.baseline,
+        }
+        tmp = self.checkpoint.with_suffix(".tmp")
+        torch.save(state, tmp)
+        os.replace(tmp, self.checkpoint)
+
+    def log(self, record: dict) -> None:
+        self.history.append(record)
+        with open(self.folder / "train_log.jsonl", "a") as f:
+            f.write(json.dumps(record) + "\n")
+
+    def evaluate(self, net: nets.ValueNet | None) -> dict:
+        gen = torch.Generator().manual_seed(self.cfg.eval_seed)
+        v = None if net is None else value_fn(net, self.phys)
+        ok, cum, flux = run_episodes(self.phys, v, self.cfg.eval_episodes, gen, prune_p=self.cfg.prune_p)
+        return summary(ok, cum, flux, self.phys.n_flux)
+
+    def targets(self, idx: torch.Tensor, v) -> torch.Tensor:
+        """Bellman targets of the stored states ``idx`` under the frozen
+        target net ``v`` (a :func:`value_fn`)."""
+        m = self.memory
+        q = q_values(self.phys, m.belief[idx], m.pos[idx], m.steps[idx], v, self.cfg.prune_p)
+        return q.min(1).values
+
+    def step(self) -> dict:
+        """One iteration: new episodes, targets, gradient steps, target sync."""
+        cfg, phys = self.cfg, self.phys
+        eps = cfg.epsilon(self.iteration)
+
+        def store(belief, pos, t):
+            self.memory.push(belief, pos, t)
+            if cfg.mirror:
+                mb, mp = phys.mirror(belief, pos)
+                self.memory.push(mb, mp, t)
+
+        # The target net equals the online net here (synced at the end of
+        # every iteration), so one folded copy serves the rollouts and the targets.
+        v = value_fn(self.net, phys)
+        run_episodes(phys, v, cfg.episodes_per_iteration, self.gen, eps=eps, prune_p=cfg.prune_p, store=store)
+        n = cfg.grad_steps * cfg.batch
+        idx = torch.randint(self.memory.filled, (n,), generator=self.gen)
+        y = self.targets(idx, v).float()
+        lr = cfg.learning_rate(self.iteration)
+        for g in self.opt.param_groups:
+            g["lr"] = lr
+        m = self.memory
+        losses = []
+        for s in range(0, n, cfg.batch):
+            b = idx[s : s + cfg.batch]
+            x = phys.centred(m.belief[b], m.pos[b])
+            pred = self.net(x, m.steps[b][:, None].float())
+            loss = torch.mean((pred - y[s : s + cfg.batch]) ** 2)
+            self.opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(self.net.parameters(), cfg.grad_clip)
+            self.opt.step()
+            losses.append(float(loss.detach()))
+        self.target.load_state_dict(self.net.state_dict())
+        self.iteration += 1
+        return {"loss": sum(losses) / len(losses), "eps": eps, "lr": lr}
+
+
+def train(folder: Path, phys: Physics, cfg: TrainConfig | None, resume: bool, iterations: int | None,
+          progress: bool = True) -> Run:
+    """Trains (or resumes) the run in ``folder`` up to its iteration count,
+    checkpointing every ``checkpoint_every_s`` seconds and at the end."""
+    if resume and (folder / "checkpoint.pt").exists():
+        run = Run.resume(folder, phys, iterations)
+    else:
+        assert cfg is not None
+        if iterations is not None:
+            cfg.iterations = iterations
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "train_log.jsonl").unlink(missing_ok=True)
+        run = Run.create(folder, cfg, phys)
+    cfg = run.cfg
+    torch.set_num_threads(cfg.threads)
+    if run.baseline is None:
+        run.baseline = run.evaluate(None)
+        run.log({"iteration": 0, "infotaxis": run.baseline})
+    bar = tqdm(total=cfg.iterations, initial=run.iteration, disable=not progress, unit="it", smoothing=0.05)
+    last_save = time.monotonic()
+    t0 = time.monotonic() - run.wall_s
+    while run.iteration < cfg.iterations:
+        stats = run.step()
+        bar.update(1)
+        bar.set_postfix(loss=f"{stats['loss']:.3f}", eps=f"{stats['eps']:.3f}")
+        run.wall_s = time.monotonic() - t0
+        if run.iteration % cfg.eval_every == 0 or run.iteration == cfg.iterations:
+            ev = run.evaluate(run.net)
+            run.log({"iteration": run.iteration, "wall_s": round(run.wall_s, 1), **stats, "eval": ev})
+            bar.write(f"it {run.iteration}: success {100 * ev['success']:.1f}% "
+                      f"(infotaxis {100 * run.baseline['success']:.1f}%), cumulative entropy "
+                      f"{ev['cumulative_entropy']:.2f} nats ({run.baseline['cumulative_entropy']:.2f})")
+        if time.monotonic() - last_save > cfg.checkpoint_every_s:
+            run.save()
+            last_save = time.monotonic()
+    bar.close()
+    run.save()
+    return run
