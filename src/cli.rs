@@ -2,9 +2,12 @@
 
 use anyhow::{Result, bail};
 use clap::{Args, Parser, Subcommand};
+use plumepilot::HitKernel;
 use plumepilot::config::{FileConfig, HitCaps, ModelConfig};
 use plumepilot::policy::{PolicyKind, PolicySpec};
+use plumepilot::valuenet::ValueNet;
 use std::path::PathBuf;
+use std::sync::Arc;
 
 /// Guide a drone by information gain to find a gas source and its flux.
 #[derive(Debug, Parser)]
@@ -30,6 +33,40 @@ pub enum Command {
     /// Draw the paper's figures.
     #[command(subcommand)]
     Plot(PlotCommand),
+    /// Write the hit kernel and the configuration signature for the trainer
+    /// (`kernel.npy`, `signature.json`).
+    Kernel(KernelArgs),
+    /// Time one value-net decision under tract (fixed work, one thread),
+    /// and optionally onnxruntime on the same successors.
+    Netbench(NetbenchArgs),
+}
+
+/// `plumepilot netbench`.
+#[derive(Debug, Args)]
+pub struct NetbenchArgs {
+    /// The ONNX value net (paper setting).
+    #[arg(long, value_name = "FILE")]
+    pub model: PathBuf,
+    /// Timed repetitions of each measurement (the median is reported).
+    #[arg(long, default_value_t = 200)]
+    pub repeats: usize,
+    /// A Python with onnxruntime: also time it on the same successors.
+    #[arg(long, value_name = "PYTHON")]
+    pub onnxruntime: Option<PathBuf>,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `plumepilot kernel`.
+#[derive(Debug, Args)]
+pub struct KernelArgs {
+    /// Model constants.
+    #[command(flatten)]
+    pub model: ModelArgs,
+    /// Output folder (created if absent).
+    #[arg(long, default_value = "kernel")]
+    pub out: PathBuf,
 }
 
 /// Logging options shared by the flying commands.
@@ -52,9 +89,15 @@ pub struct DemoArgs {
     /// Simulated seconds per wall second.
     #[arg(long, default_value_t = 20.0)]
     pub speedup: f64,
-    /// Policy: infotaxis, n-step, space-aware, random, lawnmower, stay.
+    /// Policy: infotaxis, n-step, space-aware, random, lawnmower, stay, value-net.
     #[arg(long, default_value = "infotaxis")]
     pub policy: String,
+    /// The ONNX value net of `--policy value-net`.
+    #[arg(long, value_name = "FILE")]
+    pub model: Option<PathBuf>,
+    /// Lookahead depth of the n-step (default 2) and value-net (default 1) policies.
+    #[arg(long)]
+    pub depth: Option<usize>,
     /// Flight log path.
     #[arg(long, default_value = "plumepilot-demo.jsonl")]
     pub log: PathBuf,
@@ -222,7 +265,7 @@ pub struct EvalArgs {
     /// Model constants.
     #[command(flatten)]
     pub model: ModelArgs,
-    /// Policy: infotaxis, n-step, space-aware, random, lawnmower, stay.
+    /// Policy: infotaxis, n-step, space-aware, random, lawnmower, stay, value-net.
     #[arg(long, default_value = "infotaxis")]
     pub policy: String,
     /// Episodes to run.
@@ -240,33 +283,57 @@ pub struct EvalArgs {
     /// Worker threads (default: one per core).
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Lookahead depth of the n-step policy.
-    #[arg(long, default_value_t = 2)]
-    pub depth: usize,
+    /// Lookahead depth of the n-step policy (default 2) and the value-net
+    /// policy (default 1, the paper's).
+    #[arg(long)]
+    pub depth: Option<usize>,
     /// Lookahead branches below this predictive probability are skipped.
     #[arg(long, default_value_t = 1e-9)]
     pub prune_p: f64,
     /// Lane spacing of the lawnmower, in cells.
     #[arg(long, default_value_t = 2)]
     pub lane_spacing: usize,
+    /// The ONNX value net of `--policy value-net` (see models/).
+    #[arg(long = "model", value_name = "FILE")]
+    pub model_file: Option<PathBuf>,
+    /// Value net: over this many last actions, maximise the probability of
+    /// success instead of the entropy (0 = the paper's objective throughout).
+    #[arg(long, default_value_t = 0)]
+    pub success_steps: usize,
     /// No progress bar.
     #[arg(long, short)]
     pub quiet: bool,
 }
 
 impl EvalArgs {
-    /// The policy to build for each episode.
-    pub fn policy_spec(&self) -> Result<PolicySpec> {
+    /// The policy to build for each episode; a value net is loaded (and
+    /// checked against the running configuration) here.
+    pub fn policy_spec(&self, model: &ModelConfig, kernel: &HitKernel) -> Result<PolicySpec> {
         let Some(kind) = PolicyKind::parse(&self.policy) else {
             bail!(
-                "unknown policy {:?}: use infotaxis, n-step, space-aware, random, lawnmower or stay",
+                "unknown policy {:?}: use infotaxis, n-step, space-aware, random, lawnmower, stay or value-net",
                 self.policy
             );
         };
-        if self.depth == 0 {
+        let depth = self.depth.unwrap_or(if kind == PolicyKind::ValueNet { 1 } else { 2 });
+        if depth == 0 {
             bail!("invalid value for `--depth`: 0 (must be at least 1)");
         }
-        Ok(PolicySpec { kind, depth: self.depth, prune_p: self.prune_p, lane_spacing: self.lane_spacing })
+        let net = match (kind, &self.model_file) {
+            (PolicyKind::ValueNet, Some(path)) => Some(Arc::new(ValueNet::load_for(path, model, kernel)?)),
+            (PolicyKind::ValueNet, None) => bail!("--policy value-net needs --model FILE.onnx"),
+            (_, Some(_)) => bail!("--model is only used by --policy value-net"),
+            (_, None) => None,
+        };
+        Ok(PolicySpec {
+            kind,
+            depth,
+            prune_p: self.prune_p,
+            lane_spacing: self.lane_spacing,
+            net,
+            success_steps: self.success_steps,
+            success_threshold: model.success_threshold,
+        })
     }
 }
 

@@ -100,14 +100,25 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
     }
     if PolicyKind::parse(&args.policy).is_none() {
         bail!(
-            "unknown policy {:?}: use infotaxis, n-step, space-aware, random, lawnmower or stay",
+            "unknown policy {:?}: use infotaxis, n-step, space-aware, random, lawnmower, stay or value-net",
             args.policy
         );
+    }
+    if args.policy == "value-net" && args.model.is_none() && base.survey.model.is_none() {
+        bail!("--policy value-net needs --model FILE.onnx");
     }
     if !(args.speedup > 0.0 && args.speedup <= 100.0) {
         bail!("invalid value for `--speedup`: {} (must be in (0, 100])", args.speedup);
     }
-    let survey = SurveySection { policy: args.policy.clone(), ..base.survey.clone() };
+    let mut survey = SurveySection { policy: args.policy.clone(), ..base.survey.clone() };
+    if let Some(model) = &args.model {
+        survey.model = Some(model.clone());
+    }
+    if let Some(depth) = args.depth {
+        survey.depth = depth;
+    } else if args.policy == "value-net" {
+        survey.depth = 1;
+    }
     let mut specs = Vec::new();
     for name in &args.named_faults {
         specs.push(named_fault(name)?.to_string());
@@ -210,10 +221,12 @@ pub fn replay(args: &ReplayArgs) -> Result<()> {
         bail!("{} has no start record", args.log.display());
     };
     let kernel = HitKernel::new(&config.model)?;
-    let spec = PolicySpec {
-        kind: PolicyKind::parse(&config.survey.policy).unwrap_or(PolicyKind::Infotaxis),
-        depth: config.survey.depth,
-        ..PolicySpec::default()
+    let spec = match PolicySpec::for_survey(&config.survey, &config.model, &kernel) {
+        Ok(spec) => spec,
+        Err(e) => {
+            eprintln!("warning: {e}; the logged actions are checked against infotaxis instead");
+            PolicySpec::default()
+        }
     };
     let start = config.model.start();
     let (survey, _, mismatches) = Survey::replay(

@@ -41,6 +41,7 @@ pub mod policy;
 pub mod sensor;
 pub mod telemetry;
 pub mod trace;
+pub mod valuenet;
 pub mod vehicle;
 
 pub use belief::Belief;

@@ -2,10 +2,11 @@
 
 mod cli;
 mod commands;
+mod netbench;
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use cli::{Cli, Command, EvalArgs, PlotCommand};
+use cli::{Cli, Command, EvalArgs, KernelArgs, PlotCommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use plumepilot::eval::{EvalReport, evaluate};
 use plumepilot::plot::{HitmapSpec, hitmap, trace_plot};
@@ -33,6 +34,8 @@ fn main() -> Result<()> {
         Command::Demo(_) | Command::Fly(_) => Ok(()),
         Command::Replay(a) => commands::replay(&a),
         Command::Eval(args) => run_eval(&args),
+        Command::Kernel(args) => write_kernel(&args),
+        Command::Netbench(args) => netbench::run(&args),
         Command::Plot(PlotCommand::Hitmap(args)) => {
             let model = args.model.resolve()?;
             let flux_index = match args.flux {
@@ -73,7 +76,7 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
             .context("cannot set the thread count")?;
     }
     let kernel = HitKernel::new(&model)?;
-    let spec = args.policy_spec()?;
+    let spec = args.policy_spec(&model, &kernel)?;
     let bar = if std::io::stdout().is_terminal() && !args.quiet {
         let bar = ProgressBar::new(args.episodes as u64);
         bar.set_style(
@@ -104,6 +107,29 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
             std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
         }
     }
+    Ok(())
+}
+
+/// `plumepilot kernel`: the kernel as `.npy` and the signature as JSON.
+fn write_kernel(args: &KernelArgs) -> Result<()> {
+    let model = args.model.resolve()?;
+    let kernel = HitKernel::new(&model)?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let npy = args.out.join("kernel.npy");
+    ndarray_npy::write_npy(&npy, &plumepilot::valuenet::kernel_array(&kernel))
+        .with_context(|| format!("cannot write {}", npy.display()))?;
+    let doc = serde_json::json!({
+        "signature": plumepilot::valuenet::Signature::of(&model, &kernel),
+        "model": model,
+        "start_cell": model.start(),
+        "n_hits": kernel.n_hits(),
+        "kernel_layout": "[h][flux][di + N-1][dj + N-1], di = i_agent - i_source, dj = j_agent - j_source",
+        "plumepilot_version": env!("CARGO_PKG_VERSION"),
+    });
+    let json = args.out.join("signature.json");
+    std::fs::write(&json, format!("{}\n", serde_json::to_string_pretty(&doc)?))
+        .with_context(|| format!("cannot write {}", json.display()))?;
+    println!("wrote {} and {}", npy.display(), json.display());
     Ok(())
 }
 

@@ -179,9 +179,12 @@ pub struct SurveySection {
     pub acceptance_radius_m: f64,
     /// ... and below this horizontal speed, m/s.
     pub settle_speed_m_s: f64,
-    /// Policy: infotaxis, n-step, space-aware, random, lawnmower, stay.
+    /// Policy: infotaxis, n-step, space-aware, random, lawnmower, stay, value-net.
     pub policy: String,
-    /// Lookahead depth of the n-step policy.
+    /// The ONNX value net of the value-net policy (loaded and checked
+    /// against `[model]` at start-up, before the link opens).
+    pub model: Option<std::path::PathBuf>,
+    /// Lookahead depth of the n-step and value-net policies.
     pub depth: usize,
     /// Seed of random policies.
     pub seed: u64,
@@ -228,6 +231,7 @@ impl Default for SurveySection {
             acceptance_radius_m: 1.0,
             settle_speed_m_s: 0.5,
             policy: "infotaxis".into(),
+            model: None,
             depth: 2,
             seed: 1,
             finish: Finish::Rtl,
@@ -299,8 +303,11 @@ pub fn validate(
         return Err(invalid(
             "survey.policy",
             &survey.policy,
-            "infotaxis, n-step, space-aware, random, lawnmower or stay",
+            "infotaxis, n-step, space-aware, random, lawnmower, stay or value-net",
         ));
+    }
+    if survey.policy == "value-net" && survey.model.is_none() {
+        return Err(invalid("survey.model", "(absent)", "the value-net policy needs a model file"));
     }
     if !(survey.geofence_margin_m.is_finite() && survey.geofence_margin_m >= 0.0) {
         return Err(invalid("survey.geofence_margin_m", survey.geofence_margin_m, "must be finite and >= 0"));

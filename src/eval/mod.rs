@@ -115,7 +115,7 @@ pub fn evaluate(
         })
         .collect::<Result<Vec<_>, _>>()?;
     let wall_s = start.elapsed().as_secs_f64();
-    let report = summarise(spec.kind.name(), cfg, seed, &results, wall_s);
+    let report = summarise(&spec.label(), cfg, seed, &results, wall_s);
     Ok((report, results))
 }
 

@@ -17,7 +17,7 @@ use crate::flightlog::{Estimate, FlightLog, LogError, LogRecord};
 use crate::grid::{Action, Cell};
 use crate::link::{self, Flavor, LinkConfig, LinkError, Outbound};
 use crate::model::HitKernel;
-use crate::policy::{PolicyKind, PolicySpec};
+use crate::policy::PolicySpec;
 use crate::sensor::{self, GasSensor, Reading, SensorError};
 use crate::vehicle::{Telemetry, Vehicle};
 use grid_map::GridMap;
@@ -89,6 +89,9 @@ pub enum MissionError {
     /// The log to resume from does not fit this mission.
     #[error("cannot resume: {0}")]
     Resume(String),
+    /// The value net cannot be used with this configuration.
+    #[error(transparent)]
+    ValueNet(#[from] crate::valuenet::ValueNetError),
     /// The autopilot is neither PX4 nor ArduPilot.
     #[error("the autopilot is neither PX4 nor ArduPilot; refusing to fly")]
     UnknownAutopilot,
@@ -105,6 +108,8 @@ pub async fn fly(
     mut on_step: impl FnMut(&StepReport),
 ) -> Result<MissionSummary, MissionError> {
     let kernel = HitKernel::new(&cfg.model)?;
+    // The policy (and its model, if any) is ready before anything is opened.
+    let spec = crate::policy::PolicySpec::for_survey(&cfg.survey, &cfg.model, &kernel)?;
     let resume = match resume {
         Some(path) => Some(Resume::load(cfg, path)?),
         None => None,
@@ -188,7 +193,7 @@ pub async fn fly(
         resume,
         gcs: gcs.clone(),
     };
-    let result = m.run(kernel, &mut on_step).await;
+    let result = m.run(kernel, &spec, &mut on_step).await;
     let link = m.vehicle.link().clone();
     drop(m);
     if let Ok(link) = Arc::try_unwrap(link) {
@@ -349,6 +354,7 @@ impl Mission<'_> {
     async fn run(
         &mut self,
         kernel: HitKernel,
+        spec: &PolicySpec,
         on_step: &mut impl FnMut(&StepReport),
     ) -> Result<MissionSummary, MissionError> {
         let cfg = self.cfg;
@@ -369,15 +375,10 @@ impl Mission<'_> {
         }
         let start = cfg.model.start();
         let start = Cell::new(start[0], start[1]);
-        let spec = PolicySpec {
-            kind: PolicyKind::parse(&cfg.survey.policy).unwrap_or(PolicyKind::Infotaxis),
-            depth: cfg.survey.depth,
-            ..PolicySpec::default()
-        };
         let (mut survey, next) = match &self.resume {
             Some(r) => {
                 let (survey, last, mismatches) =
-                    Survey::replay(kernel, &spec, start, cfg.model.steps, cfg.survey.seed, &r.records)
+                    Survey::replay(kernel, spec, start, cfg.model.steps, cfg.survey.seed, &r.records)
                         .map_err(|e| MissionError::Resume(e.to_string()))?;
                 for m in mismatches {
                     tracing::warn!("{m}");
@@ -393,7 +394,7 @@ impl Mission<'_> {
                 };
                 (survey, next)
             }
-            None => (Survey::new(kernel, &spec, start, cfg.model.steps, cfg.survey.seed), Some(start)),
+            None => (Survey::new(kernel, spec, start, cfg.model.steps, cfg.survey.seed), Some(start)),
         };
         let outcome = match next {
             Some(next) => self.preflight_and_survey(flavor, start, next, &mut survey, on_step).await,

@@ -8,16 +8,20 @@ mod baselines;
 mod infotaxis;
 mod lookahead;
 mod space_aware;
+mod value_net;
 
 pub use baselines::{Lawnmower, RandomWalk, Stay};
 pub use infotaxis::{Infotaxis, expected_entropies};
 pub use lookahead::NStepInfotaxis;
 pub use space_aware::SpaceAwareInfotaxis;
+pub use value_net::ValueNetPolicy;
 
 use crate::belief::Belief;
 use crate::grid::{Action, Cell, allowed_moves};
 use crate::model::HitKernel;
+use crate::valuenet::ValueNet;
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 
 /// Relative difference under which two action values count as a tie.
 pub const TIE_REL: f64 = 1e-12;
@@ -41,6 +45,12 @@ pub enum PolicyError {
     /// The belief could not be propagated (see [`crate::belief::BeliefError`]).
     #[error(transparent)]
     Belief(#[from] crate::belief::BeliefError),
+    /// The value net failed (see [`crate::valuenet::ValueNetError`]).
+    #[error(transparent)]
+    ValueNet(#[from] crate::valuenet::ValueNetError),
+    /// A value-net policy was asked for without a loaded model.
+    #[error("the value-net policy needs a model (--model FILE or survey.model)")]
+    NoModel,
     /// No action is allowed (cannot happen on a valid grid).
     #[error("no allowed action from cell ({0}, {1})")]
     NoAction(usize, usize),
@@ -70,6 +80,8 @@ pub enum PolicyKind {
     Lawnmower,
     /// Never move.
     Stay,
+    /// A trained value net (paper Eq. 13), with optional lookahead.
+    ValueNet,
 }
 
 impl PolicyKind {
@@ -82,6 +94,7 @@ impl PolicyKind {
             PolicyKind::Random => "random",
             PolicyKind::Lawnmower => "lawnmower",
             PolicyKind::Stay => "stay",
+            PolicyKind::ValueNet => "value-net",
         }
     }
 
@@ -94,6 +107,7 @@ impl PolicyKind {
             PolicyKind::Random,
             PolicyKind::Lawnmower,
             PolicyKind::Stay,
+            PolicyKind::ValueNet,
         ]
         .into_iter()
         .find(|k| k.name() == name)
@@ -101,22 +115,30 @@ impl PolicyKind {
 }
 
 /// Everything needed to build a fresh policy for each episode.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone)]
 pub struct PolicySpec {
     /// Which policy.
     pub kind: PolicyKind,
-    /// Lookahead depth of [`PolicyKind::NStep`].
+    /// Lookahead depth of [`PolicyKind::NStep`] and [`PolicyKind::ValueNet`]
+    /// (1 = the paper's value policy).
     pub depth: usize,
     /// Branches with a predictive probability below this are skipped by the
     /// lookahead (0 = exact).
     pub prune_p: f64,
     /// Lane spacing of the lawnmower, in cells.
     pub lane_spacing: usize,
+    /// The loaded model of [`PolicyKind::ValueNet`], shared by all episodes.
+    pub net: Option<Arc<ValueNet>>,
+    /// [`PolicyKind::ValueNet`]: over this many last actions, maximise the
+    /// probability of success instead of the entropy (0 = never).
+    pub success_steps: usize,
+    /// The success threshold those steps aim at (`model.success_threshold`).
+    pub success_threshold: f64,
 }
 
 impl Default for PolicySpec {
     fn default() -> Self {
-        PolicySpec { kind: PolicyKind::Infotaxis, depth: 2, prune_p: 1e-9, lane_spacing: 2 }
+        PolicySpec { kind: PolicyKind::Infotaxis, depth: 2, prune_p: 1e-9, lane_spacing: 2, net: None, success_steps: 0, success_threshold: 0.5 }
     }
 }
 
@@ -131,7 +153,61 @@ impl PolicySpec {
             PolicyKind::Random => Box::new(RandomWalk::new(seed)),
             PolicyKind::Lawnmower => Box::new(Lawnmower::new(n, start, self.lane_spacing)),
             PolicyKind::Stay => Box::new(Stay),
+            PolicyKind::ValueNet => match &self.net {
+                Some(net) => Box::new(
+                    ValueNetPolicy::new(net.clone(), self.depth, self.prune_p)
+                        .with_success_steps(self.success_steps, self.success_threshold),
+                ),
+                None => Box::new(NoModel),
+            },
         }
+    }
+
+    /// The policy of a survey section: its kind and depth, and for
+    /// `value-net` the model of `survey.model`, loaded and checked against
+    /// the running configuration.
+    pub fn for_survey(
+        survey: &crate::config::SurveySection,
+        model: &crate::config::ModelConfig,
+        kernel: &HitKernel,
+    ) -> Result<Self, crate::valuenet::ValueNetError> {
+        let kind = PolicyKind::parse(&survey.policy).unwrap_or(PolicyKind::Infotaxis);
+        let net = match (kind, &survey.model) {
+            (PolicyKind::ValueNet, Some(path)) => Some(Arc::new(ValueNet::load_for(path, model, kernel)?)),
+            _ => None,
+        };
+        Ok(PolicySpec { kind, depth: survey.depth, net, ..PolicySpec::default() })
+    }
+
+    /// The name in reports: the kind, and for a value net its file and depth.
+    pub fn label(&self) -> String {
+        match (&self.kind, &self.net) {
+            (PolicyKind::ValueNet, Some(net)) => {
+                let file =
+                    net.path().file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
+                if self.success_steps > 0 {
+                    format!("value-net[{file}, depth {}, success steps {}]", self.depth, self.success_steps)
+                } else {
+                    format!("value-net[{file}, depth {}]", self.depth)
+                }
+            }
+            (PolicyKind::NStep, _) => format!("n-step[depth {}]", self.depth),
+            (kind, _) => kind.name().to_string(),
+        }
+    }
+}
+
+/// Stands in for a value-net policy built without a model: every decision
+/// fails with [`PolicyError::NoModel`].
+struct NoModel;
+
+impl Policy for NoModel {
+    fn name(&self) -> &'static str {
+        "value-net"
+    }
+
+    fn decide(&mut self, _ctx: &DecisionContext<'_>) -> Result<Action, PolicyError> {
+        Err(PolicyError::NoModel)
     }
 }
 

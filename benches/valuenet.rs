@@ -1,0 +1,43 @@
+//! Criterion benchmarks of the value-net policy under tract: one decision of
+//! each shipped model (45 successors from a mid-episode belief), at depth 1
+//! (the paper's policy) and, for the FC net, depth 2.
+//!
+//! Run in the dev profile, which optimises dependencies fully, so tract is
+//! not built a second time: `cargo bench --profile dev --bench valuenet`.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use plumepilot::policy::{DecisionContext, Policy, ValueNetPolicy};
+use plumepilot::valuenet::ValueNet;
+use plumepilot::{Belief, Cell, HitKernel, ModelConfig};
+use std::hint::black_box;
+use std::path::Path;
+use std::sync::Arc;
+
+fn valuenet(c: &mut Criterion) {
+    let cfg = ModelConfig::default();
+    let k = HitKernel::new(&cfg).unwrap();
+    let mut belief = Belief::uniform(&k);
+    for (i, j, h) in [(5, 5, 0), (4, 5, 0), (3, 5, 1), (3, 6, 0), (4, 6, 2)] {
+        belief.update(&k, Cell::new(i, j), h).unwrap();
+    }
+    let ctx = DecisionContext { kernel: &k, belief: &belief, cell: Cell::new(4, 6), steps_left: 15 };
+    let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
+    for name in ["fc", "cnn"] {
+        let net = Arc::new(ValueNet::load_for(&models.join(format!("{name}.onnx")), &cfg, &k).unwrap());
+        let mut one = ValueNetPolicy::new(net.clone(), 1, 1e-9);
+        c.bench_function(&format!("valuenet_{name}_decision"), |b| b.iter(|| one.decide(black_box(&ctx)).unwrap()));
+        if name == "fc" {
+            let mut two = ValueNetPolicy::new(net, 2, 1e-9);
+            c.bench_function("valuenet_fc_depth2_decision", |b| b.iter(|| two.decide(black_box(&ctx)).unwrap()));
+        }
+    }
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(20);
+    targets = valuenet
+}
+criterion_main!(benches);

@@ -1,0 +1,154 @@
+//! `plumepilot netbench`: the cost of one value-net decision, on fixed work.
+//!
+//! The belief is the last check point of the model's metadata (a fixed walk
+//! with fixed hits); its successors are every allowed move and hit value.
+//! Each measurement is repeated and the median reported; onnxruntime (one
+//! thread, `models/plumetrain/ortbench.py`) runs the very same successors.
+
+use crate::cli::NetbenchArgs;
+use anyhow::{Context, Result, bail};
+use plumepilot::config::ModelConfig;
+use plumepilot::grid::{Cell, allowed_moves};
+use plumepilot::policy::{DecisionContext, Policy, ValueNetPolicy};
+use plumepilot::valuenet::{Signature, ValueNet};
+use plumepilot::{Belief, HitKernel};
+use std::sync::Arc;
+use std::time::Instant;
+
+fn median_ms(repeats: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
+    f()?;
+    let mut samples = Vec::with_capacity(repeats);
+    for _ in 0..repeats.max(1) {
+        let t0 = Instant::now();
+        f()?;
+        samples.push(t0.elapsed().as_secs_f64() * 1e3);
+    }
+    samples.sort_by(f64::total_cmp);
+    Ok(samples[samples.len() / 2])
+}
+
+/// Runs the benchmark.
+pub fn run(args: &NetbenchArgs) -> Result<()> {
+    let cfg = ModelConfig::default();
+    let kernel = HitKernel::new(&cfg)?;
+    let net = ValueNet::load_for(&args.model, &cfg, &kernel)?;
+    let Some(point) = net.meta().check.last().cloned() else {
+        bail!("{} has no check points to build the benchmark belief from", args.model.display());
+    };
+    let mut belief = Belief::uniform(&kernel);
+    let mut cell = Cell::new(0, 0);
+    for &[i, j, h] in &point.observations {
+        cell = Cell::new(i, j);
+        belief.update(&kernel, cell, h)?;
+    }
+    let steps_left = point.steps_left + 1;
+    // The successors of one decision, as the depth-1 policy builds them.
+    let mut inputs = Vec::new();
+    let mut steps = Vec::new();
+    let mut ph = vec![0.0; kernel.n_hits()];
+    for (_, next) in allowed_moves(cell, cfg.grid_size) {
+        belief.predictive(&kernel, next, &mut ph);
+        for (h, &p) in ph.iter().enumerate() {
+            if p > 1e-9 {
+                let (post, _) = belief.updated(&kernel, next, h)?;
+                inputs.extend(post.centred_tensor(next).iter().map(|&x| x as f32));
+                steps.push((steps_left - 1) as f32);
+            }
+        }
+    }
+    let n = steps.len();
+    let mut report = serde_json::json!({
+        "model": args.model.display().to_string(),
+        "arch": net.meta().arch(),
+        "successors": n,
+        "repeats": args.repeats,
+    });
+    // The net alone, for each largest plan size.
+    let mut by_batch = serde_json::Map::new();
+    let signature = Signature::of(&cfg, &kernel);
+    let mut best = (f64::INFINITY, 0usize);
+    for max_batch in [1usize, 4, 8, 16, 64] {
+        let plans = ValueNet::load(&args.model, &signature, max_batch)?;
+        let mut session = plans.session()?;
+        let mut out = Vec::new();
+        let ms = median_ms(args.repeats, || Ok(session.values(&plans, &inputs, &steps, &mut out)?))?;
+        if ms < best.0 {
+            best = (ms, max_batch);
+        }
+        by_batch.insert(format!("max_batch_{max_batch}"), serde_json::json!(ms));
+    }
+    report["tract_net_median_ms"] = serde_json::Value::Object(by_batch);
+    report["tract_best_max_batch"] = serde_json::json!(best.1);
+    // A whole decision (successors, entropies, net, argmin) with the default plans.
+    let mut policy = ValueNetPolicy::new(Arc::new(net), 1, 1e-9);
+    let ctx = DecisionContext { kernel: &kernel, belief: &belief, cell, steps_left };
+    let decision = median_ms(args.repeats, || {
+        policy.decide(&ctx)?;
+        Ok(())
+    })?;
+    report["tract_decision_median_ms"] = serde_json::json!(decision);
+    let mut policy2 = ValueNetPolicy::new(policy_net(&policy), 2, 1e-9);
+    let decision2 = median_ms((args.repeats / 10).max(5), || {
+        policy2.decide(&ctx)?;
+        Ok(())
+    })?;
+    report["tract_depth2_decision_median_ms"] = serde_json::json!(decision2);
+    if let Some(python) = &args.onnxruntime {
+        let dir = tempfile_dir()?;
+        let xs = ndarray::Array4::from_shape_vec(
+            (n, kernel.n_flux(), 2 * cfg.grid_size - 1, 2 * cfg.grid_size - 1),
+            inputs,
+        )?;
+        let ts = ndarray::Array1::from_vec(steps);
+        ndarray_npy::write_npy(dir.join("x.npy"), &xs)?;
+        ndarray_npy::write_npy(dir.join("t.npy"), &ts)?;
+        let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/plumetrain/ortbench.py");
+        let out = std::process::Command::new(python)
+            .arg(&script)
+            .arg(&args.model)
+            .arg(dir.join("x.npy"))
+            .arg(dir.join("t.npy"))
+            .arg(args.repeats.to_string())
+            .output()
+            .with_context(|| format!("cannot run {}", python.display()))?;
+        if !out.status.success() {
+            bail!("onnxruntime benchmark failed: {}", String::from_utf8_lossy(&out.stderr));
+        }
+        let ort: serde_json::Value =
+            serde_json::from_slice(&out.stdout).context("onnxruntime benchmark output")?;
+        let ort_ms = ort["one_batch_median_ms"]
+            .as_f64()
+            .unwrap_or(f64::NAN)
+            .min(ort["batch_1_median_ms"].as_f64().unwrap_or(f64::NAN));
+        report["tract_over_onnxruntime"] = serde_json::json!(best.0 / ort_ms);
+        report["onnxruntime"] = ort;
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        println!(
+            "{} ({}), {n} successors, medians of {} runs, one thread:",
+            args.model.display(),
+            report["arch"],
+            args.repeats
+        );
+        println!("  tract, net only, by largest batch plan (ms): {}", report["tract_net_median_ms"]);
+        println!("  tract, one whole decision, depth 1: {decision:.3} ms; depth 2: {decision2:.2} ms");
+        if let Some(r) = report.get("tract_over_onnxruntime") {
+            println!("  onnxruntime (ms): {}", report["onnxruntime"]);
+            println!("  tract (best plan) / onnxruntime (best) = {:.2}", r.as_f64().unwrap_or(f64::NAN));
+        }
+    }
+    Ok(())
+}
+
+fn policy_net(p: &ValueNetPolicy) -> Arc<ValueNet> {
+    p.net().clone()
+}
+
+fn tempfile_dir() -> Result<std::path::PathBuf> {
+    let dir = std::env::temp_dir().join(format!("plumepilot-netbench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    Ok(dir)
+}

@@ -1,0 +1,222 @@
+//! The DRL value policy (paper Eq. 13) and its expectimax extension: plan
+//! `depth` steps ahead over every allowed move and hit value, with the
+//! value net at the leaves. Depth 1 is the paper's policy.
+
+use super::{DecisionContext, Policy, PolicyError, TIE_REL};
+use crate::belief::Belief;
+use crate::grid::{Action, Cell, allowed_moves};
+use crate::model::HitKernel;
+use crate::valuenet::{Session, ValueNet};
+use std::sync::Arc;
+
+/// One hit outcome of a move: its probability, the posterior's entropy and
+/// what follows it.
+struct Branch {
+    p: f64,
+    entropy: f64,
+    next: Next,
+}
+
+enum Next {
+    /// Horizon reached: value 0.
+    End,
+    /// Leaf evaluated by the net: index into the batch.
+    Leaf(usize),
+    /// Another level of moves.
+    Node(Vec<(Action, Vec<Branch>)>),
+}
+
+/// `argmin_a sum_h P(h|s,a) [H(s'_h) + V(s'_h)]`, where `V` is the value net
+/// (depth 1) or the expectimax over `depth - 1` further steps with the net at
+/// the leaves.
+pub struct ValueNetPolicy {
+    net: Arc<ValueNet>,
+    session: Option<Session>,
+    depth: usize,
+    prune_p: f64,
+    success_steps: usize,
+    success_threshold: f64,
+    inputs: Vec<f32>,
+    steps: Vec<f32>,
+    values: Vec<f32>,
+}
+
+impl ValueNetPolicy {
+    /// `depth >= 1` levels of lookahead; outcomes whose probability (the
+    /// product along the branch) is at or below `prune_p` are skipped (an
+    /// error of at most `prune_p` times the largest value, per outcome).
+    pub fn new(net: Arc<ValueNet>, depth: usize, prune_p: f64) -> Self {
+        ValueNetPolicy {
+            net,
+            session: None,
+            depth: depth.max(1),
+            prune_p: prune_p.max(0.0),
+            success_steps: 0,
+            success_threshold: 0.5,
+            inputs: Vec::new(),
+            steps: Vec::new(),
+            values: Vec::new(),
+        }
+    }
+
+    /// Over the last `steps` actions, maximise the probability of success
+    /// itself (the posterior reaching `threshold` on the true hypothesis,
+    /// by exact expectimax over those steps) instead of the entropy.
+    pub fn with_success_steps(mut self, steps: usize, threshold: f64) -> Self {
+        self.success_steps = steps;
+        self.success_threshold = threshold;
+        self
+    }
+
+    /// Expected probability of success after `steps_left` more actions from
+    /// `belief` at `cell`, playing the best actions (the posterior's mass on
+    /// its MAP hypothesis once it reaches the threshold, 0 below).
+    fn success_value(&self, kernel: &HitKernel, belief: &Belief, cell: Cell, steps_left: usize) -> Result<f64, PolicyError> {
+        if steps_left == 0 {
+            let best = belief.probs().iter().copied().fold(0.0, f64::max);
+            return Ok(if best >= self.success_threshold { best } else { 0.0 });
+        }
+        let mut ph = vec![0.0; kernel.n_hits()];
+        let mut best = f64::NEG_INFINITY;
+        for (_, next) in allowed_moves(cell, kernel.grid_size()) {
+            best = best.max(self.move_success(kernel, belief, next, steps_left, &mut ph)?);
+        }
+        Ok(best)
+    }
+
+    fn move_success(
+        &self,
+        kernel: &HitKernel,
+        belief: &Belief,
+        next: Cell,
+        steps_left: usize,
+        ph: &mut [f64],
+    ) -> Result<f64, PolicyError> {
+        belief.predictive(kernel, next, ph);
+        let probs = ph.to_vec();
+        let mut total = 0.0;
+        for (h, &p) in probs.iter().enumerate() {
+            if p <= 1e-12 {
+                continue;
+            }
+            let (post, _) = belief.updated(kernel, next, h)?;
+            total += p * self.success_value(kernel, &post, next, steps_left - 1)?;
+        }
+        Ok(total)
+    }
+
+    /// The value net this policy plans with.
+    pub fn net(&self) -> &Arc<ValueNet> {
+        &self.net
+    }
+
+    /// The moves from `cell` and their outcomes, `depth` levels deep, for a
+    /// belief with `steps_left` actions left (this one included).
+    fn expand(
+        &mut self,
+        kernel: &HitKernel,
+        belief: &Belief,
+        cell: Cell,
+        steps_left: usize,
+        depth: usize,
+        mass: f64,
+    ) -> Result<Vec<(Action, Vec<Branch>)>, PolicyError> {
+        let mut ph = vec![0.0; kernel.n_hits()];
+        let mut out = Vec::with_capacity(5);
+        for (a, next_cell) in allowed_moves(cell, kernel.grid_size()) {
+            belief.predictive(kernel, next_cell, &mut ph);
+            let mut branches = Vec::with_capacity(ph.len());
+            for (h, &p) in ph.iter().enumerate() {
+                if mass * p <= self.prune_p || p == 0.0 {
+                    continue;
+                }
+                let (post, _) = belief.updated(kernel, next_cell, h)?;
+                let left = steps_left - 1;
+                let next = if left == 0 {
+                    Next::End
+                } else if depth > 1 {
+                    Next::Node(self.expand(kernel, &post, next_cell, left, depth - 1, mass * p)?)
+                } else {
+                    let k = self.steps.len();
+                    self.inputs.extend(post.centred_tensor(next_cell).iter().map(|&x| x as f32));
+                    self.steps.push(left as f32);
+                    Next::Leaf(k)
+                };
+                branches.push(Branch { p, entropy: post.entropy(), next });
+            }
+            out.push((a, branches));
+        }
+        Ok(out)
+    }
+
+    /// Expected value of each move, given the leaf values.
+    fn backup(&self, moves: &[(Action, Vec<Branch>)]) -> Vec<(Action, f64)> {
+        moves
+            .iter()
+            .map(|(a, branches)| {
+                let q = branches
+                    .iter()
+                    .map(|b| {
+                        let v = match &b.next {
+                            Next::End => 0.0,
+                            Next::Leaf(k) => f64::from(self.values[*k]),
+                            Next::Node(m) => {
+                                self.backup(m).iter().map(|(_, q)| *q).fold(f64::INFINITY, f64::min)
+                            }
+                        };
+                        b.p * (b.entropy + v)
+                    })
+                    .sum();
+                (*a, q)
+            })
+            .collect()
+    }
+
+    /// Every allowed action's value (expected cumulative entropy over the
+    /// rest of the episode, as the net estimates it), in the spec's order.
+    pub fn action_values(&mut self, ctx: &DecisionContext<'_>) -> Result<Vec<(Action, f64)>, PolicyError> {
+        self.inputs.clear();
+        self.steps.clear();
+        let depth = self.depth.min(ctx.steps_left.max(1));
+        let tree = self.expand(ctx.kernel, ctx.belief, ctx.cell, ctx.steps_left.max(1), depth, 1.0)?;
+        if !self.steps.is_empty() {
+            let session = match &mut self.session {
+                Some(s) => s,
+                None => self.session.insert(self.net.session()?),
+            };
+            session.values(&self.net, &self.inputs, &self.steps, &mut self.values)?;
+        }
+        Ok(self.backup(&tree))
+    }
+}
+
+impl Policy for ValueNetPolicy {
+    fn name(&self) -> &'static str {
+        "value-net"
+    }
+
+    fn decide(&mut self, ctx: &DecisionContext<'_>) -> Result<Action, PolicyError> {
+        let values = if ctx.steps_left <= self.success_steps {
+            // Maximising success = minimising its negation.
+            let mut ph = vec![0.0; ctx.kernel.n_hits()];
+            let mut v = Vec::with_capacity(5);
+            for (a, next) in allowed_moves(ctx.cell, ctx.kernel.grid_size()) {
+                v.push((a, -self.move_success(ctx.kernel, ctx.belief, next, ctx.steps_left, &mut ph)?));
+            }
+            v
+        } else {
+            self.action_values(ctx)?
+        };
+        let mut best: Option<(Action, f64)> = None;
+        for (a, v) in values {
+            let better = match best {
+                None => true,
+                Some((_, b)) => (b.is_nan() && !v.is_nan()) || v < b - TIE_REL * b.abs(),
+            };
+            if better {
+                best = Some((a, v));
+            }
+        }
+        best.map(|(a, _)| a).ok_or(PolicyError::NoAction(ctx.cell.i, ctx.cell.j))
+    }
+}

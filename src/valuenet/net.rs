@@ -1,0 +1,346 @@
+//! A trained value net loaded with tract-onnx: metadata check, fixed-shape
+//! plans, batched evaluation.
+//!
+//! tract materialises large im2col buffers for big batches of a CNN, so the
+//! net is run through plans of fixed batch sizes (powers of two up to
+//! [`ValueNet::max_batch`]): a batch of `S` successors is cut into those
+//! sizes (45 = 32 + 8 + 4 + 1) and each piece runs at its own optimised shape.
+
+use super::signature::Signature;
+use crate::belief::Belief;
+use crate::config::ModelConfig;
+use crate::grid::Cell;
+use crate::model::HitKernel;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use tract_onnx::prelude::*;
+
+/// The ONNX metadata key the trainer writes (`metadata_props`).
+pub const META_KEY: &str = "plumepilot";
+/// The metadata format this build reads.
+pub const META_FORMAT: u32 = 1;
+/// Largest fixed batch plan [`ValueNet::load_for`] builds.
+pub const DEFAULT_MAX_BATCH: usize = 64;
+
+/// The metadata a trained model carries.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ModelMeta {
+    /// Metadata format version.
+    pub format: u32,
+    /// The configuration it was trained for.
+    pub signature: Signature,
+    /// Architecture description (`arch`: `fc` or `cnn`, sizes, parameters).
+    pub architecture: serde_json::Value,
+    /// How it was trained (command, iterations, wall time, seed).
+    #[serde(default)]
+    pub training: serde_json::Value,
+    /// Evaluation results recorded at export.
+    #[serde(default)]
+    pub results: serde_json::Value,
+    /// Values the trainer computed, for [`ValueNet::self_check`].
+    #[serde(default)]
+    pub check: Vec<CheckPoint>,
+}
+
+/// One value the trainer computed on a belief anyone can rebuild.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct CheckPoint {
+    /// `[i, j, hits]` observations from the uniform prior.
+    pub observations: Vec<[usize; 3]>,
+    /// Actions left after the last observation.
+    pub steps_left: usize,
+    /// The trainer's value, nats.
+    pub value: f64,
+}
+
+/// Largest relative disagreement with the trainer's check values that
+/// [`ValueNet::load_for`] accepts.
+pub const CHECK_TOLERANCE: f64 = 1e-3;
+
+impl ModelMeta {
+    /// `fc`, `cnn` or `?`.
+    pub fn arch(&self) -> &str {
+        self.architecture.get("arch").and_then(|a| a.as_str()).unwrap_or("?")
+    }
+}
+
+/// A value net cannot be loaded or run.
+#[derive(Debug, thiserror::Error)]
+pub enum ValueNetError {
+    /// The file is not a readable ONNX model.
+    #[error("cannot load value net {path}: {message}")]
+    Load {
+        /// The model file.
+        path: PathBuf,
+        /// What tract said.
+        message: String,
+    },
+    /// No `plumepilot` metadata, or metadata this build cannot read.
+    #[error("value net {path}: {message}")]
+    Metadata {
+        /// The model file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// Trained for another configuration.
+    #[error("value net {path} was trained for another configuration: {}", differences.join("; "))]
+    Mismatch {
+        /// The model file.
+        path: PathBuf,
+        /// Every field that differs.
+        differences: Vec<String>,
+    },
+    /// An input of the wrong shape.
+    #[error("value net {path}: input `{input}` has shape {found}, this configuration needs {expected}")]
+    Shape {
+        /// The model file.
+        path: PathBuf,
+        /// Input name.
+        input: String,
+        /// Shape in the file.
+        found: String,
+        /// Shape needed.
+        expected: String,
+    },
+    /// Inference failed.
+    #[error("value net inference failed: {0}")]
+    Run(String),
+}
+
+/// A loaded value net: `v(centred belief, steps left) -> nats`.
+pub struct ValueNet {
+    meta: ModelMeta,
+    path: PathBuf,
+    n_flux: usize,
+    side: usize,
+    /// `plans[k]` runs a batch of `2^k`.
+    plans: Vec<Arc<TypedRunnableModel>>,
+}
+
+impl std::fmt::Debug for ValueNet {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ValueNet").field("path", &self.path).field("arch", &self.meta.arch()).finish()
+    }
+}
+
+impl ValueNet {
+    /// Loads `path` for the running configuration `running`; refuses a
+    /// model trained for another configuration or with other input shapes.
+    /// `max_batch` (rounded down to a power of two, at least 1) is the
+    /// largest fixed batch plan.
+    pub fn load(path: &Path, running: &Signature, max_batch: usize) -> Result<Self, ValueNetError> {
+        let load_err =
+            |e: &dyn std::fmt::Display| ValueNetError::Load { path: path.into(), message: e.to_string() };
+        let meta_err = |m: String| ValueNetError::Metadata { path: path.into(), message: m };
+        let onnx = tract_onnx::onnx();
+        let proto = onnx.proto_model_for_path(path).map_err(|e| load_err(&e))?;
+        let raw = proto
+            .metadata_props
+            .iter()
+            .find(|p| p.key == META_KEY)
+            .ok_or_else(|| meta_err(format!("no `{META_KEY}` metadata (not exported by plumetrain?)")))?;
+        let meta: ModelMeta =
+            serde_json::from_str(&raw.value).map_err(|e| meta_err(format!("unreadable metadata: {e}")))?;
+        if meta.format != META_FORMAT {
+            return Err(meta_err(format!("metadata format {}, this build reads {META_FORMAT}", meta.format)));
+        }
+        let differences = meta.signature.differences(running);
+        if !differences.is_empty() {
+            return Err(ValueNetError::Mismatch { path: path.into(), differences });
+        }
+        let n_flux = running.fluxes.len();
+        let side = 2 * running.grid_size - 1;
+        let graph = proto.graph.as_ref().ok_or_else(|| meta_err("no graph".into()))?;
+        let expected = [vec![None, Some(n_flux), Some(side), Some(side)], vec![None, Some(1)]];
+        let names = ["belief", "steps_left"];
+        if graph.input.len() != 2 {
+            return Err(meta_err(format!("{} inputs, expected 2 (belief, steps_left)", graph.input.len())));
+        }
+        for (k, input) in graph.input.iter().enumerate() {
+            let found = input_dims(input);
+            let ok = input.name == names[k]
+                && found.len() == expected[k].len()
+                && found.iter().zip(&expected[k]).all(|(f, e)| e.is_none() || f == e);
+            if !ok {
+                let show = |d: &[Option<usize>]| {
+                    let parts: Vec<String> =
+                        d.iter().map(|x| x.map_or("batch".to_string(), |v| v.to_string())).collect();
+                    format!("[{}]", parts.join(", "))
+                };
+                return Err(ValueNetError::Shape {
+                    path: path.into(),
+                    input: input.name.clone(),
+                    found: show(&found),
+                    expected: format!("{} named `{}`", show(&expected[k]), names[k]),
+                });
+            }
+        }
+        let model = onnx.model_for_proto_model(&proto).map_err(|e| load_err(&e))?;
+        let mut plans = Vec::new();
+        let mut batch = 1usize;
+        while batch <= max_batch.max(1) {
+            let plan = model
+                .clone()
+                .with_input_fact(0, f32::fact([batch, n_flux, side, side]).into())
+                .and_then(|m| m.with_input_fact(1, f32::fact([batch, 1]).into()))
+                .and_then(|m| m.into_optimized())
+                .and_then(|m| m.into_runnable())
+                .map_err(|e| load_err(&e))?;
+            plans.push(plan);
+            batch *= 2;
+        }
+        Ok(ValueNet { meta, path: path.into(), n_flux, side, plans })
+    }
+
+    /// Loads `path` for a running configuration and its kernel, with the
+    /// default batch plans ([`DEFAULT_MAX_BATCH`]), and refuses it unless it
+    /// reproduces the trainer's check values ([`Self::self_check`]).
+    pub fn load_for(path: &Path, cfg: &ModelConfig, kernel: &HitKernel) -> Result<Self, ValueNetError> {
+        let net = Self::load(path, &Signature::of(cfg, kernel), DEFAULT_MAX_BATCH)?;
+        let err = net.self_check(kernel)?;
+        if err > CHECK_TOLERANCE {
+            return Err(ValueNetError::Metadata {
+                path: path.into(),
+                message: format!(
+                    "tract's values differ from the trainer's by {err:.2e} (relative), more than {CHECK_TOLERANCE:e}"
+                ),
+            });
+        }
+        Ok(net)
+    }
+
+    /// Replays the metadata's check points and returns the largest relative
+    /// difference between this runtime's values and the trainer's (0 when
+    /// the file has none).
+    pub fn self_check(&self, kernel: &HitKernel) -> Result<f64, ValueNetError> {
+        let mut worst = 0.0f64;
+        let mut out = Vec::new();
+        for c in &self.meta.check {
+            let mut belief = Belief::uniform(kernel);
+            let mut cell = Cell::new(0, 0);
+            for &[i, j, h] in &c.observations {
+                cell = Cell::new(i, j);
+                belief
+                    .update(kernel, cell, h)
+                    .map_err(|e| ValueNetError::Run(format!("check point: {e}")))?;
+            }
+            let x: Vec<f32> = belief.centred_tensor(cell).iter().map(|&p| p as f32).collect();
+            self.values(&x, &[c.steps_left as f32], &mut out)?;
+            let got = f64::from(out[0]);
+            worst = worst.max((got - c.value.max(0.0)).abs() / c.value.abs().max(1.0));
+        }
+        Ok(worst)
+    }
+
+    /// The model's metadata.
+    pub fn meta(&self) -> &ModelMeta {
+        &self.meta
+    }
+
+    /// The model file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Floats per input belief (`Nflux * (2N-1)^2`).
+    pub fn input_len(&self) -> usize {
+        self.n_flux * self.side * self.side
+    }
+
+    /// Largest fixed batch plan.
+    pub fn max_batch(&self) -> usize {
+        1 << (self.plans.len() - 1)
+    }
+
+    /// Values (nats) of `steps.len()` centred beliefs laid end to end in
+    /// `beliefs`, with `steps[k]` actions left after belief `k` (a one-off
+    /// [`Session`]; a policy keeps its own).
+    pub fn values(&self, beliefs: &[f32], steps: &[f32], out: &mut Vec<f32>) -> Result<(), ValueNetError> {
+        self.session()?.values(self, beliefs, steps, out)
+    }
+
+    /// Run states for every plan, reused across calls (tract allocates a
+    /// state per plain `run`).
+    pub fn session(&self) -> Result<Session, ValueNetError> {
+        let states = self
+            .plans
+            .iter()
+            .map(|p| p.spawn().map_err(|e| ValueNetError::Run(e.to_string())))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Session { states })
+    }
+}
+
+/// Run states of one value net's plans, for one thread; made by
+/// [`ValueNet::session`] and only used with that net.
+pub struct Session {
+    states: Vec<TypedSimpleState>,
+}
+
+impl std::fmt::Debug for Session {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Session").field("plans", &self.states.len()).finish()
+    }
+}
+
+impl Session {
+    /// See [`ValueNet::values`]; `net` is the net that made this session.
+    pub fn values(
+        &mut self,
+        net: &ValueNet,
+        beliefs: &[f32],
+        steps: &[f32],
+        out: &mut Vec<f32>,
+    ) -> Result<(), ValueNetError> {
+        let len = net.input_len();
+        if beliefs.len() != steps.len() * len {
+            return Err(ValueNetError::Run(format!(
+                "{} floats for {} beliefs of {len}",
+                beliefs.len(),
+                steps.len()
+            )));
+        }
+        let run = |e: anyhow::Error| ValueNetError::Run(e.to_string());
+        out.clear();
+        let mut start = 0;
+        while start < steps.len() {
+            let left = steps.len() - start;
+            let k = ((usize::BITS - 1 - left.leading_zeros()) as usize).min(self.states.len() - 1);
+            let b = 1usize << k;
+            let x = Tensor::from_shape(
+                &[b, net.n_flux, net.side, net.side],
+                &beliefs[start * len..(start + b) * len],
+            )
+            .map_err(run)?;
+            let t = Tensor::from_shape(&[b, 1], &steps[start..start + b]).map_err(run)?;
+            let res = self.states[k].run(tvec!(x.into_tvalue(), t.into_tvalue())).map_err(run)?;
+            let view = res[0].try_as_plain_ram().map_err(run)?;
+            let v = view.as_slice::<f32>().map_err(run)?;
+            if v.len() != b {
+                return Err(ValueNetError::Run(format!("output of {} values for a batch of {b}", v.len())));
+            }
+            out.extend(v.iter().map(|x| x.max(0.0)));
+            start += b;
+        }
+        Ok(())
+    }
+}
+
+/// The dimensions of an ONNX graph input; `None` for a symbolic one.
+fn input_dims(input: &tract_onnx::pb::ValueInfoProto) -> Vec<Option<usize>> {
+    use tract_onnx::pb::{tensor_shape_proto::dimension::Value, type_proto::Value as Ty};
+    let Some(Ty::TensorType(tt)) = input.r#type.as_ref().and_then(|t| t.value.as_ref()) else {
+        return Vec::new();
+    };
+    let Some(shape) = tt.shape.as_ref() else { return Vec::new() };
+    shape
+        .dim
+        .iter()
+        .map(|d| match d.value {
+            Some(Value::DimValue(v)) if v > 0 => Some(v as usize),
+            _ => None,
+        })
+        .collect()
+}

@@ -1,0 +1,195 @@
+//! Value nets under tract: the shipped models load, reproduce the trainer's
+//! values and play; a model for another configuration or of another shape
+//! is refused with an error that says what differs; and the trainer itself
+//! (`models/plumetrain`) trains, exports and hands over a model on a tiny
+//! grid, with its physics checked against the shared trajectory vectors.
+//!
+//! The training test needs the pinned PyTorch that `tests/run-all.sh`
+//! installs (it sets `PLUMEPILOT_PYTHON`); without it the test is skipped
+//! with a message, except in CI, where it fails.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use plumepilot::config::ModelConfig;
+use plumepilot::eval::evaluate;
+use plumepilot::grid::Cell;
+use plumepilot::policy::{DecisionContext, Policy, PolicyKind, PolicySpec, ValueNetPolicy};
+use plumepilot::valuenet::{ValueNet, ValueNetError};
+use plumepilot::{Belief, HitKernel};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Arc;
+
+fn shipped_models() -> Vec<PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
+    let mut models: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "onnx"))
+        .collect();
+    models.sort();
+    assert!(models.len() >= 2, "models/ should ship the FC and CNN value nets, found {models:?}");
+    models
+}
+
+#[test]
+fn shipped_models_load_match_the_trainer_and_play() {
+    let cfg = ModelConfig::default();
+    let kernel = HitKernel::new(&cfg).unwrap();
+    for path in shipped_models() {
+        let net = ValueNet::load_for(&path, &cfg, &kernel).unwrap_or_else(|e| panic!("{e}"));
+        assert!(!net.meta().check.is_empty(), "{} has no check values", path.display());
+        let err = net.self_check(&kernel).unwrap();
+        assert!(err < 1e-4, "{}: tract differs from the trainer by {err}", path.display());
+        assert!(net.meta().arch() == "fc" || net.meta().arch() == "cnn");
+        // Batch plans give the same values whatever the cut of the batch.
+        let belief = Belief::uniform(&kernel);
+        let x: Vec<f32> = belief.centred_tensor(Cell::new(5, 5)).iter().map(|&p| p as f32).collect();
+        let batch: Vec<f32> = x.iter().copied().cycle().take(x.len() * 7).collect();
+        let steps = [19.0f32; 7];
+        let mut one = Vec::new();
+        let mut seven = Vec::new();
+        net.values(&x, &steps[..1], &mut one).unwrap();
+        net.values(&batch, &steps, &mut seven).unwrap();
+        for v in &seven {
+            assert!((v - one[0]).abs() <= 1e-4 * one[0].abs().max(1.0), "{v} vs {}", one[0]);
+        }
+        // A short evaluation runs, deterministically.
+        let spec = PolicySpec {
+            kind: PolicyKind::ValueNet,
+            depth: 1,
+            net: Some(Arc::new(net)),
+            ..PolicySpec::default()
+        };
+        let (a, _) = evaluate(&kernel, &cfg, &spec, 24, 5, false, &|| {}).unwrap();
+        let (b, _) = evaluate(&kernel, &cfg, &spec, 24, 5, false, &|| {}).unwrap();
+        assert_eq!(a.success, b.success);
+        assert_eq!(a.cumulative_entropy_mean, b.cumulative_entropy_mean);
+        assert!(a.cumulative_entropy_mean < 90.0, "{}: {}", path.display(), a.cumulative_entropy_mean);
+    }
+}
+
+#[test]
+fn a_model_for_another_configuration_is_refused() {
+    let path = &shipped_models()[0];
+    let cfg = ModelConfig { wind_speed: 1.0, ..ModelConfig::default() };
+    let kernel = HitKernel::new(&cfg).unwrap();
+    let err = ValueNet::load_for(path, &cfg, &kernel).unwrap_err();
+    let text = err.to_string();
+    assert!(matches!(err, ValueNetError::Mismatch { .. }), "{text}");
+    assert!(text.contains("wind_speed: model 2, running 1"), "{text}");
+    assert!(text.contains("hit_caps"), "{text}");
+
+    let cfg = ModelConfig { steps: 30, ..ModelConfig::default() };
+    let kernel = HitKernel::new(&cfg).unwrap();
+    let text = ValueNet::load_for(path, &cfg, &kernel).unwrap_err().to_string();
+    assert!(text.contains("steps: model 20, running 30"), "{text}");
+}
+
+#[test]
+fn files_that_are_not_value_nets_are_refused() {
+    let cfg = ModelConfig::default();
+    let kernel = HitKernel::new(&cfg).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let junk = dir.path().join("junk.onnx");
+    std::fs::write(&junk, b"not a model").unwrap();
+    let err = ValueNet::load_for(&junk, &cfg, &kernel).unwrap_err();
+    assert!(matches!(err, ValueNetError::Load { .. }), "{err}");
+    let missing = dir.path().join("absent.onnx");
+    assert!(ValueNet::load_for(&missing, &cfg, &kernel).unwrap_err().to_string().contains("absent.onnx"));
+}
+
+fn train_python() -> Option<std::ffi::OsString> {
+    let python = std::env::var_os("PLUMEPILOT_PYTHON");
+    if python.is_none() {
+        assert!(std::env::var_os("CI").is_none(), "CI must run the training test: run tests/run-all.sh");
+        eprintln!("skipped: PLUMEPILOT_PYTHON is not set (tests/run-all.sh sets it)");
+    }
+    python
+}
+
+fn run(cmd: &mut Command) -> String {
+    let out = cmd.output().expect("cannot start");
+    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{cmd:?} failed:\n{text}");
+    text
+}
+
+#[test]
+fn the_trainer_trains_exports_and_hands_over_a_model() {
+    let Some(python) = train_python() else { return };
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = tempfile::tempdir().unwrap();
+    let bin = env!("CARGO_BIN_EXE_plumepilot");
+
+    // Parity of the trainer's physics with the shared trajectory vectors.
+    let paper = dir.path().join("paper");
+    run(Command::new(bin).args(["kernel", "--out"]).arg(&paper));
+    let text = run(Command::new(&python)
+        .current_dir(root.join("models"))
+        .args(["-m", "plumetrain", "parity", "--kernel"])
+        .arg(&paper)
+        .arg("--trajectory")
+        .arg(root.join("tests/data/spec/trajectory_V2_D2.json")));
+    assert!(text.contains("worst |diff|"), "{text}");
+
+    // A tiny grid: a few iterations of each architecture, export, load here.
+    let tiny = dir.path().join("tiny");
+    run(Command::new(bin)
+        .args(["kernel", "--grid-size", "5", "--steps", "4", "--fluxes", "1,3", "--out"])
+        .arg(&tiny));
+    let cfg = ModelConfig { grid_size: 5, steps: 4, fluxes: vec![1.0, 3.0], ..ModelConfig::default() };
+    let kernel = HitKernel::new(&cfg).unwrap();
+    for arch in ["fc", "cnn"] {
+        let model = dir.path().join(format!("{arch}.onnx"));
+        let run_dir = dir.path().join(format!("run-{arch}"));
+        let train = |iterations: &str| {
+            run(Command::new(&python)
+                .current_dir(root.join("models"))
+                .args(["-m", "plumetrain", "train", "--no-progress", "--resume", "--kernel"])
+                .arg(&tiny)
+                .arg("--run")
+                .arg(&run_dir)
+                .args([
+                    "--arch",
+                    arch,
+                    "--width",
+                    "8",
+                    "--iterations",
+                    iterations,
+                    "--episodes-per-iteration",
+                    "8",
+                ])
+                .args(["--memory", "400", "--batch", "32", "--grad-steps", "2", "--eval-every", "3"])
+                .args(["--eval-episodes", "50", "--export"])
+                .arg(&model))
+        };
+        // Stopped after 3 iterations, resumed to 6: the log goes on.
+        train("3");
+        let text = train("6");
+        assert!(text.contains("it 6:"), "{text}");
+        let log = std::fs::read_to_string(run_dir.join("train_log.jsonl")).unwrap();
+        let iterations: Vec<u64> = log
+            .lines()
+            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["iteration"].as_u64().unwrap())
+            .collect();
+        assert_eq!(iterations, vec![0, 3, 6], "{log}");
+
+        let net = ValueNet::load_for(&model, &cfg, &kernel).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(net.meta().arch(), arch);
+        assert!(net.self_check(&kernel).unwrap() < 1e-4);
+        let mut policy = ValueNetPolicy::new(Arc::new(net), 2, 1e-9);
+        let belief = Belief::uniform(&kernel);
+        let ctx = DecisionContext { kernel: &kernel, belief: &belief, cell: Cell::new(2, 2), steps_left: 4 };
+        let values = policy.action_values(&ctx).unwrap();
+        assert_eq!(values.len(), 5);
+        assert!(values.iter().all(|(_, v)| v.is_finite() && *v > 0.0), "{values:?}");
+        policy.decide(&ctx).unwrap();
+
+        // The paper's configuration refuses the tiny model.
+        let paper_cfg = ModelConfig::default();
+        let paper_kernel = HitKernel::new(&paper_cfg).unwrap();
+        let text = ValueNet::load_for(&model, &paper_cfg, &paper_kernel).unwrap_err().to_string();
+        assert!(text.contains("grid_size: model 5, running 11"), "{text}");
+    }
+}
