@@ -193,3 +193,43 @@ fn the_trainer_trains_exports_and_hands_over_a_model() {
         assert!(text.contains("grid_size: model 5, running 11"), "{text}");
     }
 }
+
+#[test]
+fn the_command_line_flies_and_evaluates_a_value_net() {
+    let bin = env!("CARGO_BIN_EXE_plumepilot");
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/fc.onnx");
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("demo.jsonl");
+    let out = Command::new(bin)
+        .args(["demo", "--json", "--speedup", "50", "--policy", "value-net", "--model"])
+        .arg(&model)
+        .arg("--log")
+        .arg(&log)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let summary: serde_json::Value = serde_json::from_str(&stdout)
+        .unwrap_or_else(|e| panic!("{e}: {stdout}\n{}", String::from_utf8_lossy(&out.stderr)));
+    assert_eq!(summary["completed"], serde_json::json!(true), "{summary}");
+    assert_eq!(summary["steps"].as_u64(), Some(21), "{summary}");
+    // The log records the policy and its model, so replay can check the actions.
+    let text = run(Command::new(bin).arg("replay").arg(&log));
+    assert!(!text.contains("warning"), "{text}");
+
+    let out = run(Command::new(bin)
+        .args(["eval", "--policy", "value-net", "--episodes", "8", "--threads", "1", "--json", "-", "--model"])
+        .arg(&model));
+    assert!(out.contains("value-net[fc.onnx, depth 1]"), "{out}");
+
+    let out = Command::new(bin).args(["eval", "--policy", "value-net", "--episodes", "8"]).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("needs --model"));
+    let out = Command::new(bin)
+        .args(["eval", "--policy", "value-net", "--episodes", "8", "--V", "1", "--model"])
+        .arg(&model)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("wind_speed: model 2, running 1"), "{err}");
+}

@@ -60,8 +60,7 @@ def main(argv: list[str] | None = None) -> int:
         phys = Physics.load(args.kernel)
         overrides = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if getattr(args, f.name) is not None}
         cfg = TrainConfig(**overrides)
-        iterations = overrides.get("iterations")
-        run = train(args.run, phys, cfg, args.resume, iterations, progress=not args.no_progress)
+        run = train(args.run, phys, cfg, args.resume, overrides, progress=not args.no_progress)
         if args.export:
             _export(run, phys, args.export, None)
         return 0
@@ -91,6 +90,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _export(run: Run, phys: Physics, out: Path, results: dict | None) -> None:
+    run.net = run.net.cpu()
     last = next((h["eval"] for h in reversed(run.history) if "eval" in h), None)
     training = {
         "command": "python -m plumetrain " + " ".join(shlex.quote(a) for a in sys.argv[1:]),

@@ -109,7 +109,7 @@ class FoldedFc:
         order = torch.argsort(cell, stable=True)
         bi, ai, cell = bi[order], ai[order], cell[order]
         counts = torch.bincount(cell, minlength=self.per_cell_hits.shape[0]).tolist()
-        z = torch.empty(bi.numel(), self.per_cell_hits.shape[2], dtype=belief.dtype)
+        z = torch.empty(bi.numel(), self.per_cell_hits.shape[2], dtype=belief.dtype, device=belief.device)
         rows = belief[bi]
         start = 0
         for c, n in enumerate(counts):
@@ -135,7 +135,7 @@ class FoldedFc:
         order = None if presorted else torch.argsort(pos)
         counts = torch.bincount(pos, minlength=self.per_pos.shape[0]).tolist()
         sorted_b = belief if order is None else belief[order]
-        z = torch.empty(belief.shape[0], self.b1.shape[0], dtype=belief.dtype)
+        z = torch.empty(belief.shape[0], self.b1.shape[0], dtype=belief.dtype, device=belief.device)
         start = 0
         for p, c in enumerate(counts):
             if c:

@@ -46,6 +46,8 @@ class Physics:
     lik_ln_lik_t: torch.Tensor = None  # [K, N*N*Nhits]: L ln L (0 ln 0 = 0)
 
     def __post_init__(self):
+        if self.lik_t is not None:
+            return
         flat = self.likelihood.reshape(-1, self.likelihood.shape[-1])
         self.lik_t = flat.t().contiguous()
         self.lik_ln_lik_t = torch.special.xlogy(flat, flat).t().contiguous()
@@ -117,9 +119,23 @@ class Physics:
             dtype=dtype,
         )
 
+    def to(self, device: str | torch.device) -> "Physics":
+        """A copy with every table on ``device``."""
+        import dataclasses
+
+        moved = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        for key, value in moved.items():
+            if isinstance(value, torch.Tensor):
+                moved[key] = value.to(device)
+        return Physics(**moved)
+
+    @property
+    def device(self) -> torch.device:
+        return self.likelihood.device
+
     def uniform(self, batch: int) -> torch.Tensor:
         """``batch`` uniform priors, ``[batch, K]``."""
-        return torch.full((batch, self.k), 1.0 / self.k, dtype=self.dtype)
+        return torch.full((batch, self.k), 1.0 / self.k, dtype=self.dtype, device=self.device)
 
     def update(self, belief: torch.Tensor, pos: torch.Tensor, hits: torch.Tensor):
         """Bayes update of ``[B, K]`` beliefs after ``hits`` at ``pos``.

@@ -81,21 +81,22 @@ def run_episodes(
     sees every decision state. Returns (success [E] bool, cumulative entropy
     [E], true flux index [E])."""
     k = phys.k
-    truth = torch.randint(k, (n_episodes,), generator=gen)
+    dev = phys.device
+    truth = torch.randint(k, (n_episodes,), generator=gen, device=dev)
     belief = phys.uniform(n_episodes)
-    pos = torch.full((n_episodes,), phys.start, dtype=torch.long)
+    pos = torch.full((n_episodes,), phys.start, dtype=torch.long, device=dev)
     belief, _ = phys.update(belief, pos, phys.sample_hits(truth, pos, gen))
-    cum = torch.zeros(n_episodes, dtype=torch.float64)
+    cum = torch.zeros(n_episodes, dtype=torch.float64, device=dev)
     for t in range(phys.steps, 0, -1):
         if store is not None:
             store(belief, pos, t)
-        steps = torch.full((n_episodes,), t, dtype=torch.long)
+        steps = torch.full((n_episodes,), t, dtype=torch.long, device=dev)
         q = q_values(phys, belief, pos, steps, v, prune_p)
         action = q.argmin(1)
         if eps > 0:
             allowed = torch.isfinite(q).to(torch.float32)
             random_a = torch.multinomial(allowed, 1, generator=gen)[:, 0]
-            explore = torch.rand(n_episodes, generator=gen) < eps
+            explore = torch.rand(n_episodes, generator=gen, device=dev) < eps
             action = torch.where(explore, random_a, action)
         pos = phys.next_pos[pos, action]
         belief, _ = phys.update(belief, pos, phys.sample_hits(truth, pos, gen))

@@ -31,6 +31,7 @@ class TrainConfig:
     memory: int = 8000
     batch: int = 128
     grad_steps: int = 12
+    target_epochs: int = 1  # passes over each iteration's targets (the target net is frozen within it)
     lr: float = 3e-4
     lr_final: float = 3e-5
     entropy_input: bool = True  # FC: H(s)/ln K and t*H as extra inputs
@@ -47,6 +48,12 @@ class TrainConfig:
     eval_seed: int = 12345
     checkpoint_every_s: float = 120.0
     threads: int = 1
+    device: str = "auto"  # auto: CUDA when present, else the CPU
+
+    def resolved_device(self) -> str:
+        if self.device == "auto":
+            return "cuda" if torch.cuda.is_available() else "cpu"
+        return self.device
 
     def epsilon(self, it: int) -> float:
         return max(self.eps_start * math.exp(-it / self.eps_decay_iterations), self.eps_min)
@@ -68,12 +75,16 @@ class Memory:
     filled: int = 0
 
     @staticmethod
-    def empty(size: int, k: int) -> "Memory":
-        return Memory(torch.zeros(size, k), torch.zeros(size, dtype=torch.long), torch.ones(size, dtype=torch.long))
+    def empty(size: int, k: int, device: torch.device) -> "Memory":
+        return Memory(
+            torch.zeros(size, k, device=device),
+            torch.zeros(size, dtype=torch.long, device=device),
+            torch.ones(size, dtype=torch.long, device=device),
+        )
 
     def push(self, belief: torch.Tensor, pos: torch.Tensor, t: int) -> None:
         n, size = belief.shape[0], self.pos.shape[0]
-        idx = (torch.arange(n) + self.head) % size
+        idx = (torch.arange(n, device=belief.device) + self.head) % size
         self.belief[idx] = belief.float()
         self.pos[idx] = pos
         self.steps[idx] = t
@@ -108,17 +119,24 @@ class Run:
         net = nets.build(cfg.arch, phys.n_flux, phys.m, phys.steps, cfg.width, cfg.entropy_input)
         if cfg.input_scale > 0:
             net.in_scale = cfg.input_scale
-        gen = torch.Generator().manual_seed(cfg.seed)
+        dev = phys.device
+        net = net.to(dev)
+        gen = torch.Generator(device=dev).manual_seed(cfg.seed)
         run = Run(folder, cfg, phys, net, copy.deepcopy(net), torch.optim.Adam(net.parameters(), lr=cfg.lr),
-                  Memory.empty(cfg.memory, phys.k), gen)
+                  Memory.empty(cfg.memory, phys.k, dev), gen)
         return run
 
     @staticmethod
-    def resume(folder: Path, phys: Physics, iterations: int | None = None) -> "Run":
-        state = torch.load(folder / "checkpoint.pt", weights_only=False)
-        cfg = TrainConfig(**state["config"])
-        if iterations is not None:
-            cfg.iterations = iterations
+    def resume(folder: Path, phys: Physics, overrides: dict | None = None) -> "Run":
+        """Continues a checkpoint; ``overrides`` may change the schedule's
+        length, the threads, the evaluation and the target epochs."""
+        state = torch.load(folder / "checkpoint.pt", weights_only=False, map_location=phys.device)
+        cfg = TrainConfig(**{**TrainConfig().__dict__, **state["config"]})
+        allowed = {"iterations", "threads", "eval_every", "eval_episodes", "target_epochs", "checkpoint_every_s",
+                   "device"}
+        for key, value in (overrides or {}).items():
+            if key in allowed:
+                setattr(cfg, key, value)
         if state["signature"] != phys.signature:
             raise ValueError("the checkpoint was trained for another configuration (signature differs)")
         run = Run.create(folder, cfg, phys)
@@ -127,7 +145,10 @@ class Run:
         run.opt.load_state_dict(state["opt"])
         m = state["memory"]
         run.memory = Memory(m["belief"], m["pos"], m["steps"], m["head"], m["filled"])
-        run.gen.set_state(state["gen"])
+        try:
+            run.gen.set_state(state["gen"].cpu())
+        except RuntimeError:  # a checkpoint moved between CPU and CUDA: reseed
+            run.gen.manual_seed(cfg.seed + state["iteration"])
         run.iteration, run.wall_s = state["iteration"], state["wall_s"]
         run.history, run.baseline = state["history"], state["baseline"]
         return run
@@ -157,7 +178,7 @@ class Run:
             f.write(json.dumps(record) + "\n")
 
     def evaluate(self, net: nets.ValueNet | None) -> dict:
-        gen = torch.Generator().manual_seed(self.cfg.eval_seed)
+        gen = torch.Generator(device=self.phys.device).manual_seed(self.cfg.eval_seed)
         v = None if net is None else value_fn(net, self.phys)
         ok, cum, flux = run_episodes(self.phys, v, self.cfg.eval_episodes, gen, prune_p=self.cfg.prune_p)
         return summary(ok, cum, flux, self.phys.n_flux)
@@ -185,38 +206,49 @@ class Run:
         v = value_fn(self.net, phys)
         run_episodes(phys, v, cfg.episodes_per_iteration, self.gen, eps=eps, prune_p=cfg.prune_p, store=store)
         n = cfg.grad_steps * cfg.batch
-        idx = torch.randint(self.memory.filled, (n,), generator=self.gen)
+        idx = torch.randint(self.memory.filled, (n,), generator=self.gen, device=phys.device)
         y = self.targets(idx, v).float()
         lr = cfg.learning_rate(self.iteration)
         for g in self.opt.param_groups:
             g["lr"] = lr
         m = self.memory
         losses = []
-        for s in range(0, n, cfg.batch):
-            b = idx[s : s + cfg.batch]
-            x = phys.centred(m.belief[b], m.pos[b])
-            pred = self.net(x, m.steps[b][:, None].float())
-            loss = torch.mean((pred - y[s : s + cfg.batch]) ** 2)
-            self.opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(self.net.parameters(), cfg.grad_clip)
-            self.opt.step()
-            losses.append(float(loss.detach()))
+        for epoch in range(cfg.target_epochs):
+            dev = phys.device
+            order = torch.randperm(n, generator=self.gen, device=dev) if epoch else torch.arange(n, device=dev)
+            for s in range(0, n, cfg.batch):
+                sel = order[s : s + cfg.batch]
+                losses.append(self._gradient_step(idx[sel], y[sel]))
         self.target.load_state_dict(self.net.state_dict())
         self.iteration += 1
         return {"loss": sum(losses) / len(losses), "eps": eps, "lr": lr}
 
+    def _gradient_step(self, b: torch.Tensor, y: torch.Tensor) -> float:
+        m, cfg = self.memory, self.cfg
+        x = self.phys.centred(m.belief[b], m.pos[b])
+        pred = self.net(x, m.steps[b][:, None].float())
+        loss = torch.mean((pred - y) ** 2)
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.net.parameters(), cfg.grad_clip)
+        self.opt.step()
+        return float(loss.detach())
 
-def train(folder: Path, phys: Physics, cfg: TrainConfig | None, resume: bool, iterations: int | None,
+
+def train(folder: Path, phys: Physics, cfg: TrainConfig, resume: bool, overrides: dict,
           progress: bool = True) -> Run:
     """Trains (or resumes) the run in ``folder`` up to its iteration count,
-    checkpointing every ``checkpoint_every_s`` seconds and at the end."""
+    checkpointing every ``checkpoint_every_s`` seconds and at the end. The
+    physics moves to the configured device (CUDA when present)."""
+    dev = (overrides.get("device") or cfg.device) if cfg else "auto"
+    dev = TrainConfig(device=dev).resolved_device()
+    phys = phys.to(dev)
     if resume and (folder / "checkpoint.pt").exists():
-        run = Run.resume(folder, phys, iterations)
+        run = Run.resume(folder, phys, overrides)
+        # The log restarts from the checkpoint (records written after it would repeat).
+        with open(folder / "train_log.jsonl", "w") as f:
+            f.writelines(json.dumps(r) + "\n" for r in run.history)
     else:
-        assert cfg is not None
-        if iterations is not None:
-            cfg.iterations = iterations
         folder.mkdir(parents=True, exist_ok=True)
         (folder / "train_log.jsonl").unlink(missing_ok=True)
         run = Run.create(folder, cfg, phys)

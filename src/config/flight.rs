@@ -186,6 +186,9 @@ pub struct SurveySection {
     pub model: Option<std::path::PathBuf>,
     /// Lookahead depth of the n-step and value-net policies.
     pub depth: usize,
+    /// Value net: over this many last actions, maximise the probability of
+    /// success instead of the entropy (0 = never).
+    pub success_steps: usize,
     /// Seed of random policies.
     pub seed: u64,
     /// After the last step: `rtl` or `land`.
@@ -233,6 +236,7 @@ impl Default for SurveySection {
             policy: "infotaxis".into(),
             model: None,
             depth: 2,
+            success_steps: 0,
             seed: 1,
             finish: Finish::Rtl,
             min_battery_pct: 30.0,

@@ -176,7 +176,14 @@ impl PolicySpec {
             (PolicyKind::ValueNet, Some(path)) => Some(Arc::new(ValueNet::load_for(path, model, kernel)?)),
             _ => None,
         };
-        Ok(PolicySpec { kind, depth: survey.depth, net, ..PolicySpec::default() })
+        Ok(PolicySpec {
+            kind,
+            depth: survey.depth,
+            net,
+            success_steps: survey.success_steps,
+            success_threshold: model.success_threshold,
+            ..PolicySpec::default()
+        })
     }
 
     /// The name in reports: the kind, and for a value net its file and depth.

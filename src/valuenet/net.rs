@@ -21,7 +21,7 @@ pub const META_KEY: &str = "plumepilot";
 /// The metadata format this build reads.
 pub const META_FORMAT: u32 = 1;
 /// Largest fixed batch plan [`ValueNet::load_for`] builds.
-pub const DEFAULT_MAX_BATCH: usize = 64;
+pub const DEFAULT_MAX_BATCH: usize = 16;
 
 /// The metadata a trained model carries.
 #[derive(Debug, Clone, Serialize, Deserialize)]
