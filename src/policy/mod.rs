@@ -138,7 +138,15 @@ pub struct PolicySpec {
 
 impl Default for PolicySpec {
     fn default() -> Self {
-        PolicySpec { kind: PolicyKind::Infotaxis, depth: 2, prune_p: 1e-9, lane_spacing: 2, net: None, success_steps: 0, success_threshold: 0.5 }
+        PolicySpec {
+            kind: PolicyKind::Infotaxis,
+            depth: 2,
+            prune_p: 1e-9,
+            lane_spacing: 2,
+            net: None,
+            success_steps: 0,
+            success_threshold: 0.5,
+        }
     }
 }
 

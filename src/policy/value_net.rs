@@ -71,7 +71,13 @@ impl ValueNetPolicy {
     /// Expected probability of success after `steps_left` more actions from
     /// `belief` at `cell`, playing the best actions (the posterior's mass on
     /// its MAP hypothesis once it reaches the threshold, 0 below).
-    fn success_value(&self, kernel: &HitKernel, belief: &Belief, cell: Cell, steps_left: usize) -> Result<f64, PolicyError> {
+    fn success_value(
+        &self,
+        kernel: &HitKernel,
+        belief: &Belief,
+        cell: Cell,
+        steps_left: usize,
+    ) -> Result<f64, PolicyError> {
         if steps_left == 0 {
             let best = belief.probs().iter().copied().fold(0.0, f64::max);
             return Ok(if best >= self.success_threshold { best } else { 0.0 });
@@ -138,7 +144,7 @@ impl ValueNetPolicy {
                     Next::Node(self.expand(kernel, &post, next_cell, left, depth - 1, mass * p)?)
                 } else {
                     let k = self.steps.len();
-                    self.inputs.extend(post.centred_tensor(next_cell).iter().map(|&x| x as f32));
+                    post.centred_into(next_cell, &mut self.inputs, |p| p as f32);
                     self.steps.push(left as f32);
                     Next::Leaf(k)
                 };
