@@ -169,11 +169,20 @@ fn the_trainer_trains_exports_and_hands_over_a_model() {
         let text = train("6");
         assert!(text.contains("it 6:"), "{text}");
         let log = std::fs::read_to_string(run_dir.join("train_log.jsonl")).unwrap();
-        let iterations: Vec<u64> = log
-            .lines()
-            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["iteration"].as_u64().unwrap())
+        let records: Vec<serde_json::Value> = log.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+        let evals: Vec<u64> = records
+            .iter()
+            .filter(|r| r.get("eval").is_some())
+            .map(|r| r["iteration"].as_u64().unwrap())
             .collect();
-        assert_eq!(iterations, vec![0, 3, 6], "{log}");
+        assert_eq!(evals, vec![3, 6], "{log}");
+        let commands: Vec<u64> = records
+            .iter()
+            .filter(|r| r.get("command").is_some())
+            .map(|r| r["iteration"].as_u64().unwrap())
+            .collect();
+        assert_eq!(commands, vec![0, 3], "{log}");
+        assert_eq!(records.iter().filter(|r| r.get("infotaxis").is_some()).count(), 1, "{log}");
 
         let net = ValueNet::load_for(&model, &cfg, &kernel).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(net.meta().arch(), arch);
@@ -217,7 +226,18 @@ fn the_command_line_flies_and_evaluates_a_value_net() {
     assert!(!text.contains("warning"), "{text}");
 
     let out = run(Command::new(bin)
-        .args(["eval", "--policy", "value-net", "--episodes", "8", "--threads", "1", "--json", "-", "--model"])
+        .args([
+            "eval",
+            "--policy",
+            "value-net",
+            "--episodes",
+            "8",
+            "--threads",
+            "1",
+            "--json",
+            "-",
+            "--model",
+        ])
         .arg(&model));
     assert!(out.contains("value-net[fc.onnx, depth 1]"), "{out}");
 

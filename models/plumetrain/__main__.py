@@ -43,6 +43,8 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--run", type=Path, required=True)
     e.add_argument("--out", type=Path, required=True)
     e.add_argument("--results", type=Path, help="JSON report of `plumepilot eval` to embed")
+    e.add_argument("--training-command", action="append", default=[],
+                   help="the command(s) that trained the run, for the metadata (default: as logged)")
 
     v = sub.add_parser("evaluate", help="quick vectorised evaluation of a run against infotaxis")
     v.add_argument("--kernel", type=Path, required=True)
@@ -60,7 +62,8 @@ def main(argv: list[str] | None = None) -> int:
         phys = Physics.load(args.kernel)
         overrides = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if getattr(args, f.name) is not None}
         cfg = TrainConfig(**overrides)
-        run = train(args.run, phys, cfg, args.resume, overrides, progress=not args.no_progress)
+        run = train(args.run, phys, cfg, args.resume, overrides, progress=not args.no_progress,
+                    command="python -m plumetrain " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
         if args.export:
             _export(run, phys, args.export, None)
         return 0
@@ -68,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         phys = Physics.load(args.kernel)
         run = Run.resume(args.run, phys)
         results = json.loads(args.results.read_text()) if args.results else None
-        _export(run, phys, args.out, results)
+        _export(run, phys, args.out, results, args.training_command)
         return 0
     if args.cmd == "evaluate":
         phys = Physics.load(args.kernel)
@@ -89,11 +92,12 @@ def main(argv: list[str] | None = None) -> int:
     return 2
 
 
-def _export(run: Run, phys: Physics, out: Path, results: dict | None) -> None:
+def _export(run: Run, phys: Physics, out: Path, results: dict | None, commands: list[str] | None = None) -> None:
     run.net = run.net.cpu()
     last = next((h["eval"] for h in reversed(run.history) if "eval" in h), None)
+    logged = [h["command"] for h in run.history if "command" in h]
     training = {
-        "command": "python -m plumetrain " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
+        "commands": commands or logged or ["python -m plumetrain " + " ".join(shlex.quote(a) for a in sys.argv[1:])],
         "config": asdict(run.cfg),
         "iterations": run.iteration,
         "wall_s": round(run.wall_s, 1),

@@ -132,8 +132,10 @@ class Run:
         length, the threads, the evaluation and the target epochs."""
         state = torch.load(folder / "checkpoint.pt", weights_only=False, map_location=phys.device)
         cfg = TrainConfig(**{**TrainConfig().__dict__, **state["config"]})
+        # Extending a finished run: a longer schedule, and a new learning-rate
+        # range for the remaining iterations.
         allowed = {"iterations", "threads", "eval_every", "eval_episodes", "target_epochs", "checkpoint_every_s",
-                   "device"}
+                   "device", "lr", "lr_final"}
         for key, value in (overrides or {}).items():
             if key in allowed:
                 setattr(cfg, key, value)
@@ -236,7 +238,7 @@ class Run:
 
 
 def train(folder: Path, phys: Physics, cfg: TrainConfig, resume: bool, overrides: dict,
-          progress: bool = True) -> Run:
+          progress: bool = True, command: str | None = None) -> Run:
     """Trains (or resumes) the run in ``folder`` up to its iteration count,
     checkpointing every ``checkpoint_every_s`` seconds and at the end. The
     physics moves to the configured device (CUDA when present)."""
@@ -254,6 +256,8 @@ def train(folder: Path, phys: Physics, cfg: TrainConfig, resume: bool, overrides
         run = Run.create(folder, cfg, phys)
     cfg = run.cfg
     torch.set_num_threads(cfg.threads)
+    if command:
+        run.log({"iteration": run.iteration, "command": command})
     if run.baseline is None:
         run.baseline = run.evaluate(None)
         run.log({"iteration": 0, "infotaxis": run.baseline})
