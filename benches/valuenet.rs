@@ -27,10 +27,14 @@ fn valuenet(c: &mut Criterion) {
     for name in ["fc", "cnn"] {
         let net = Arc::new(ValueNet::load_for(&models.join(format!("{name}.onnx")), &cfg, &k).unwrap());
         let mut one = ValueNetPolicy::new(net.clone(), 1, 1e-9);
-        c.bench_function(&format!("valuenet_{name}_decision"), |b| b.iter(|| one.decide(black_box(&ctx)).unwrap()));
+        c.bench_function(&format!("valuenet_{name}_decision"), |b| {
+            b.iter(|| one.decide(black_box(&ctx)).unwrap())
+        });
         if name == "fc" {
             let mut two = ValueNetPolicy::new(net, 2, 1e-9);
-            c.bench_function("valuenet_fc_depth2_decision", |b| b.iter(|| two.decide(black_box(&ctx)).unwrap()));
+            c.bench_function("valuenet_fc_depth2_decision", |b| {
+                b.iter(|| two.decide(black_box(&ctx)).unwrap())
+            });
         }
     }
 }
