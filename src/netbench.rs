@@ -87,7 +87,7 @@ pub fn run(args: &NetbenchArgs) -> Result<()> {
         Ok(())
     })?;
     report["tract_decision_median_ms"] = serde_json::json!(decision);
-    let mut policy2 = ValueNetPolicy::new(policy_net(&policy), 2, 1e-9);
+    let mut policy2 = ValueNetPolicy::new(policy.net().clone(), 2, 1e-9);
     let decision2 = median_ms((args.repeats / 10).max(5), || {
         policy2.decide(&ctx)?;
         Ok(())
@@ -141,10 +141,6 @@ pub fn run(args: &NetbenchArgs) -> Result<()> {
         }
     }
     Ok(())
-}
-
-fn policy_net(p: &ValueNetPolicy) -> Arc<ValueNet> {
-    p.net().clone()
 }
 
 fn tempfile_dir() -> Result<std::path::PathBuf> {

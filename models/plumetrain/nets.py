@@ -129,27 +129,6 @@ class FoldedFc:
         out[bi, ai] = torch.where(p > prune_p, v.clamp_min(0.0), torch.zeros_like(v))
         return out
 
-    @torch.no_grad()
-    def __call__(self, belief: torch.Tensor, pos: torch.Tensor, steps_left: torch.Tensor) -> torch.Tensor:
-        presorted = bool((pos[1:] >= pos[:-1]).all())
-        order = None if presorted else torch.argsort(pos)
-        counts = torch.bincount(pos, minlength=self.per_pos.shape[0]).tolist()
-        sorted_b = belief if order is None else belief[order]
-        z = torch.empty(belief.shape[0], self.b1.shape[0], dtype=belief.dtype, device=belief.device)
-        start = 0
-        for p, c in enumerate(counts):
-            if c:
-                torch.matmul(sorted_b[start : start + c], self.per_pos[p], out=z[start : start + c])
-                start += c
-        if order is None:
-            z1 = z
-        else:
-            z1 = torch.empty_like(z)
-            z1[order] = z
-        ent = torch.special.entr(belief).sum(-1, keepdim=True) if self.net.entropy_input else None
-        z1 = z1 + self.b1 + self.net.features(steps_left.to(belief.dtype)[:, None], ent) @ self.w_t
-        return self.net.head(torch.relu(z1)).clamp_min(0.0)
-
 
 class CnnNet(ValueNet):
     """Four 3x3 'same' conv layers of ``filters`` with ReLU, 2/2 average

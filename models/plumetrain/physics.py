@@ -150,23 +150,6 @@ class Physics:
         probs = self.likelihood[pos, :, truth]  # [B, Nhits]
         return torch.multinomial(probs.float().clamp_min(0), 1, generator=gen)[:, 0]
 
-    def successors(self, belief: torch.Tensor, pos: torch.Tensor):
-        """All one-step successors of ``[B, K]`` beliefs at ``pos`` ``[B]``.
-
-        Returns ``post [B, 5, H, K]``, ``p_hit [B, 5, H]``, ``entropy [B, 5, H]``,
-        ``next_pos [B, 5]`` (clamped to a valid cell) and ``allowed [B, 5]``.
-        """
-        nxt = self.next_pos[pos]  # [B, 5]
-        allowed = nxt >= 0
-        nxt = torch.where(allowed, nxt, pos[:, None])
-        lik = self.likelihood[nxt]  # [B, 5, H, K]
-        joint = belief[:, None, None, :] * lik
-        ph = joint.sum(-1)
-        tiny = 1e-300 if self.dtype == torch.float64 else 1e-38
-        post = joint / ph.clamp_min(tiny)[..., None]
-        ent = torch.special.entr(post).sum(-1)
-        return post, ph, ent, nxt, allowed
-
     def outcome_terms(self, belief: torch.Tensor, pos: torch.Tensor):
         """For every allowed move and hit value: ``P(h)`` and ``P(h) H(s'_h)``
         without forming the posteriors, from

@@ -13,7 +13,9 @@ ValueFn = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
 
 
 def value_fn(net: ValueNet, phys: Physics) -> ValueFn:
-    """``v(belief [S, K], pos [S], steps_left [S]) -> [S]`` without gradients."""
+    """The net as the planner uses it, without gradients: for the FC net its
+    folded form (``successor_values`` over whole successor sets), otherwise
+    ``v(belief [S, K], pos [S], steps_left [S]) -> [S]``."""
     if isinstance(net, FcNet):
         return net.folded(phys.raw_to_centred, phys.likelihood)
 
@@ -54,9 +56,6 @@ def q_values(
             bi, ai, hi = need.nonzero(as_tuple=True)
             if bi.numel():
                 cell = nxt[bi, ai]
-                # Grouped by cell, so the folded FC net needs no permutation.
-                order = torch.argsort(cell, stable=True)
-                bi, ai, hi, cell = bi[order], ai[order], hi[order], cell[order]
                 post = phys.posterior(b[bi], cell, hi, ph[bi, ai, hi])
                 pv = torch.zeros_like(ph)
                 pv[bi, ai, hi] = ph[bi, ai, hi] * v(post, cell, t[bi] - 1).to(ph.dtype)

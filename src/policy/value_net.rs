@@ -99,9 +99,8 @@ impl ValueNetPolicy {
         ph: &mut [f64],
     ) -> Result<f64, PolicyError> {
         belief.predictive(kernel, next, ph);
-        let probs = ph.to_vec();
         let mut total = 0.0;
-        for (h, &p) in probs.iter().enumerate() {
+        for (h, &p) in ph.iter().enumerate() {
             if p <= 1e-12 {
                 continue;
             }
