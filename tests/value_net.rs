@@ -161,7 +161,10 @@ fn the_trainer_trains_exports_and_hands_over_a_model() {
                     "8",
                 ])
                 .args(["--memory", "400", "--batch", "32", "--grad-steps", "2", "--eval-every", "3"])
-                .args(["--eval-episodes", "50", "--export"])
+                .args(["--eval-episodes", "50"])
+                // The FC run also learns the horizon's success cost.
+                .args(["--terminal-success", if arch == "fc" { "5" } else { "0" }])
+                .arg("--export")
                 .arg(&model))
         };
         // Stopped after 3 iterations, resumed to 6: the log goes on.
@@ -194,6 +197,31 @@ fn the_trainer_trains_exports_and_hands_over_a_model() {
         assert_eq!(values.len(), 5);
         assert!(values.iter().all(|(_, v)| v.is_finite() && *v > 0.0), "{values:?}");
         policy.decide(&ctx).unwrap();
+
+        // The objective in the metadata reaches the planner: on the last
+        // action each move's value is E[H] + lambda * (1 - E[success]).
+        let lambda = if arch == "fc" { 5.0 } else { 0.0 };
+        assert_eq!(policy.net().meta().objective.terminal_success_nats, lambda);
+        let mut belief = Belief::uniform(&kernel);
+        for (i, j, h) in [(2, 2, 1), (2, 1, 2), (1, 1, 0)] {
+            belief.update(&kernel, Cell::new(i, j), h).unwrap();
+        }
+        let ctx = DecisionContext { kernel: &kernel, belief: &belief, cell: Cell::new(1, 1), steps_left: 1 };
+        let mut ph = vec![0.0; kernel.n_hits()];
+        let mut reached = false;
+        for (a, v) in policy.action_values(&ctx).unwrap() {
+            let next = Cell::new(1, 1).step(a, 5).unwrap();
+            belief.predictive(&kernel, next, &mut ph);
+            let mut want = 0.0;
+            for (h, &p) in ph.iter().enumerate().filter(|(_, p)| **p > 1e-9) {
+                let (post, _) = belief.updated(&kernel, next, h).unwrap();
+                let best = post.probs().iter().copied().fold(0.0, f64::max);
+                reached |= best >= 0.5;
+                want += p * (post.entropy() + lambda * (1.0 - if best >= 0.5 { best } else { 0.0 }));
+            }
+            assert!((v - want).abs() < 1e-9, "{arch} {a:?}: {v} != {want}");
+        }
+        assert!(reached, "the check belief never reaches the success threshold");
 
         // The paper's configuration refuses the tiny model.
         let paper_cfg = ModelConfig::default();

@@ -82,7 +82,8 @@ def main(argv: list[str] | None = None) -> int:
         for name, net in [("infotaxis", None)] + ([("value-net", run.net)] if run else []):
             gen = torch.Generator().manual_seed(gen_seed)
             v = None if net is None else value_fn(net, phys)
-            ok, cum, flux = run_episodes(phys, v, args.episodes, gen)
+            terminal = run.cfg.terminal_success if net is not None else 0.0
+            ok, cum, flux = run_episodes(phys, v, args.episodes, gen, terminal=terminal)
             print(json.dumps({"policy": name, **summary(ok, cum, flux, phys.n_flux)}))
         return 0
     if args.cmd == "parity":
@@ -105,7 +106,8 @@ def _export(run: Run, phys: Physics, out: Path, results: dict | None, commands: 
         "python_eval": last,
         "python_eval_infotaxis": run.baseline,
     }
-    onnx_export.export(run.net, phys, out, training, results)
+    objective = {"terminal_success_nats": run.cfg.terminal_success, "success_threshold": run.cfg.success_threshold}
+    onnx_export.export(run.net, phys, out, training, results, objective)
     err = onnx_export.check_onnxruntime(run.net, phys, out)
     print(f"wrote {out} (onnxruntime vs torch max |diff| {err:.2e})")
     if err > 1e-3:

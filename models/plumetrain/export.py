@@ -18,8 +18,13 @@ META_KEY = "plumepilot"
 FORMAT = 1
 
 
-def export(net: ValueNet, phys: Physics, path: Path, training: dict, results: dict | None = None) -> dict:
+def export(net: ValueNet, phys: Physics, path: Path, training: dict, results: dict | None = None,
+           objective: dict | None = None) -> dict:
     """Writes ``net`` to ``path``; returns the metadata it embedded.
+
+    ``objective`` holds ``terminal_success_nats`` (the horizon's value is
+    that times ``1 - E[success]``; 0 for the paper's objective) and the
+    ``success_threshold`` it uses; the planner must add the same term.
 
     Interface: ``belief`` ``[B, Nflux, 2N-1, 2N-1]`` f32 (agent-centred raw
     probabilities), ``steps_left`` ``[B, 1]`` f32 (actions left after that
@@ -44,7 +49,9 @@ def export(net: ValueNet, phys: Physics, path: Path, training: dict, results: di
             "belief": [-1, phys.n_flux, phys.m, phys.m],
             "steps_left": [-1, 1],
         },
-        "output": "value: expected sum of the posterior entropies of the remaining steps, nats",
+        "output": "value: expected sum of the posterior entropies of the remaining steps, nats"
+                  " (plus terminal_success_nats * (1 - P(success)) at the horizon)",
+        "objective": objective or {"terminal_success_nats": 0.0, "success_threshold": 0.5},
         "training": training,
         "results": results or {},
     }

@@ -35,6 +35,7 @@ def check(kernel: Path, trajectory: Path, tol: float) -> int:
                     checks.append((f"action {a} allowed", float(torch.isinf(q[a])), 1.0))
                 else:
                     checks.append((f"expected entropy a={a}", float(q[a]), e))
+        checks += _success_mass_checks(phys, belief, pos)
         for name, got, want in checks:
             err = abs(got - want)
             worst = max(worst, err)
@@ -44,3 +45,21 @@ def check(kernel: Path, trajectory: Path, tol: float) -> int:
         print(line)
     print(f"parity: {len(doc['steps'])} steps, worst |diff| {worst:.2e} (tol {tol:g})")
     return 1 if bad else 0
+
+
+def _success_mass_checks(phys: Physics, belief: torch.Tensor, pos: torch.Tensor) -> list:
+    """The horizon's success term (``Physics.success_mass``, formed without
+    posteriors) against posteriors formed one at a time."""
+    ph, _, nxt, allowed = phys.outcome_terms(belief, pos)
+    mass = phys.success_mass(belief, nxt, ph, 0.5)[0]
+    out = []
+    for a in range(nxt.shape[1]):
+        if not bool(allowed[0, a]):
+            continue
+        for h in range(phys.n_hits):
+            p = ph[0, a, h : h + 1]
+            if float(p) <= 0.0:
+                continue
+            best = float(phys.posterior(belief, nxt[0, a : a + 1], torch.tensor([h]), p).max())
+            out.append((f"success mass a={a} h={h}", float(mass[a, h]), float(p) * best if best >= 0.5 else 0.0))
+    return out

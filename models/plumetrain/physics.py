@@ -191,6 +191,14 @@ class Physics:
         i, j = pos // n, pos % n
         return b, i * n + (n - 1 - j)
 
+    def success_mass(self, belief: torch.Tensor, nxt: torch.Tensor, ph: torch.Tensor, threshold: float):
+        """``P(h) * E[success | s'_h]`` for every move and hit value of
+        ``[B, K]`` beliefs (``nxt [B, 5]``, ``ph [B, 5, H]``): the largest
+        joint mass ``max_k p_k L_hk`` where the posterior's largest
+        probability reaches ``threshold``, 0 elsewhere."""
+        jmax = (belief[:, None, None, :] * self.likelihood[nxt]).amax(-1)
+        return torch.where(jmax >= threshold * ph, jmax, torch.zeros_like(jmax))
+
     def success(self, belief: torch.Tensor, truth: torch.Tensor, threshold: float) -> torch.Tensor:
         """The spec's success criterion per episode."""
         pmax, arg = belief.max(-1)

@@ -36,12 +36,17 @@ def q_values(
     v: Optional[ValueFn],
     prune_p: float = 1e-6,
     chunk: int = 512,
+    terminal: float = 0.0,
+    threshold: float = 0.5,
 ) -> torch.Tensor:
     """``Q[b, a] = sum_h P(h|s,a) [H(s'_h) + v(s'_h, t-1)]`` for ``[B, K]``
     beliefs with ``steps_left`` actions left (this one included); ``inf``
     for moves off the grid. Successors with ``P(h) <= prune_p`` contribute
     their entropy but skip the net (an error of at most ``prune_p * vmax``
-    each). ``v = None`` is infotaxis."""
+    each). ``v = None`` is infotaxis.
+
+    ``terminal`` (nats) is the horizon's value ``v(s, 0) = terminal * (1 -
+    E[success | s])``; 0 (the paper) leaves only the entropies."""
     out = []
     if v is not None and not hasattr(v, "successor_values"):
         chunk = min(chunk, 48)  # posteriors and centred tensors are built per successor
@@ -49,6 +54,10 @@ def q_values(
         b, p, t = belief[s : s + chunk], pos[s : s + chunk], steps_left[s : s + chunk]
         ph, ph_ent, nxt, allowed = phys.outcome_terms(b, p)
         q = ph_ent.sum(-1)
+        last = t == 1
+        if terminal > 0 and bool(last.any()):
+            mass = phys.success_mass(b[last], nxt[last], ph[last], threshold).sum(-1)
+            q[last] = q[last] + terminal * (1.0 - mass)
         if v is not None and hasattr(v, "successor_values"):
             q = q + (ph * v.successor_values(b, nxt, allowed, ph, ph_ent, t, prune_p)).sum(-1)
         elif v is not None:
@@ -74,10 +83,12 @@ def run_episodes(
     prune_p: float = 1e-6,
     threshold: float = 0.5,
     store: Optional[Callable[[torch.Tensor, torch.Tensor, int], None]] = None,
+    terminal: float = 0.0,
 ):
     """Runs ``n_episodes`` episodes in lockstep (start observation, then
     ``T`` actions), epsilon-greedy on the value. ``store(belief, pos, t)``
-    sees every decision state. Returns (success [E] bool, cumulative entropy
+    sees every decision state; ``terminal`` as in :func:`q_values`.
+    Returns (success [E] bool, cumulative entropy
     [E], true flux index [E])."""
     k = phys.k
     dev = phys.device
@@ -90,7 +101,7 @@ def run_episodes(
         if store is not None:
             store(belief, pos, t)
         steps = torch.full((n_episodes,), t, dtype=torch.long, device=dev)
-        q = q_values(phys, belief, pos, steps, v, prune_p)
+        q = q_values(phys, belief, pos, steps, v, prune_p, terminal=terminal, threshold=threshold)
         action = q.argmin(1)
         if eps > 0:
             allowed = torch.isfinite(q).to(torch.float32)

@@ -41,6 +41,11 @@ class TrainConfig:
     eps_decay_iterations: float = 600.0
     eps_min: float = 0.01
     prune_p: float = 1e-6
+    # Beyond the paper: the horizon's value is terminal_success * (1 - E[success]),
+    # in nats, so the net learns to end on a posterior that meets the success
+    # criterion (0 = the paper's pure cumulative entropy).
+    terminal_success: float = 0.0
+    success_threshold: float = 0.5
     mirror: bool = True
     seed: int = 1
     eval_every: int = 250
@@ -182,14 +187,19 @@ class Run:
     def evaluate(self, net: nets.ValueNet | None) -> dict:
         gen = torch.Generator(device=self.phys.device).manual_seed(self.cfg.eval_seed)
         v = None if net is None else value_fn(net, self.phys)
-        ok, cum, flux = run_episodes(self.phys, v, self.cfg.eval_episodes, gen, prune_p=self.cfg.prune_p)
+        cfg = self.cfg
+        terminal = cfg.terminal_success if net is not None else 0.0
+        ok, cum, flux = run_episodes(self.phys, v, cfg.eval_episodes, gen, prune_p=cfg.prune_p,
+                                     threshold=cfg.success_threshold, terminal=terminal)
         return summary(ok, cum, flux, self.phys.n_flux)
 
     def targets(self, idx: torch.Tensor, v) -> torch.Tensor:
         """Bellman targets of the stored states ``idx`` under the frozen
         target net ``v`` (a :func:`value_fn`)."""
         m = self.memory
-        q = q_values(self.phys, m.belief[idx], m.pos[idx], m.steps[idx], v, self.cfg.prune_p)
+        cfg = self.cfg
+        q = q_values(self.phys, m.belief[idx], m.pos[idx], m.steps[idx], v, cfg.prune_p,
+                     terminal=cfg.terminal_success, threshold=cfg.success_threshold)
         return q.min(1).values
 
     def step(self) -> dict:
@@ -206,7 +216,8 @@ class Run:
         # The target net equals the online net here (synced at the end of
         # every iteration), so one folded copy serves the rollouts and the targets.
         v = value_fn(self.net, phys)
-        run_episodes(phys, v, cfg.episodes_per_iteration, self.gen, eps=eps, prune_p=cfg.prune_p, store=store)
+        run_episodes(phys, v, cfg.episodes_per_iteration, self.gen, eps=eps, prune_p=cfg.prune_p, store=store,
+                     threshold=cfg.success_threshold, terminal=cfg.terminal_success)
         n = cfg.grad_steps * cfg.batch
         idx = torch.randint(self.memory.filled, (n,), generator=self.gen, device=phys.device)
         y = self.targets(idx, v).float()

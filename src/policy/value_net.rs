@@ -18,10 +18,13 @@ struct Branch {
 }
 
 enum Next {
-    /// Horizon reached: value 0.
-    End,
+    /// Horizon reached: the objective's terminal value (0 for the paper's).
+    End(f64),
     /// Leaf evaluated by the net: index into the batch.
     Leaf(usize),
+    /// Leaf too unlikely to evaluate: it takes the probability-weighted mean
+    /// of its move's evaluated leaves.
+    Skipped,
     /// Another level of moves.
     Node(Vec<(Action, Vec<Branch>)>),
 }
@@ -36,6 +39,7 @@ pub struct ValueNetPolicy {
     prune_p: f64,
     success_steps: usize,
     success_threshold: f64,
+    skip_mass: f64,
     inputs: Vec<f32>,
     steps: Vec<f32>,
     values: Vec<f32>,
@@ -53,6 +57,7 @@ impl ValueNetPolicy {
             prune_p: prune_p.max(0.0),
             success_steps: 0,
             success_threshold: 0.5,
+            skip_mass: 0.0,
             inputs: Vec::new(),
             steps: Vec::new(),
             values: Vec::new(),
@@ -66,6 +71,36 @@ impl ValueNetPolicy {
         self.success_steps = steps;
         self.success_threshold = threshold;
         self
+    }
+
+    /// Skip the net on each move's least likely outcomes whose probabilities
+    /// add up to at most `mass` (clamped to `[0, 0.5]`): their entropy is
+    /// still exact, their value is the probability-weighted mean of the
+    /// move's evaluated outcomes. Each move's value then errs by at most
+    /// `mass` times the spread of its successors' values (below
+    /// `steps_left * ln K` nats); 0 (the default) evaluates every outcome.
+    pub fn with_skip_mass(mut self, mass: f64) -> Self {
+        self.skip_mass = if mass.is_finite() { mass.clamp(0.0, 0.5) } else { 0.0 };
+        self
+    }
+
+    /// Which outcomes of one move the net skips (see [`Self::with_skip_mass`]).
+    fn skipped(&self, ph: &[f64], out: &mut Vec<bool>) {
+        out.clear();
+        out.resize(ph.len(), false);
+        if self.skip_mass <= 0.0 {
+            return;
+        }
+        let mut order: Vec<usize> = (0..ph.len()).collect();
+        order.sort_by(|&a, &b| ph[a].total_cmp(&ph[b]));
+        let mut total = 0.0;
+        for h in order {
+            total += ph[h];
+            if total > self.skip_mass {
+                break;
+            }
+            out[h] = true;
+        }
     }
 
     /// Expected probability of success after `steps_left` more actions from
@@ -110,6 +145,11 @@ impl ValueNetPolicy {
         Ok(total)
     }
 
+    /// How many beliefs the last decision evaluated with the net.
+    pub fn evaluated(&self) -> usize {
+        self.steps.len()
+    }
+
     /// The value net this policy plans with.
     pub fn net(&self) -> &Arc<ValueNet> {
         &self.net
@@ -127,9 +167,11 @@ impl ValueNetPolicy {
         mass: f64,
     ) -> Result<Vec<(Action, Vec<Branch>)>, PolicyError> {
         let mut ph = vec![0.0; kernel.n_hits()];
+        let mut skip = Vec::new();
         let mut out = Vec::with_capacity(5);
         for (a, next_cell) in allowed_moves(cell, kernel.grid_size()) {
             belief.predictive(kernel, next_cell, &mut ph);
+            self.skipped(&ph, &mut skip);
             let mut branches = Vec::with_capacity(ph.len());
             for (h, &p) in ph.iter().enumerate() {
                 if mass * p <= self.prune_p || p == 0.0 {
@@ -138,9 +180,11 @@ impl ValueNetPolicy {
                 let (post, _) = belief.updated(kernel, next_cell, h)?;
                 let left = steps_left - 1;
                 let next = if left == 0 {
-                    Next::End
+                    Next::End(self.net.meta().objective.terminal_value(post.probs()))
                 } else if depth > 1 {
                     Next::Node(self.expand(kernel, &post, next_cell, left, depth - 1, mass * p)?)
+                } else if skip[h] {
+                    Next::Skipped
                 } else {
                     let k = self.steps.len();
                     post.centred_into(next_cell, &mut self.inputs, |p| p as f32);
@@ -159,12 +203,21 @@ impl ValueNetPolicy {
         moves
             .iter()
             .map(|(a, branches)| {
+                let (mut pv, mut pl) = (0.0, 0.0);
+                for b in branches {
+                    if let Next::Leaf(k) = b.next {
+                        pv += b.p * f64::from(self.values[k]);
+                        pl += b.p;
+                    }
+                }
+                let mean = if pl > 0.0 { pv / pl } else { 0.0 };
                 let q = branches
                     .iter()
                     .map(|b| {
                         let v = match &b.next {
-                            Next::End => 0.0,
+                            Next::End(v) => *v,
                             Next::Leaf(k) => f64::from(self.values[*k]),
+                            Next::Skipped => mean,
                             Next::Node(m) => {
                                 self.backup(m).iter().map(|(_, q)| *q).fold(f64::INFINITY, f64::min)
                             }

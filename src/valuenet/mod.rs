@@ -3,5 +3,5 @@
 pub mod net;
 pub mod signature;
 
-pub use net::{CheckPoint, ModelMeta, Session, ValueNet, ValueNetError};
+pub use net::{CheckPoint, ModelMeta, Objective, Session, ValueNet, ValueNetError};
 pub use signature::{Signature, kernel_array, kernel_sha256};

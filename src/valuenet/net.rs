@@ -41,6 +41,45 @@ pub struct ModelMeta {
     /// Values the trainer computed, for [`ValueNet::self_check`].
     #[serde(default)]
     pub check: Vec<CheckPoint>,
+    /// What the value counts (absent in models of the paper's objective).
+    #[serde(default)]
+    pub objective: Objective,
+}
+
+/// The cost the net's value estimates: the posterior entropies of the
+/// remaining steps, plus, beyond the paper, a cost at the horizon for
+/// ending without meeting the success criterion.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Objective {
+    /// The horizon's value is this times `1 - E[success | belief]`, nats
+    /// (0: the paper's pure cumulative entropy).
+    #[serde(default)]
+    pub terminal_success_nats: f64,
+    /// The success criterion's threshold on the largest posterior probability.
+    #[serde(default = "default_threshold")]
+    pub success_threshold: f64,
+}
+
+fn default_threshold() -> f64 {
+    0.5
+}
+
+impl Default for Objective {
+    fn default() -> Self {
+        Objective { terminal_success_nats: 0.0, success_threshold: default_threshold() }
+    }
+}
+
+impl Objective {
+    /// The horizon's value of `belief` under this objective, nats.
+    pub fn terminal_value(&self, probs: &[f64]) -> f64 {
+        if self.terminal_success_nats <= 0.0 {
+            return 0.0;
+        }
+        let best = probs.iter().copied().fold(0.0, f64::max);
+        let success = if best >= self.success_threshold { best } else { 0.0 };
+        self.terminal_success_nats * (1.0 - success)
+    }
 }
 
 /// One value the trainer computed on a belief anyone can rebuild.
@@ -145,6 +184,17 @@ impl ValueNet {
             serde_json::from_str(&raw.value).map_err(|e| meta_err(format!("unreadable metadata: {e}")))?;
         if meta.format != META_FORMAT {
             return Err(meta_err(format!("metadata format {}, this build reads {META_FORMAT}", meta.format)));
+        }
+        let obj = meta.objective;
+        let valid = obj.terminal_success_nats.is_finite()
+            && obj.terminal_success_nats >= 0.0
+            && obj.success_threshold > 0.0
+            && obj.success_threshold <= 1.0;
+        if !valid {
+            return Err(meta_err(format!(
+                "objective terminal_success_nats {} / success_threshold {} out of range",
+                obj.terminal_success_nats, obj.success_threshold
+            )));
         }
         let differences = meta.signature.differences(running);
         if !differences.is_empty() {
