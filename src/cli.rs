@@ -53,6 +53,10 @@ pub struct NetbenchArgs {
     /// A Python with onnxruntime: also time it on the same successors.
     #[arg(long, value_name = "PYTHON")]
     pub onnxruntime: Option<PathBuf>,
+    /// Also time a decision that skips the net on each move's least likely
+    /// outcomes up to this total probability (`eval --skip-mass`).
+    #[arg(long, default_value_t = 0.01)]
+    pub skip_mass: f64,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
@@ -300,6 +304,10 @@ pub struct EvalArgs {
     /// success instead of the entropy (0 = the paper's objective throughout).
     #[arg(long, default_value_t = 0)]
     pub success_steps: usize,
+    /// Value net: skip the net on each move's least likely outcomes whose
+    /// probabilities add up to at most this (0 = evaluate every outcome).
+    #[arg(long, default_value_t = 0.0)]
+    pub skip_mass: f64,
     /// No progress bar.
     #[arg(long, short)]
     pub quiet: bool,
@@ -319,6 +327,9 @@ impl EvalArgs {
         if depth == 0 {
             bail!("invalid value for `--depth`: 0 (must be at least 1)");
         }
+        if !(self.skip_mass.is_finite() && (0.0..=0.5).contains(&self.skip_mass)) {
+            bail!("invalid value for `--skip-mass`: {} (must be within 0..=0.5)", self.skip_mass);
+        }
         let net = match (kind, &self.model_file) {
             (PolicyKind::ValueNet, Some(path)) => Some(Arc::new(ValueNet::load_for(path, model, kernel)?)),
             (PolicyKind::ValueNet, None) => bail!("--policy value-net needs --model FILE.onnx"),
@@ -333,6 +344,7 @@ impl EvalArgs {
             net,
             success_steps: self.success_steps,
             success_threshold: model.success_threshold,
+            skip_mass: self.skip_mass,
         })
     }
 }

@@ -87,6 +87,14 @@ pub fn run(args: &NetbenchArgs) -> Result<()> {
         Ok(())
     })?;
     report["tract_decision_median_ms"] = serde_json::json!(decision);
+    let mut skipping = ValueNetPolicy::new(policy.net().clone(), 1, 1e-9).with_skip_mass(args.skip_mass);
+    let decision_skip = median_ms(args.repeats, || {
+        skipping.decide(&ctx)?;
+        Ok(())
+    })?;
+    report["skip_mass"] = serde_json::json!(args.skip_mass);
+    report["tract_decision_skip_median_ms"] = serde_json::json!(decision_skip);
+    report["skip_evaluated"] = serde_json::json!(skipping.evaluated());
     let mut policy2 = ValueNetPolicy::new(policy.net().clone(), 2, 1e-9);
     let decision2 = median_ms((args.repeats / 10).max(5), || {
         policy2.decide(&ctx)?;
@@ -135,6 +143,11 @@ pub fn run(args: &NetbenchArgs) -> Result<()> {
         );
         println!("  tract, net only, by largest batch plan (ms): {}", report["tract_net_median_ms"]);
         println!("  tract, one whole decision, depth 1: {decision:.3} ms; depth 2: {decision2:.2} ms");
+        println!(
+            "  tract, depth 1, skip mass {}: {decision_skip:.3} ms ({} of {n} successors evaluated)",
+            args.skip_mass,
+            skipping.evaluated()
+        );
         if let Some(r) = report.get("tract_over_onnxruntime") {
             println!("  onnxruntime (ms): {}", report["onnxruntime"]);
             println!("  tract (best plan) / onnxruntime (best) = {:.2}", r.as_f64().unwrap_or(f64::NAN));

@@ -189,6 +189,9 @@ pub struct SurveySection {
     /// Value net: over this many last actions, maximise the probability of
     /// success instead of the entropy (0 = never).
     pub success_steps: usize,
+    /// Value net: skip the net on each move's least likely outcomes whose
+    /// probabilities add up to at most this (0 = evaluate all; at most 0.5).
+    pub skip_mass: f64,
     /// Seed of random policies.
     pub seed: u64,
     /// After the last step: `rtl` or `land`.
@@ -237,6 +240,7 @@ impl Default for SurveySection {
             model: None,
             depth: 2,
             success_steps: 0,
+            skip_mass: 0.0,
             seed: 1,
             finish: Finish::Rtl,
             min_battery_pct: 30.0,
@@ -330,6 +334,9 @@ pub fn validate(
         return Err(invalid("survey.rtl_battery_v", survey.rtl_battery_v, "must be finite and >= 0"));
     }
     positive("survey.override_wait_s", survey.override_wait_s)?;
+    if !(survey.skip_mass.is_finite() && (0.0..=0.5).contains(&survey.skip_mass)) {
+        return Err(invalid("survey.skip_mass", survey.skip_mass, "must be within 0..=0.5"));
+    }
     if survey.depth == 0 {
         return Err(invalid("survey.depth", survey.depth, "must be at least 1"));
     }

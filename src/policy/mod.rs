@@ -134,6 +134,10 @@ pub struct PolicySpec {
     pub success_steps: usize,
     /// The success threshold those steps aim at (`model.success_threshold`).
     pub success_threshold: f64,
+    /// [`PolicyKind::ValueNet`]: the net skips each move's least likely
+    /// outcomes up to this total probability (0 = none; see
+    /// [`ValueNetPolicy::with_skip_mass`]).
+    pub skip_mass: f64,
 }
 
 impl Default for PolicySpec {
@@ -146,6 +150,7 @@ impl Default for PolicySpec {
             net: None,
             success_steps: 0,
             success_threshold: 0.5,
+            skip_mass: 0.0,
         }
     }
 }
@@ -164,7 +169,8 @@ impl PolicySpec {
             PolicyKind::ValueNet => match &self.net {
                 Some(net) => Box::new(
                     ValueNetPolicy::new(net.clone(), self.depth, self.prune_p)
-                        .with_success_steps(self.success_steps, self.success_threshold),
+                        .with_success_steps(self.success_steps, self.success_threshold)
+                        .with_skip_mass(self.skip_mass),
                 ),
                 None => Box::new(NoModel),
             },
@@ -190,6 +196,7 @@ impl PolicySpec {
             net,
             success_steps: survey.success_steps,
             success_threshold: model.success_threshold,
+            skip_mass: survey.skip_mass,
             ..PolicySpec::default()
         })
     }
@@ -200,11 +207,14 @@ impl PolicySpec {
             (PolicyKind::ValueNet, Some(net)) => {
                 let file =
                     net.path().file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
+                let mut label = format!("value-net[{file}, depth {}", self.depth);
                 if self.success_steps > 0 {
-                    format!("value-net[{file}, depth {}, success steps {}]", self.depth, self.success_steps)
-                } else {
-                    format!("value-net[{file}, depth {}]", self.depth)
+                    label += &format!(", success steps {}", self.success_steps);
                 }
+                if self.skip_mass > 0.0 {
+                    label += &format!(", skip mass {}", self.skip_mass);
+                }
+                label + "]"
             }
             (PolicyKind::NStep, _) => format!("n-step[depth {}]", self.depth),
             (kind, _) => kind.name().to_string(),

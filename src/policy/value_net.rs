@@ -22,8 +22,8 @@ enum Next {
     End(f64),
     /// Leaf evaluated by the net: index into the batch.
     Leaf(usize),
-    /// Leaf too unlikely to evaluate: it takes the probability-weighted mean
-    /// of its move's evaluated leaves.
+    /// Leaf too unlikely to evaluate: it takes the value of the nearest
+    /// evaluated hit count of the same move.
     Skipped,
     /// Another level of moves.
     Node(Vec<(Action, Vec<Branch>)>),
@@ -75,8 +75,8 @@ impl ValueNetPolicy {
 
     /// Skip the net on each move's least likely outcomes whose probabilities
     /// add up to at most `mass` (clamped to `[0, 0.5]`): their entropy is
-    /// still exact, their value is the probability-weighted mean of the
-    /// move's evaluated outcomes. Each move's value then errs by at most
+    /// still exact, their value is that of the nearest evaluated hit count
+    /// of the same move. Each move's value then errs by at most
     /// `mass` times the spread of its successors' values (below
     /// `steps_left * ln K` nats); 0 (the default) evaluates every outcome.
     pub fn with_skip_mass(mut self, mass: f64) -> Self {
@@ -203,21 +203,26 @@ impl ValueNetPolicy {
         moves
             .iter()
             .map(|(a, branches)| {
-                let (mut pv, mut pl) = (0.0, 0.0);
-                for b in branches {
-                    if let Next::Leaf(k) = b.next {
-                        pv += b.p * f64::from(self.values[k]);
-                        pl += b.p;
-                    }
-                }
-                let mean = if pl > 0.0 { pv / pl } else { 0.0 };
+                // A skipped outcome takes the value of the nearest evaluated
+                // hit count of the same move (outcomes are in hit order).
+                let leaf = |k: usize| match branches[k].next {
+                    Next::Leaf(i) => Some(f64::from(self.values[i])),
+                    _ => None,
+                };
+                let nearest = |k: usize| {
+                    let above = |d: usize| if k + d < branches.len() { leaf(k + d) } else { None };
+                    (1..branches.len())
+                        .find_map(|d| k.checked_sub(d).and_then(leaf).or_else(|| above(d)))
+                        .unwrap_or(0.0)
+                };
                 let q = branches
                     .iter()
-                    .map(|b| {
+                    .enumerate()
+                    .map(|(k, b)| {
                         let v = match &b.next {
                             Next::End(v) => *v,
                             Next::Leaf(k) => f64::from(self.values[*k]),
-                            Next::Skipped => mean,
+                            Next::Skipped => nearest(k),
                             Next::Node(m) => {
                                 self.backup(m).iter().map(|(_, q)| *q).fold(f64::INFINITY, f64::min)
                             }
