@@ -1,6 +1,7 @@
 //! Criterion benchmarks of the value-net policy under tract: one decision of
 //! each shipped model (45 successors from a mid-episode belief), at depth 1
-//! (the paper's policy) and, for the FC net, depth 2.
+//! (the paper's policy), at depth 1 skipping the net on each move's least
+//! likely outcomes up to 1% of its probability, and, for the FC net, depth 2.
 //!
 //! Run in the dev profile, which optimises dependencies fully, so tract is
 //! not built a second time: `cargo bench --profile dev --bench valuenet`.
@@ -29,6 +30,10 @@ fn valuenet(c: &mut Criterion) {
         let mut one = ValueNetPolicy::new(net.clone(), 1, 1e-9);
         c.bench_function(&format!("valuenet_{name}_decision"), |b| {
             b.iter(|| one.decide(black_box(&ctx)).unwrap())
+        });
+        let mut skipping = ValueNetPolicy::new(net.clone(), 1, 1e-9).with_skip_mass(0.01);
+        c.bench_function(&format!("valuenet_{name}_decision_skip_mass_0.01"), |b| {
+            b.iter(|| skipping.decide(black_box(&ctx)).unwrap())
         });
         if name == "fc" {
             let mut two = ValueNetPolicy::new(net, 2, 1e-9);

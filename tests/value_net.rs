@@ -54,13 +54,31 @@ fn shipped_models_load_match_the_trainer_and_play() {
         for v in &seven {
             assert!((v - one[0]).abs() <= 1e-4 * one[0].abs().max(1.0), "{v} vs {}", one[0]);
         }
+        // Skipping the net on each move's least likely outcomes (1% of its
+        // probability) halves the evaluations and moves each action's value
+        // by far less than the bound `mass * steps_left * ln K`.
+        let net = Arc::new(net);
+        let mut b = Belief::uniform(&kernel);
+        for (i, j, h) in [(5, 5, 0), (4, 5, 0), (3, 5, 1), (3, 6, 0), (4, 6, 2)] {
+            b.update(&kernel, Cell::new(i, j), h).unwrap();
+        }
+        let ctx = DecisionContext { kernel: &kernel, belief: &b, cell: Cell::new(4, 6), steps_left: 15 };
+        let mut exact = ValueNetPolicy::new(net.clone(), 1, 1e-9);
+        let mut skipping = ValueNetPolicy::new(net.clone(), 1, 1e-9).with_skip_mass(0.01);
+        let (qe, qs) = (exact.action_values(&ctx).unwrap(), skipping.action_values(&ctx).unwrap());
+        assert!(
+            skipping.evaluated() * 3 < exact.evaluated() * 2,
+            "{} of {}",
+            skipping.evaluated(),
+            exact.evaluated()
+        );
+        let bound = 0.01 * 15.0 * (kernel.n_hypotheses() as f64).ln();
+        for ((a, e), (_, s)) in qe.iter().zip(&qs) {
+            assert!((e - s).abs() < bound / 10.0, "{}: {a:?} {e} vs {s}", path.display());
+        }
         // A short evaluation runs, deterministically.
-        let spec = PolicySpec {
-            kind: PolicyKind::ValueNet,
-            depth: 1,
-            net: Some(Arc::new(net)),
-            ..PolicySpec::default()
-        };
+        let spec =
+            PolicySpec { kind: PolicyKind::ValueNet, depth: 1, net: Some(net), ..PolicySpec::default() };
         let (a, _) = evaluate(&kernel, &cfg, &spec, 24, 5, false, &|| {}).unwrap();
         let (b, _) = evaluate(&kernel, &cfg, &spec, 24, 5, false, &|| {}).unwrap();
         assert_eq!(a.success, b.success);
