@@ -14,6 +14,15 @@ cd models
   --entropy-input false --threads 1 --eval-every 200
 "$py" -m plumetrain train --kernel ../target/kernel --run ../target/train/fc-plain --resume \
   --iterations 7000 --lr 1e-4 --lr-final 1e-5 --export ../target/train/fc-plain/model.onnx
+# FC with a terminal success cost (beyond the paper; the shipped fc-success.onnx):
+# the horizon's value is 10 nats * (1 - P(success)), a larger replay memory and a
+# slower exploration decay. The shipped run began with --iterations 7500 and was
+# shortened to this 5,000-iteration schedule at iteration 91, on two threads from
+# iteration 1,238 (train_log.jsonl and the model's metadata log every command).
+"$py" -m plumetrain train --kernel ../target/kernel --run ../target/train/fc-success --resume \
+  --entropy-input false --threads 2 --iterations 5000 --lr 3e-4 --lr-final 2e-5 --memory 40000 \
+  --eps-decay-iterations 1000 --eval-every 500 --terminal-success 10 \
+  --export ../target/train/fc-success/model.onnx
 # CNN: 4 conv layers of 16 filters (3x3, ReLU, 2/2 average pooling), linear output
 # (the shipped cnn.onnx stopped at iteration 1,324 of this schedule).
 "$py" -m plumetrain train --kernel ../target/kernel --run ../target/train/cnn16 --resume \
@@ -21,8 +30,8 @@ cd models
   --eps-decay-iterations 300 --eval-every 200 --eval-episodes 1000 --threads 1 \
   --export ../target/train/cnn16/model.onnx
 cd ..
-for name in fc cnn; do
-  run=$([ "$name" = fc ] && echo fc-plain || echo cnn16)
+for name in fc fc-success cnn; do
+  case $name in fc) run=fc-plain ;; cnn) run=cnn16 ;; *) run=$name ;; esac
   ./target/debug/plumepilot eval --policy value-net --model "target/train/$run/model.onnx" \
     --episodes 5000 --seed 1 --json "docs/results/value-net-$name.json"
 done
