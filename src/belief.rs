@@ -315,6 +315,14 @@ impl Belief {
         (self.entropy - entropy_of(ph) + weighted_hit_entropy).max(0.0)
     }
 
+    /// The probability that this belief meets the success criterion: its
+    /// largest probability (that its MAP is the truth) once that reaches
+    /// `threshold`, 0 below.
+    pub fn expected_success(&self, threshold: f64) -> f64 {
+        let best = self.p.iter().copied().fold(0.0, f64::max);
+        if best >= threshold { best } else { 0.0 }
+    }
+
     /// The most probable hypothesis; ties go to the lowest flat index.
     pub fn map(&self) -> Hypothesis {
         let (mut best, mut best_p) = (0, f64::NEG_INFINITY);

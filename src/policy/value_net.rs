@@ -114,8 +114,7 @@ impl ValueNetPolicy {
         steps_left: usize,
     ) -> Result<f64, PolicyError> {
         if steps_left == 0 {
-            let best = belief.probs().iter().copied().fold(0.0, f64::max);
-            return Ok(if best >= self.success_threshold { best } else { 0.0 });
+            return Ok(belief.expected_success(self.success_threshold));
         }
         let mut ph = vec![0.0; kernel.n_hits()];
         let mut best = f64::NEG_INFINITY;
@@ -180,7 +179,7 @@ impl ValueNetPolicy {
                 let (post, _) = belief.updated(kernel, next_cell, h)?;
                 let left = steps_left - 1;
                 let next = if left == 0 {
-                    Next::End(self.net.meta().objective.terminal_value(post.probs()))
+                    Next::End(self.net.meta().objective.terminal_value(&post))
                 } else if depth > 1 {
                     Next::Node(self.expand(kernel, &post, next_cell, left, depth - 1, mass * p)?)
                 } else if skip[h] {

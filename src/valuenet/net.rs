@@ -72,13 +72,11 @@ impl Default for Objective {
 
 impl Objective {
     /// The horizon's value of `belief` under this objective, nats.
-    pub fn terminal_value(&self, probs: &[f64]) -> f64 {
+    pub fn terminal_value(&self, belief: &Belief) -> f64 {
         if self.terminal_success_nats <= 0.0 {
             return 0.0;
         }
-        let best = probs.iter().copied().fold(0.0, f64::max);
-        let success = if best >= self.success_threshold { best } else { 0.0 };
-        self.terminal_success_nats * (1.0 - success)
+        self.terminal_success_nats * (1.0 - belief.expected_success(self.success_threshold))
     }
 }
 
