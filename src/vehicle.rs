@@ -8,8 +8,9 @@
 use crate::link::{AckResult, CommandKind, Flavor, Inbound, Landed, Link, Outbound};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use tokio::sync::watch;
+use tokio::time::Instant;
 
 /// The flight modes the daemon distinguishes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -2,6 +2,10 @@
 //! mid-survey. Each asserts a safe end state, zero lost (or doubled)
 //! observations in the log, and zero geofence violations in the world's
 //! ground-truth track.
+//!
+//! Each runs on tokio's paused clock (`start_paused`): the world and the
+//! daemon share one virtual time that only advances when both are idle, so
+//! the flights are in lockstep however slow the machine.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -44,10 +48,31 @@ async fn fly(autopilot: Autopilot, fault: &str, seed: u64) -> (DemoResult, Vec<L
     (result, read_log(&log).unwrap())
 }
 
+/// The seeds each fault is flown with: 2 to 4, or `FAULT_MATRIX_SEEDS=A..B`
+/// (inclusive) for a wider sweep. Time is virtual (paused and auto-advanced
+/// by tokio), so a flight takes about a second and its outcome does not
+/// depend on how loaded the machine is.
+fn seeds() -> std::ops::RangeInclusive<u64> {
+    let Ok(spec) = std::env::var("FAULT_MATRIX_SEEDS") else { return 2..=4 };
+    let (a, b) = spec.split_once("..").expect("FAULT_MATRIX_SEEDS=A..B");
+    a.parse().unwrap()..=b.parse().unwrap()
+}
+
 async fn check(autopilot: Autopilot, fault: &str, want: SafeEnd) {
-    let (r, records) = fly(autopilot, fault, 2).await;
+    for seed in seeds() {
+        check_seed(autopilot, fault, want, seed).await;
+    }
+}
+
+async fn check_seed(autopilot: Autopilot, fault: &str, want: SafeEnd, seed: u64) {
+    let (r, records) = fly(autopilot, fault, seed).await;
     let m = &r.mission;
-    let ctx = format!("{autopilot:?} {fault}: {} after {} observations", m.reason, m.steps);
+    let ctx = format!(
+        "{autopilot:?} {fault} seed {seed}: {} after {} observations; events:\n{}",
+        m.reason,
+        m.steps,
+        common::logged_events(&records)
+    );
     // Every observation taken is in the log exactly once, in order.
     let steps = common::logged_steps(&records);
     assert_eq!(steps, (0..m.steps).collect::<Vec<_>>(), "{ctx}");
@@ -84,7 +109,7 @@ async fn check(autopilot: Autopilot, fault: &str, want: SafeEnd) {
 
 macro_rules! matrix {
     ($($name:ident: $ap:expr, $fault:expr => $want:expr;)*) => {$(
-        #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+        #[tokio::test(start_paused = true)]
         async fn $name() {
             check($ap, $fault, $want).await;
         }

@@ -1,6 +1,7 @@
 //! The setpoint stream is tied to the planner's health: when the planner
 //! stops vouching for it, the stream stops even though the link is alive,
-//! and PX4's own offboard failsafe takes over.
+//! and PX4's own offboard failsafe takes over. On tokio's paused clock,
+//! so the world and the link share one virtual time.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -10,7 +11,7 @@ use plumepilot_sitl::{Autopilot, EndpointSpec, Mode, SitlConfig};
 use std::sync::Arc;
 use std::time::Duration;
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[tokio::test(start_paused = true)]
 async fn a_stalled_planner_lets_px4_fail_safe() {
     let world = plumepilot_sitl::start(SitlConfig {
         autopilot: Autopilot::Px4,
@@ -39,7 +40,12 @@ async fn a_stalled_planner_lets_px4_fail_safe() {
     link.set_setpoint(Some(sp), Duration::from_secs(60));
     // PX4 accepts OFFBOARD once the stream has run for a second: ask until it does.
     let offboard = tokio::time::timeout(Duration::from_secs(10), async {
-        while !v.ensure_mode(FlightMode::External, 1).await.ok() {}
+        // Paced like the daemon's own retries. On the paused clock this
+        // also matters: an unpaced command/ack ping-pong keeps the runtime
+        // busy on I/O, and virtual time would never advance.
+        while !v.ensure_mode(FlightMode::External, 1).await.ok() {
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
     })
     .await;
     assert!(offboard.is_ok(), "OFFBOARD accepted");

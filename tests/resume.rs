@@ -15,7 +15,7 @@ use std::sync::Arc;
 use std::time::Duration;
 use tokio_util::sync::CancellationToken;
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[tokio::test(start_paused = true)]
 async fn killed_and_resumed_from_its_log() {
     let world = plumepilot_sitl::start(SitlConfig {
         autopilot: Autopilot::Px4,

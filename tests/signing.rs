@@ -13,7 +13,7 @@ use tokio_util::sync::CancellationToken;
 
 const KEY: &str = "00112233445566778899aabbccddeeff00112233445566778899aabbccddeeff";
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[tokio::test(start_paused = true)]
 async fn a_signed_survey_flies() {
     let dir = tempfile::tempdir().unwrap();
     let key = dir.path().join("key.hex");
@@ -35,7 +35,7 @@ async fn a_signed_survey_flies() {
     assert_eq!(r.mission.steps, 21);
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[tokio::test(start_paused = true)]
 async fn a_wrong_key_hears_no_autopilot() {
     let world = plumepilot_sitl::start(SitlConfig {
         autopilot: Autopilot::Ardupilot,

@@ -25,7 +25,7 @@ async fn airborne(cfg: SitlConfig) -> (plumepilot_sitl::SitlHandle, Client) {
     (world, c)
 }
 
-#[tokio::test]
+#[tokio::test(start_paused = true)]
 async fn packet_loss_is_survivable_with_retries() {
     let (world, mut c) = world(fast(Autopilot::Ardupilot)).await;
     world.inject(FaultEvent::Loss(0.5)).await;
@@ -44,7 +44,7 @@ async fn packet_loss_is_survivable_with_retries() {
     world.shutdown().await;
 }
 
-#[tokio::test]
+#[tokio::test(start_paused = true)]
 async fn blackout_silences_the_link_then_it_returns() {
     let (world, mut c) = world(fast(Autopilot::Px4)).await;
     c.wait_heartbeat(|_| true).await;
@@ -57,7 +57,7 @@ async fn blackout_silences_the_link_then_it_returns() {
     world.shutdown().await;
 }
 
-#[tokio::test]
+#[tokio::test(start_paused = true)]
 async fn lost_and_delayed_acks() {
     let (world, mut c) = world(fast(Autopilot::Ardupilot)).await;
     c.wait_for("position", |f| matches!(f.msg, MavMessage::GLOBAL_POSITION_INT(_))).await;
@@ -78,7 +78,7 @@ async fn lost_and_delayed_acks() {
     world.shutdown().await;
 }
 
-#[tokio::test]
+#[tokio::test(start_paused = true)]
 async fn arming_refusal_and_low_battery() {
     let (world, mut c) = world(fast(Autopilot::Px4)).await;
     c.wait_for("position", |f| matches!(f.msg, MavMessage::GLOBAL_POSITION_INT(_))).await;
@@ -99,7 +99,7 @@ async fn arming_refusal_and_low_battery() {
     world.shutdown().await;
 }
 
-#[tokio::test]
+#[tokio::test(start_paused = true)]
 async fn fast_battery_drain() {
     let (world, mut c) = airborne(fast(Autopilot::Ardupilot)).await;
     world.inject(FaultEvent::BatteryDrain(200.0)).await;
@@ -113,7 +113,7 @@ async fn fast_battery_drain() {
     world.shutdown().await;
 }
 
-#[tokio::test]
+#[tokio::test(start_paused = true)]
 async fn reboot_stops_heartbeats_and_resets_state() {
     let (world, mut c) = airborne(fast(Autopilot::Ardupilot)).await;
     let before = c.wait_for("attitude", |f| matches!(f.msg, MavMessage::ATTITUDE(_))).await;
@@ -133,7 +133,7 @@ async fn reboot_stops_heartbeats_and_resets_state() {
     world.shutdown().await;
 }
 
-#[tokio::test]
+#[tokio::test(start_paused = true)]
 async fn lost_position_estimate_lands() {
     let (world, mut c) = airborne(fast(Autopilot::Ardupilot)).await;
     world.inject(FaultEvent::LosePosition(30.0)).await;
@@ -147,7 +147,7 @@ async fn lost_position_estimate_lands() {
     world.shutdown().await;
 }
 
-#[tokio::test]
+#[tokio::test(start_paused = true)]
 async fn operator_takeover_switches_mode() {
     let (world, mut c) = airborne(fast(Autopilot::Ardupilot)).await;
     world.inject(FaultEvent::Takeover).await;
@@ -163,7 +163,7 @@ async fn operator_takeover_switches_mode() {
     world.shutdown().await;
 }
 
-#[tokio::test]
+#[tokio::test(start_paused = true)]
 async fn px4_takeover_and_offboard_loss() {
     let (world, mut c) = world(fast(Autopilot::Px4)).await;
     world.inject(FaultEvent::Takeover).await;
@@ -171,7 +171,7 @@ async fn px4_takeover_and_offboard_loss() {
     world.shutdown().await;
 }
 
-#[tokio::test]
+#[tokio::test(start_paused = true)]
 async fn sensor_silence() {
     let (world, mut c) = world(fast(Autopilot::Px4)).await;
     c.wait_for("reading", |f| matches!(f.msg, MavMessage::NAMED_VALUE_INT(_))).await;
@@ -183,7 +183,7 @@ async fn sensor_silence() {
     world.shutdown().await;
 }
 
-#[tokio::test]
+#[tokio::test(start_paused = true)]
 async fn scheduled_faults_and_latency() {
     let cfg = SitlConfig {
         faults: vec![plumepilot_sitl::ScheduledFault::parse("2:latency=2").unwrap()],

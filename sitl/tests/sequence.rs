@@ -11,7 +11,7 @@ use plumepilot_sitl::wire::MavMessage;
 use plumepilot_sitl::{Autopilot, Mode};
 use std::time::Duration;
 
-#[tokio::test]
+#[tokio::test(start_paused = true)]
 async fn px4_offboard_sequence() {
     let (world, mut c) = world(fast(Autopilot::Px4)).await;
     let hb = c.wait_heartbeat(|_| true).await;
@@ -72,7 +72,7 @@ async fn px4_offboard_sequence() {
     assert!(!last.armed && last.alt_m < 0.1 && (last.north_m - 10.0).hypot(last.east_m - 5.0) < 1.5);
 }
 
-#[tokio::test]
+#[tokio::test(start_paused = true)]
 async fn ardupilot_guided_sequence() {
     let (world, mut c) = world(fast(Autopilot::Ardupilot)).await;
     let hb = c.wait_heartbeat(|_| true).await;
@@ -113,7 +113,7 @@ async fn ardupilot_guided_sequence() {
     assert!(track.iter().any(|p| p.alt_m > 25.0), "RTL climbs to its return altitude");
 }
 
-#[tokio::test]
+#[tokio::test(start_paused = true)]
 async fn telemetry_requests_and_unsupported_commands() {
     let (world, mut c) = world(fast(Autopilot::Px4)).await;
     c.wait_heartbeat(|_| true).await;
@@ -149,7 +149,7 @@ async fn telemetry_requests_and_unsupported_commands() {
     world.shutdown().await;
 }
 
-#[tokio::test]
+#[tokio::test(start_paused = true)]
 async fn gas_sensor_publishes_one_reading_per_interval() {
     let (world, mut c) = world(fast(Autopilot::Px4)).await;
     let mut readings = Vec::new();
@@ -167,7 +167,7 @@ async fn gas_sensor_publishes_one_reading_per_interval() {
     world.shutdown().await;
 }
 
-#[tokio::test]
+#[tokio::test(start_paused = true)]
 async fn tcp_and_udpout_endpoints() {
     use plumepilot_sitl::wire::encode;
     use tokio::io::{AsyncReadExt, AsyncWriteExt};
@@ -223,6 +223,7 @@ async fn tcp_and_udpout_endpoints() {
 }
 
 #[cfg(unix)]
+// Real time: the pseudo-terminal is written by a thread outside the runtime.
 #[tokio::test]
 async fn sensor_lines_on_a_pseudo_terminal() {
     use tokio::io::AsyncBufReadExt;

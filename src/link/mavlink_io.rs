@@ -18,10 +18,11 @@ use mavlink::dialects::ardupilotmega::{
 use mavlink::{MavHeader, MavlinkVersion};
 use std::net::SocketAddr;
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use tokio::io::{AsyncRead, AsyncWrite, AsyncWriteExt};
 use tokio::net::{TcpStream, UdpSocket};
 use tokio::sync::{broadcast, mpsc, watch};
+use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 
 /// A running link: typed messages in and out.
@@ -165,6 +166,7 @@ pub async fn open(cfg: LinkConfig) -> Result<Link, LinkError> {
         status: status_tx,
         setpoint: sp_rx,
         cancel: cancel.clone(),
+        loss: Default::default(),
     };
     let task = tokio::spawn(sup.run(io, out_rx));
     Ok(Link { inbound, raw, outbound: out_tx, setpoint: sp_tx, status: status_rx, cancel, task })
@@ -178,6 +180,7 @@ struct Supervisor {
     status: watch::Sender<LinkStatus>,
     setpoint: watch::Receiver<SetpointStream>,
     cancel: CancellationToken,
+    loss: std::sync::Mutex<super::seq::LossMeter>,
 }
 
 impl Supervisor {
@@ -289,6 +292,12 @@ impl Supervisor {
             let _ = self.raw.send(Arc::new(bytes));
         }
         let our_sys = self.our_system_id();
+        if header.system_id == u32::from(our_sys) {
+            let mut loss = self.loss.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+            loss.frame(header.component_id, header.sequence);
+            let q = loss.loss_fraction();
+            self.status.send_modify(|s| s.loss_fraction = q);
+        }
         let Some(inbound) = to_inbound(&header, msg, our_sys, self.cfg.component_id) else { return };
         if let Inbound::Heartbeat { system_id, component_id, flavor, .. } = inbound {
             self.status.send_modify(|s| {

@@ -14,11 +14,12 @@
 //! sees [`Inbound`] and [`Outbound`].
 
 pub mod mavlink_io;
+pub mod seq;
 
 use serde::{Deserialize, Serialize};
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::time::Instant;
+use tokio::time::Instant;
 
 /// A connection string as MAVLink tools write them.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -335,6 +336,9 @@ pub struct LinkStatus {
     pub bad_frames: u64,
     /// Times the transport was reopened.
     pub reconnects: u64,
+    /// Fraction of the vehicle's frames lost recently, from the gaps in
+    /// their sequence numbers ([`seq::LossMeter`]).
+    pub loss_fraction: f64,
 }
 
 pub use mavlink_io::{Link, open};

@@ -5,7 +5,8 @@
 use super::{End, Mission, Stop};
 use crate::config::{Finish, ShutdownAction};
 use crate::vehicle::FlightMode;
-use std::time::{Duration, Instant};
+use std::time::Duration;
+use tokio::time::Instant;
 
 impl Mission<'_> {
     /// The in-flight failsafes: link watchdog, operator override, geofence.
@@ -123,11 +124,11 @@ impl Mission<'_> {
             // The autopilot held on its own failsafe: stream again, then take control back.
             self.vehicle.link().set_setpoint(setpoint, self.vehicle.wall(1.0));
             self.event("vehicle held on its failsafe: retaking control");
-            for _ in 0..15 {
-                self.alive();
-                tokio::time::sleep(self.vehicle.wall(0.1)).await;
-            }
-            ours = self.vehicle.ensure_mode(FlightMode::External, 3).await.ok();
+            self.vouching(tokio::time::sleep(self.vehicle.wall(1.5))).await;
+            // The switch can take several tries on a lossy link: the stream
+            // must not lapse meanwhile, or PX4 fails safe again.
+            let v = self.vehicle.clone();
+            ours = self.vouching(v.ensure_mode(FlightMode::External, 3)).await.ok();
         }
         if ours && positioned && self.cfg.link.resume_after_loss {
             self.vehicle.link().set_setpoint(setpoint, self.vehicle.wall(1.0));

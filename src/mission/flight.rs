@@ -5,12 +5,13 @@
 use super::grid_map::GridMap;
 use super::survey::{ObservationError, Survey};
 use super::{Mission, StepReport, Stop};
+use crate::config::SensorKind;
 use crate::flightlog::LogRecord;
 use crate::grid::Cell;
 use crate::link::Flavor;
 use crate::sensor::Reading;
 use crate::vehicle::{CommandOutcome, FlightMode, Vehicle};
-use std::time::Instant;
+use tokio::time::Instant;
 
 impl Mission<'_> {
     /// After a restart: airborne, take control back from where the vehicle
@@ -56,17 +57,19 @@ impl Mission<'_> {
                     Ok(got) => break got,
                     // The link dropped while sampling: the reading is discarded, never invented.
                     Err(Stop::Retry) => continue,
-                    Err(Stop::SensorSilent) if silent < cfg.sensor.retries => {
+                    Err(Stop::SensorSilent) if silent < self.silence_retries() => {
                         silent += 1;
                         self.event(&format!(
-                            "sensor silent at cell ({}, {}): holding, retry {silent}",
-                            cell.i, cell.j
+                            "sensor silent at cell ({}, {}): holding, retry {silent} (link loss {:.0}%)",
+                            cell.i,
+                            cell.j,
+                            100.0 * self.vehicle.link().status().loss_fraction
                         ));
                     }
                     Err(e) => return Err(e),
                 }
             };
-            let compute = Instant::now();
+            let compute = std::time::Instant::now();
             let obs = survey
                 .observe(cell, reading.hits)
                 .map_err(|e: ObservationError| Stop::Failed(e.to_string()))?;
@@ -118,6 +121,20 @@ impl Mission<'_> {
                 .step(action, cfg.model.grid_size)
                 .ok_or_else(|| Stop::Failed("policy left the grid".into()))?;
         }
+    }
+
+    /// Silent sampling windows tolerated at one cell: the configured
+    /// retries, and more while the link's measured loss explains missing
+    /// MAVLink readings (a lossy radio is not a dead sensor).
+    fn silence_retries(&self) -> usize {
+        let s = &self.cfg.sensor;
+        if s.kind != SensorKind::Mavlink {
+            return s.retries;
+        }
+        // Readings that can arrive in one window, which runs from just
+        // before one interval after arrival to the interval plus the grace.
+        let per_window = ((s.grace_s + 0.02 * s.sample_s) / s.sample_s).floor().max(1.0);
+        retries_under_loss(s.retries, self.vehicle.link().status().loss_fraction, per_window)
     }
 
     /// Switches to the companion-controlled mode and climbs to survey altitude
@@ -174,8 +191,7 @@ impl Mission<'_> {
     {
         let mut last = CommandOutcome::NotSent;
         for attempt in 0..tries {
-            self.alive();
-            last = op(self.vehicle.clone()).await;
+            last = self.vouching(op(self.vehicle.clone())).await;
             if last.ok() {
                 return Ok(());
             }
@@ -230,12 +246,12 @@ impl Mission<'_> {
                 Ok(Some(_)) => {}
                 Ok(None) => return Err(Stop::Failed("sensor stopped".into())),
                 Err(_) if left.is_zero() => {
-                    let hb_age = self
-                        .vehicle
-                        .telemetry()
-                        .heartbeat_at
-                        .map_or(f64::INFINITY, |t| self.vehicle.since_s(t));
-                    if self.flying && hb_age > 1.5 {
+                    // Any frame counts, as in the link watchdog: on a lossy
+                    // link two heartbeats in a row go missing often, a
+                    // second of 10 Hz telemetry does not.
+                    let heard_age_s =
+                        self.vehicle.telemetry().heard_at.map_or(f64::INFINITY, |t| self.vehicle.since_s(t));
+                    if self.flying && heard_age_s > 1.0 {
                         // Silence on a silent link is the link's failure, not the sensor's.
                         self.link_lost().await?;
                         return Err(Stop::Retry);
@@ -245,5 +261,35 @@ impl Mission<'_> {
                 Err(_) => {}
             }
         }
+    }
+}
+
+/// Retries enough that losing every reading of `retries + 1` windows of
+/// `per_window` readings, each frame lost with chance `loss`, has a chance
+/// below 1e-4; never fewer than `configured`, at most ten more.
+fn retries_under_loss(configured: usize, loss: f64, per_window: f64) -> usize {
+    if !(loss > 0.0 && loss < 1.0) {
+        return configured;
+    }
+    let windows = (1e-4_f64.ln() / (per_window * loss.ln())).ceil();
+    (windows as usize).saturating_sub(1).clamp(configured, configured + 10)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::retries_under_loss;
+
+    #[test]
+    fn retries_grow_with_the_links_loss() {
+        // A clean link keeps the configured retries.
+        assert_eq!(retries_under_loss(2, 0.0, 2.0), 2);
+        assert_eq!(retries_under_loss(2, 0.05, 2.0), 2);
+        // 40% loss, two readings a window: 0.4^12 < 1e-4 < 0.4^10.
+        assert_eq!(retries_under_loss(2, 0.4, 2.0), 5);
+        assert!(0.4_f64.powi(2 * 6) < 1e-4 && 0.4_f64.powi(2 * 5) > 1e-4);
+        // Bounded, and never below what was configured.
+        assert_eq!(retries_under_loss(2, 0.99, 1.0), 12);
+        assert_eq!(retries_under_loss(7, 0.4, 2.0), 7);
+        assert_eq!(retries_under_loss(2, f64::NAN, 2.0), 2);
     }
 }

@@ -24,9 +24,10 @@ use grid_map::GridMap;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use survey::Survey;
 use tokio::sync::mpsc;
+use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 
 /// What one survey step produced (for the console and the tests).
@@ -282,6 +283,20 @@ impl Mission<'_> {
     /// Vouches for the setpoint stream for 1.5 more vehicle seconds.
     fn alive(&self) {
         self.vehicle.link().refresh_health(self.vehicle.wall(1.5));
+    }
+
+    /// Awaits `op` (a bounded command exchange or pause) while vouching for
+    /// the setpoint stream every half vehicle second: the planner is busy,
+    /// not hung, so the autopilot keeps its setpoints.
+    async fn vouching<T>(&self, op: impl std::future::Future<Output = T>) -> T {
+        let mut tick = tokio::time::interval(self.vehicle.wall(0.5));
+        tokio::pin!(op);
+        loop {
+            tokio::select! {
+                r = &mut op => return r,
+                _ = tick.tick() => self.alive(),
+            }
+        }
     }
 
     /// Sends telemetry to the autopilot link (whose router forwards it) and

@@ -14,3 +14,15 @@ pub fn logged_steps(records: &[LogRecord]) -> Vec<usize> {
         })
         .collect()
 }
+
+/// The flight log's events, one `t_s: what` per line, for failure messages.
+pub fn logged_events(records: &[LogRecord]) -> String {
+    records
+        .iter()
+        .filter_map(|r| match r {
+            LogRecord::Event { t_s, what } => Some(format!("  {t_s:.1} s: {what}")),
+            _ => None,
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
