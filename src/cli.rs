@@ -93,6 +93,13 @@ pub struct DemoArgs {
     /// Simulated seconds per wall second.
     #[arg(long, default_value_t = 20.0)]
     pub speedup: f64,
+    /// Fly on a virtual clock instead: the mock and the daemon share one
+    /// paused clock that jumps ahead whenever both are idle, so the survey
+    /// runs as fast as the CPU allows and a seed always flies the same way
+    /// however loaded the machine. A ground station outside the process
+    /// would see time jump: watch on the real clock.
+    #[arg(long)]
+    pub virtual_clock: bool,
     /// Policy: infotaxis, n-step, space-aware, random, lawnmower, stay, value-net.
     #[arg(long, default_value = "infotaxis")]
     pub policy: String,

@@ -135,14 +135,26 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
         base,
         faults,
     };
-    let rt = tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
+    let rt = if args.virtual_clock {
+        // A paused clock needs the single-threaded runtime: time advances
+        // only when its one thread has nothing to do.
+        tokio::runtime::Builder::new_current_thread().enable_all().start_paused(true).build()
+    } else {
+        tokio::runtime::Runtime::new()
+    }
+    .context("cannot start the async runtime")?;
     let json = args.json;
     let result: DemoResult = rt.block_on(async {
         let cancel = shutdown_token();
         if !json {
             println!(
-                "simulated {:?} survey, {}x real time; true source hidden until the end",
-                opts.autopilot, opts.speedup
+                "simulated {:?} survey, {}; true source hidden until the end",
+                opts.autopilot,
+                if args.virtual_clock {
+                    "virtual clock".to_string()
+                } else {
+                    format!("{}x real time", opts.speedup)
+                }
             );
         }
         plumepilot::demo::run(&opts, cancel, |s| {

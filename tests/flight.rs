@@ -78,26 +78,49 @@ async fn survey(autopilot: Autopilot, seed: u64) {
     assert!(m.estimate.lat_deg.is_some());
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[tokio::test(start_paused = true)]
 async fn px4_survey_end_to_end() {
     survey(Autopilot::Px4, 3).await;
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[tokio::test(start_paused = true)]
 async fn ardupilot_survey_end_to_end() {
     survey(Autopilot::Ardupilot, 4).await;
+}
+
+/// What a flight log says was observed: time, cell, position, hits.
+fn observations(records: &[LogRecord]) -> Vec<(f64, [usize; 2], [f64; 3], usize)> {
+    records
+        .iter()
+        .filter_map(|r| match r {
+            LogRecord::Observation { t_s, cell, pos_m, hits, .. } => Some((*t_s, *cell, *pos_m, *hits)),
+            _ => None,
+        })
+        .collect()
+}
+
+fn demo_binary(log: &std::path::Path) -> std::process::Output {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_plumepilot"))
+        .args(["demo", "--json", "--virtual-clock", "--seed", "7", "--log"])
+        .arg(log)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    out
 }
 
 #[test]
 fn demo_json_summary_from_the_binary() {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("d.jsonl");
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_plumepilot"))
-        .args(["demo", "--json", "--speedup", "25", "--seed", "7", "--log"])
-        .arg(&log)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = demo_binary(&log);
+    // On the virtual clock a seed flies the same way every time, to the
+    // sample times and positions, however loaded the machine.
+    let again = dir.path().join("again.jsonl");
+    demo_binary(&again);
+    let first = observations(&read_log(&log).unwrap());
+    assert_eq!(first.len(), 21);
+    assert_eq!(first, observations(&read_log(&again).unwrap()), "two flights of one seed");
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     for k in ["success", "estimate", "truth", "steps", "log"] {
         assert!(v.get(k).is_some(), "missing {k}");
@@ -131,7 +154,7 @@ fn example_configs_are_valid() {
 /// A 6 s link blackout mid-survey: the daemon stops commanding, waits, finds
 /// the vehicle holding on its own failsafe, retakes control and finishes,
 /// with every observation in the log exactly once.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[tokio::test(start_paused = true)]
 async fn survives_a_link_blackout() {
     for autopilot in [Autopilot::Px4, Autopilot::Ardupilot] {
         let dir = tempfile::tempdir().unwrap();

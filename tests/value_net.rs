@@ -256,7 +256,7 @@ fn the_command_line_flies_and_evaluates_a_value_net() {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("demo.jsonl");
     let out = Command::new(bin)
-        .args(["demo", "--json", "--speedup", "50", "--policy", "value-net", "--model"])
+        .args(["demo", "--json", "--virtual-clock", "--policy", "value-net", "--model"])
         .arg(&model)
         .arg("--log")
         .arg(&log)
