@@ -35,8 +35,11 @@ fn pymavlink_monitor_prints_the_live_estimate() {
             "--json",
             "--seed",
             "3",
+            // Real time, as a ground station needs; at 10x a scheduling
+            // stall must last 100 ms to cost a setpoint deadline (at 25x,
+            // 40 ms did once on a noisy VM).
             "--speedup",
-            "25",
+            "10",
             "--gcs",
             &format!("udpout:{addr}"),
             "--log",

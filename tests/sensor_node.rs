@@ -37,6 +37,12 @@ impl Drop for Proc {
     }
 }
 
+/// Simulated seconds per wall second, for all three processes. They run in
+/// real time, each on its own clock, so the margin for a scheduling stall
+/// is the mock PX4's 1 s offboard timeout divided by this: 100 ms. 20x left
+/// 50 ms, which a noisy 2-core VM has been seen to exceed.
+const SPEEDUP: &str = "10";
+
 /// Starts `plumepilot-sitl ARGS`, piping stdout.
 fn spawn(sitl: &std::path::Path, args: &[&str]) -> Child {
     Command::new(sitl).args(args).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap()
@@ -44,7 +50,7 @@ fn spawn(sitl: &std::path::Path, args: &[&str]) -> Child {
 
 /// Starts the sitl vehicle on a free UDP port: the process and its address.
 fn vehicle(sitl: &std::path::Path, extra: &[&str]) -> (Proc, String) {
-    let mut args = vec!["--mavlink", "udpin:127.0.0.1:0", "--speedup", "20"];
+    let mut args = vec!["--mavlink", "udpin:127.0.0.1:0", "--speedup", SPEEDUP];
     args.extend_from_slice(extra);
     let mut child = spawn(sitl, &args);
     let line = first_line(&mut child);
@@ -72,7 +78,7 @@ fn fly_against_a_separate_vehicle_and_sensor_node() {
             "--mavlink",
             &target,
             "--speedup",
-            "20",
+            SPEEDUP,
             "--source-ned=-10,20",
             "--flux",
             "4",
@@ -93,7 +99,7 @@ fn fly_against_a_separate_vehicle_and_sensor_node() {
     )
     .unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_plumepilot"))
-        .args(["fly", "--time-scale", "20", "--config"])
+        .args(["fly", "--time-scale", SPEEDUP, "--config"])
         .arg(&cfg)
         .output()
         .unwrap();
@@ -128,7 +134,7 @@ fn sigint_holds_flushes_and_exits_cleanly() {
     )
     .unwrap();
     let mut fly = Command::new(env!("CARGO_BIN_EXE_plumepilot"))
-        .args(["fly", "--time-scale", "20", "--config"])
+        .args(["fly", "--time-scale", SPEEDUP, "--config"])
         .arg(&cfg)
         .stdout(Stdio::null())
         .stderr(Stdio::null())
