@@ -35,11 +35,13 @@ fn pymavlink_monitor_prints_the_live_estimate() {
             "--json",
             "--seed",
             "3",
-            // Real time, as a ground station needs; at 10x a scheduling
-            // stall must last 100 ms to cost a setpoint deadline (at 25x,
-            // 40 ms did once on a noisy VM).
+            // Real time, as a ground station needs. Beside pymavlink
+            // parsing every relayed frame, 2 cores are busy. At 5x a stall
+            // must last 200 ms to miss the mock PX4's 1 s offboard deadline.
+            // On a slow VM, 25x failed in CI rehearsals, and so did 10x in
+            // 1 of 3 idle runs.
             "--speedup",
-            "10",
+            "5",
             "--gcs",
             &format!("udpout:{addr}"),
             "--log",
