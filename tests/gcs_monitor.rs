@@ -39,7 +39,7 @@ fn pymavlink_monitor_prints_the_live_estimate() {
             // parsing every relayed frame, 2 cores are busy. At 5x a stall
             // must last 200 ms to miss the mock PX4's 1 s offboard deadline.
             // On a slow VM, 25x failed in CI rehearsals, and so did 10x in
-            // 1 of 3 idle runs.
+            // 3 of 5 idle runs.
             "--speedup",
             "5",
             "--gcs",
