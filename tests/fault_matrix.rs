@@ -50,7 +50,7 @@ async fn fly(autopilot: Autopilot, fault: &str, seed: u64) -> (DemoResult, Vec<L
 
 /// The seeds each fault is flown with: 2 to 4, or `FAULT_MATRIX_SEEDS=A..B`
 /// (inclusive) for a wider sweep. Time is virtual (paused and auto-advanced
-/// by tokio), so a flight takes about a second and its outcome does not
+/// by tokio), so a flight takes a fraction of a second and its outcome does not
 /// depend on how loaded the machine is.
 fn seeds() -> std::ops::RangeInclusive<u64> {
     let Ok(spec) = std::env::var("FAULT_MATRIX_SEEDS") else { return 2..=4 };

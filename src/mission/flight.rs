@@ -284,9 +284,9 @@ mod tests {
         // A clean link keeps the configured retries.
         assert_eq!(retries_under_loss(2, 0.0, 2.0), 2);
         assert_eq!(retries_under_loss(2, 0.05, 2.0), 2);
-        // 40% loss, two readings a window: 0.4^12 < 1e-4 < 0.4^10.
+        // 40% loss, two readings a window: 6 windows, since
+        // 0.4^12 = 1.7e-5 < 1e-4 < 0.4^10 = 1.0e-4.
         assert_eq!(retries_under_loss(2, 0.4, 2.0), 5);
-        assert!(0.4_f64.powi(2 * 6) < 1e-4 && 0.4_f64.powi(2 * 5) > 1e-4);
         // Bounded, and never below what was configured.
         assert_eq!(retries_under_loss(2, 0.99, 1.0), 12);
         assert_eq!(retries_under_loss(7, 0.4, 2.0), 7);

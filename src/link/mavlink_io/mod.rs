@@ -6,6 +6,7 @@
 //! transient; an EOF or I/O error on a TCP or serial stream is fatal for that
 //! connection, and the supervisor reopens it after a back-off.
 
+use super::seq::LossMeter;
 use super::{Endpoint, Inbound, LinkConfig, LinkError, LinkStatus, Outbound, Setpoint, SetpointStream};
 use mavlink::dialects::ardupilotmega::{
     COMMAND_LONG_DATA, MavFrame, MavMessage, NAMED_VALUE_FLOAT_DATA, PositionTargetTypemask,
@@ -165,7 +166,6 @@ pub async fn open(cfg: LinkConfig) -> Result<Link, LinkError> {
         status: status_tx,
         setpoint: sp_rx,
         cancel: cancel.clone(),
-        loss: Default::default(),
     };
     let task = tokio::spawn(sup.run(io, out_rx));
     Ok(Link { inbound, raw, outbound: out_tx, setpoint: sp_tx, status: status_rx, cancel, task })
@@ -179,7 +179,6 @@ struct Supervisor {
     status: watch::Sender<LinkStatus>,
     setpoint: watch::Receiver<SetpointStream>,
     cancel: CancellationToken,
-    loss: std::sync::Mutex<super::seq::LossMeter>,
 }
 
 impl Supervisor {
@@ -251,6 +250,7 @@ impl Supervisor {
 
     async fn read_udp(&self, sock: Arc<UdpSocket>, peer: &watch::Sender<Option<SocketAddr>>) -> String {
         let mut buf = vec![0u8; 65_536];
+        let mut loss = LossMeter::default();
         loop {
             let (len, from) = match sock.recv_from(&mut buf).await {
                 Ok(x) => x,
@@ -265,7 +265,7 @@ impl Supervisor {
             let mut reader = mavlink::MavlinkReader::new(&buf[..len]);
             for _ in 0..len {
                 match reader.read_any_message_signed::<MavMessage>(self.signing.as_deref()) {
-                    Ok((h, msg)) => self.deliver(h, msg),
+                    Ok((h, msg)) => self.deliver(h, msg, &mut loss),
                     Err(mavlink::error::MessageReadError::Io(_)) => break,
                     Err(_) => self.status.send_modify(|s| s.bad_frames += 1),
                 }
@@ -275,16 +275,19 @@ impl Supervisor {
 
     async fn read_stream(&self, read: Box<dyn AsyncRead + Unpin + Send>) -> String {
         let mut reader = mavlink::AsyncMavlinkReader::new(read);
+        let mut loss = LossMeter::default();
         loop {
             match reader.read_any_message_signed::<MavMessage>(self.signing.as_deref()).await {
-                Ok((h, msg)) => self.deliver(h, msg),
+                Ok((h, msg)) => self.deliver(h, msg, &mut loss),
                 Err(mavlink::error::MessageReadError::Io(e)) => return format!("read: {e}"),
                 Err(_) => self.status.send_modify(|s| s.bad_frames += 1),
             }
         }
     }
 
-    fn deliver(&self, header: MavHeader, msg: MavMessage) {
+    /// Publishes a received frame; `loss` is the reading loop's own meter
+    /// (one per connection: a reopened transport starts afresh).
+    fn deliver(&self, header: MavHeader, msg: MavMessage, loss: &mut LossMeter) {
         if self.raw.receiver_count() > 0 {
             let mut bytes = Vec::with_capacity(64);
             let _ = mavlink::write_versioned_msg(&mut bytes, MavlinkVersion::V2, header, &msg);
@@ -292,7 +295,6 @@ impl Supervisor {
         }
         let our_sys = self.our_system_id();
         if header.system_id == u32::from(our_sys) {
-            let mut loss = self.loss.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
             loss.frame(header.component_id, header.sequence);
             let q = loss.loss_fraction();
             self.status.send_modify(|s| s.loss_fraction = q);
