@@ -57,6 +57,14 @@ pub struct NetbenchArgs {
     /// outcomes up to this total probability (`eval --skip-mass`).
     #[arg(long, default_value_t = 0.01)]
     pub skip_mass: f64,
+    /// Also time every node of the plans (largest plan: the fastest one
+    /// found) and print where the net's time goes.
+    #[arg(long)]
+    pub profile: bool,
+    /// Apply this tract model transform (for example `conv_nhwc`) to the
+    /// plans before they are optimised; repeatable.
+    #[arg(long = "transform", value_name = "NAME")]
+    pub transforms: Vec<String>,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,

@@ -10,7 +10,7 @@ use anyhow::{Context, Result, bail};
 use plumepilot::config::ModelConfig;
 use plumepilot::grid::{Cell, allowed_moves};
 use plumepilot::policy::{DecisionContext, Policy, ValueNetPolicy};
-use plumepilot::valuenet::{Signature, ValueNet};
+use plumepilot::valuenet::{Batching, Signature, ValueNet};
 use plumepilot::{Belief, HitKernel};
 use std::sync::Arc;
 use std::time::Instant;
@@ -66,19 +66,38 @@ pub fn run(args: &NetbenchArgs) -> Result<()> {
     // The net alone, for each largest plan size.
     let mut by_batch = serde_json::Map::new();
     let signature = Signature::of(&cfg, &kernel);
-    let mut best = (f64::INFINITY, 0usize);
-    for max_batch in [1usize, 4, 8, 16, 64] {
-        let plans = ValueNet::load(&args.model, &signature, max_batch)?;
+    let mut best = (f64::INFINITY, Batching::Auto);
+    let transforms: Vec<&str> = args.transforms.iter().map(String::as_str).collect();
+    report["transforms"] = serde_json::json!(args.transforms);
+    let choices = [1usize, 4, 8, 16, 64].map(Batching::PowersOfTwo);
+    for batching in choices.into_iter().chain([Batching::Exact(64), Batching::Exact(16)]) {
+        let plans = ValueNet::load_with(&args.model, &signature, batching, &transforms)?;
         let mut session = plans.session()?;
         let mut out = Vec::new();
         let ms = median_ms(args.repeats, || Ok(session.values(&plans, &inputs, &steps, &mut out)?))?;
         if ms < best.0 {
-            best = (ms, max_batch);
+            best = (ms, batching);
         }
-        by_batch.insert(format!("max_batch_{max_batch}"), serde_json::json!(ms));
+        by_batch.insert(batching_name(batching), serde_json::json!(ms));
     }
     report["tract_net_median_ms"] = serde_json::Value::Object(by_batch);
-    report["tract_best_max_batch"] = serde_json::json!(best.1);
+    report["tract_best_batching"] = serde_json::json!(batching_name(best.1));
+    report["default_batching"] = serde_json::json!(batching_name(Batching::default_for(net.meta().arch())));
+    if args.profile {
+        let plans = ValueNet::load_with(&args.model, &signature, best.1, &transforms)?;
+        let mut session = plans.session()?;
+        let mut nodes = session.profile(&plans, &inputs, &steps, args.repeats)?;
+        for n in &mut nodes {
+            n.total_ms /= args.repeats.max(1) as f64;
+        }
+        report["profile_ms_per_decision"] = serde_json::to_value(&nodes)?;
+        if !args.json {
+            println!("  per node, ms per batch of {n} successors ({}):", batching_name(best.1));
+            for n in &nodes {
+                println!("    batch {:>3}  {:>8.4}  {:<28} {}", n.batch, n.total_ms, n.op, n.node);
+            }
+        }
+    }
     // A whole decision (successors, entropies, net, argmin) with the default plans.
     let mut policy = ValueNetPolicy::new(Arc::new(net), 1, 1e-9);
     let ctx = DecisionContext { kernel: &kernel, belief: &belief, cell, steps_left };
@@ -141,7 +160,11 @@ pub fn run(args: &NetbenchArgs) -> Result<()> {
             report["arch"],
             args.repeats
         );
-        println!("  tract, net only, by largest batch plan (ms): {}", report["tract_net_median_ms"]);
+        println!("  tract, net only, by batch plans (ms): {}", report["tract_net_median_ms"]);
+        println!(
+            "  best: {}; default for this architecture: {}",
+            report["tract_best_batching"], report["default_batching"]
+        );
         println!("  tract, one whole decision, depth 1: {decision:.3} ms; depth 2: {decision2:.2} ms");
         println!(
             "  tract, depth 1, skip mass {}: {decision_skip:.3} ms ({} of {n} successors evaluated)",
@@ -154,6 +177,14 @@ pub fn run(args: &NetbenchArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+fn batching_name(b: Batching) -> String {
+    match b {
+        Batching::PowersOfTwo(max) => format!("max_batch_{max}"),
+        Batching::Exact(max) => format!("exact_up_to_{max}"),
+        Batching::Auto => "auto".into(),
+    }
 }
 
 fn tempfile_dir() -> Result<std::path::PathBuf> {

@@ -1,7 +1,11 @@
-//! Value networks: the configuration signature shared with the trainer.
+//! Value networks: loading and checking a trained net ([`net`]), running
+//! its batches through tract ([`plans`]), and the configuration signature
+//! shared with the trainer ([`signature`]).
 
 pub mod net;
+pub mod plans;
 pub mod signature;
 
-pub use net::{CheckPoint, ModelMeta, Objective, Session, ValueNet, ValueNetError};
+pub use net::{CheckPoint, ModelMeta, Objective, ValueNet, ValueNetError};
+pub use plans::{Batching, DEFAULT_MAX_BATCH, DEFAULT_MAX_EXACT, NodeTime, Session};
 pub use signature::{Signature, kernel_array, kernel_sha256};

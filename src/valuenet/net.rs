@@ -1,11 +1,8 @@
-//! A trained value net loaded with tract-onnx: metadata check, fixed-shape
-//! plans, batched evaluation.
-//!
-//! tract materialises large im2col buffers for big batches of a CNN, so the
-//! net is run through plans of fixed batch sizes (powers of two up to
-//! [`ValueNet::max_batch`]): a batch of `S` successors is cut into those
-//! sizes (45 = 32 + 8 + 4 + 1) and each piece runs at its own optimised shape.
+//! A trained value net loaded with tract-onnx: metadata, configuration
+//! check, self-check against the trainer's values. How its batches run is
+//! in [`super::plans`].
 
+use super::plans::{Batching, Plans, Session};
 use super::signature::Signature;
 use crate::belief::Belief;
 use crate::config::ModelConfig;
@@ -13,16 +10,12 @@ use crate::grid::Cell;
 use crate::model::HitKernel;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use tract_onnx::prelude::*;
 
 /// The ONNX metadata key the trainer writes (`metadata_props`).
 pub const META_KEY: &str = "plumepilot";
 /// The metadata format this build reads.
 pub const META_FORMAT: u32 = 1;
-/// Largest fixed batch plan [`ValueNet::load_for`] builds.
-pub const DEFAULT_MAX_BATCH: usize = 16;
-
 /// The metadata a trained model carries.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct ModelMeta {
@@ -150,10 +143,7 @@ pub enum ValueNetError {
 pub struct ValueNet {
     meta: ModelMeta,
     path: PathBuf,
-    n_flux: usize,
-    side: usize,
-    /// `plans[k]` runs a batch of `2^k`.
-    plans: Vec<Arc<TypedRunnableModel>>,
+    plans: Plans,
 }
 
 impl std::fmt::Debug for ValueNet {
@@ -168,6 +158,17 @@ impl ValueNet {
     /// `max_batch` (rounded down to a power of two, at least 1) is the
     /// largest fixed batch plan.
     pub fn load(path: &Path, running: &Signature, max_batch: usize) -> Result<Self, ValueNetError> {
+        Self::load_with(path, running, Batching::PowersOfTwo(max_batch), &[])
+    }
+
+    /// [`Self::load`], applying tract's named model transforms (for example
+    /// `conv_nhwc`) to each plan before it is optimised.
+    pub fn load_with(
+        path: &Path,
+        running: &Signature,
+        batching: Batching,
+        transforms: &[&str],
+    ) -> Result<Self, ValueNetError> {
         let load_err =
             |e: &dyn std::fmt::Display| ValueNetError::Load { path: path.into(), message: e.to_string() };
         let meta_err = |m: String| ValueNetError::Metadata { path: path.into(), message: m };
@@ -226,27 +227,19 @@ impl ValueNet {
             }
         }
         let model = onnx.model_for_proto_model(&proto).map_err(|e| load_err(&e))?;
-        let mut plans = Vec::new();
-        let mut batch = 1usize;
-        while batch <= max_batch.max(1) {
-            let plan = model
-                .clone()
-                .with_input_fact(0, f32::fact([batch, n_flux, side, side]).into())
-                .and_then(|m| m.with_input_fact(1, f32::fact([batch, 1]).into()))
-                .and_then(|m| m.into_optimized())
-                .and_then(|m| m.into_runnable())
-                .map_err(|e| load_err(&e))?;
-            plans.push(plan);
-            batch *= 2;
-        }
-        Ok(ValueNet { meta, path: path.into(), n_flux, side, plans })
+        let batching = match batching {
+            Batching::Auto => Batching::default_for(meta.arch()),
+            other => other,
+        };
+        let plans = Plans::new(model, n_flux, side, batching, transforms).map_err(|e| load_err(&e))?;
+        Ok(ValueNet { meta, path: path.into(), plans })
     }
 
     /// Loads `path` for a running configuration and its kernel, with the
-    /// default batch plans ([`DEFAULT_MAX_BATCH`]), and refuses it unless it
+    /// default batch plans ([`Batching::default_for`] its architecture), and refuses it unless it
     /// reproduces the trainer's check values ([`Self::self_check`]).
     pub fn load_for(path: &Path, cfg: &ModelConfig, kernel: &HitKernel) -> Result<Self, ValueNetError> {
-        let net = Self::load(path, &Signature::of(cfg, kernel), DEFAULT_MAX_BATCH)?;
+        let net = Self::load_with(path, &Signature::of(cfg, kernel), Batching::Auto, &[])?;
         let err = net.self_check(kernel)?;
         if err > CHECK_TOLERANCE {
             return Err(ValueNetError::Metadata {
@@ -294,12 +287,16 @@ impl ValueNet {
 
     /// Floats per input belief (`Nflux * (2N-1)^2`).
     pub fn input_len(&self) -> usize {
-        self.n_flux * self.side * self.side
+        self.plans.input_len()
     }
 
-    /// Largest fixed batch plan.
-    pub fn max_batch(&self) -> usize {
-        1 << (self.plans.len() - 1)
+    /// How batches are cut into tract runs.
+    pub fn batching(&self) -> Batching {
+        self.plans.batching()
+    }
+
+    pub(super) fn plans(&self) -> &Plans {
+        &self.plans
     }
 
     /// Values (nats) of `steps.len()` centred beliefs laid end to end in
@@ -309,70 +306,10 @@ impl ValueNet {
         self.session()?.values(self, beliefs, steps, out)
     }
 
-    /// Run states for every plan, reused across calls (tract allocates a
-    /// state per plain `run`).
+    /// Run states for this net's plans, reused across calls (a policy
+    /// keeps one per thread).
     pub fn session(&self) -> Result<Session, ValueNetError> {
-        let states = self
-            .plans
-            .iter()
-            .map(|p| p.spawn().map_err(|e| ValueNetError::Run(e.to_string())))
-            .collect::<Result<Vec<_>, _>>()?;
-        Ok(Session { states })
-    }
-}
-
-/// Run states of one value net's plans, for one thread; made by
-/// [`ValueNet::session`] and only used with that net.
-pub struct Session {
-    states: Vec<TypedSimpleState>,
-}
-
-impl std::fmt::Debug for Session {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Session").field("plans", &self.states.len()).finish()
-    }
-}
-
-impl Session {
-    /// See [`ValueNet::values`]; `net` is the net that made this session.
-    pub fn values(
-        &mut self,
-        net: &ValueNet,
-        beliefs: &[f32],
-        steps: &[f32],
-        out: &mut Vec<f32>,
-    ) -> Result<(), ValueNetError> {
-        let len = net.input_len();
-        if beliefs.len() != steps.len() * len {
-            return Err(ValueNetError::Run(format!(
-                "{} floats for {} beliefs of {len}",
-                beliefs.len(),
-                steps.len()
-            )));
-        }
-        let run = |e: anyhow::Error| ValueNetError::Run(e.to_string());
-        out.clear();
-        let mut start = 0;
-        while start < steps.len() {
-            let left = steps.len() - start;
-            let k = ((usize::BITS - 1 - left.leading_zeros()) as usize).min(self.states.len() - 1);
-            let b = 1usize << k;
-            let x = Tensor::from_shape(
-                &[b, net.n_flux, net.side, net.side],
-                &beliefs[start * len..(start + b) * len],
-            )
-            .map_err(run)?;
-            let t = Tensor::from_shape(&[b, 1], &steps[start..start + b]).map_err(run)?;
-            let res = self.states[k].run(tvec!(x.into_tvalue(), t.into_tvalue())).map_err(run)?;
-            let view = res[0].try_as_plain_ram().map_err(run)?;
-            let v = view.as_slice::<f32>().map_err(run)?;
-            if v.len() != b {
-                return Err(ValueNetError::Run(format!("output of {} values for a batch of {b}", v.len())));
-            }
-            out.extend(v.iter().map(|x| x.max(0.0)));
-            start += b;
-        }
-        Ok(())
+        Ok(Session::new(&self.plans))
     }
 }
 
