@@ -14,7 +14,7 @@ use plumepilot::config::ModelConfig;
 use plumepilot::eval::evaluate;
 use plumepilot::grid::Cell;
 use plumepilot::policy::{DecisionContext, Policy, PolicyKind, PolicySpec, ValueNetPolicy};
-use plumepilot::valuenet::{ValueNet, ValueNetError};
+use plumepilot::valuenet::{Batching, Signature, ValueNet, ValueNetError};
 use plumepilot::{Belief, HitKernel};
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -53,6 +53,38 @@ fn shipped_models_load_match_the_trainer_and_play() {
         net.values(&batch, &steps, &mut seven).unwrap();
         for v in &seven {
             assert!((v - one[0]).abs() <= 1e-4 * one[0].abs().max(1.0), "{v} vs {}", one[0]);
+        }
+        // Every way of cutting a batch of distinct beliefs into tract runs
+        // gives each belief its own value, in order.
+        let (mut xs, mut ts) = (Vec::new(), Vec::new());
+        for k in 0..11usize {
+            let cell = Cell::new(k % 11, (3 * k) % 11);
+            let mut b = Belief::uniform(&kernel);
+            b.update(&kernel, cell, k % 3).unwrap();
+            xs.extend(b.centred_tensor(cell).iter().map(|&p| p as f32));
+            ts.push((k % 19) as f32 + 1.0);
+        }
+        let signature = Signature::of(&cfg, &kernel);
+        let mut want = Vec::new();
+        ValueNet::load_with(&path, &signature, Batching::PowersOfTwo(1), &[])
+            .unwrap()
+            .values(&xs, &ts, &mut want)
+            .unwrap();
+        assert!(want.windows(2).any(|w| (w[0] - w[1]).abs() > 1e-3), "{want:?}");
+        let err =
+            ValueNet::load_with(&path, &signature, Batching::Exact(2), &["no_such_transform"]).unwrap_err();
+        assert!(err.to_string().contains("tract has no model transform `no_such_transform`"), "{err}");
+        for batching in [Batching::PowersOfTwo(4), Batching::Exact(64), Batching::Exact(3)] {
+            let cut = ValueNet::load_with(&path, &signature, batching, &[]).unwrap();
+            let mut session = cut.session().unwrap();
+            let mut got = Vec::new();
+            for _ in 0..2 {
+                session.values(&cut, &xs, &ts, &mut got).unwrap();
+                for (g, w) in got.iter().zip(&want) {
+                    assert!((g - w).abs() <= 1e-4 * w.abs().max(1.0), "{batching:?}: {got:?} vs {want:?}");
+                }
+                assert_eq!(got.len(), want.len());
+            }
         }
         // Skipping the net on each move's least likely outcomes (1% of its
         // probability) halves the evaluations and moves each action's value
@@ -247,6 +279,41 @@ fn the_trainer_trains_exports_and_hands_over_a_model() {
         let text = ValueNet::load_for(&model, &paper_cfg, &paper_kernel).unwrap_err().to_string();
         assert!(text.contains("grid_size: model 5, running 11"), "{text}");
     }
+
+    // A fresh run started from an exported model's weights (no iterations)
+    // exports the same function; another architecture is refused by name.
+    let fc = dir.path().join("fc.onnx");
+    let again = dir.path().join("fc-again.onnx");
+    let start_from = |arch: &str, out: &Path| {
+        Command::new(&python)
+            .current_dir(root.join("models"))
+            .args(["-m", "plumetrain", "train", "--no-progress", "--kernel"])
+            .arg(&tiny)
+            .arg("--run")
+            .arg(dir.path().join(format!("run-init-{arch}")))
+            .args(["--arch", arch, "--width", "8", "--iterations", "0", "--eval-episodes", "20"])
+            .args(["--terminal-success", "5", "--init-from"])
+            .arg(&fc)
+            .arg("--export")
+            .arg(out)
+            .output()
+            .unwrap()
+    };
+    let out = start_from("fc", &again);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let a = ValueNet::load_for(&fc, &cfg, &kernel).unwrap();
+    let b = ValueNet::load_for(&again, &cfg, &kernel).unwrap();
+    let mut belief = Belief::uniform(&kernel);
+    belief.update(&kernel, Cell::new(2, 2), 1).unwrap();
+    let x: Vec<f32> = belief.centred_tensor(Cell::new(2, 2)).iter().map(|&p| p as f32).collect();
+    let (mut va, mut vb) = (Vec::new(), Vec::new());
+    a.values(&x, &[3.0], &mut va).unwrap();
+    b.values(&x, &[3.0], &mut vb).unwrap();
+    assert!((va[0] - vb[0]).abs() <= 1e-5 * va[0].abs().max(1.0), "{va:?} != {vb:?}");
+    let out = start_from("cnn", &dir.path().join("cnn-from-fc.onnx"));
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("does not hold this architecture's parameters"), "{err}");
 }
 
 #[test]

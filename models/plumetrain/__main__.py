@@ -115,4 +115,8 @@ def _export(run: Run, phys: Physics, out: Path, results: dict | None, commands: 
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except ValueError as e:  # bad input (a checkpoint or model for something else): one line, no traceback
+        print(f"plumetrain: error: {e}", file=sys.stderr)
+        sys.exit(2)

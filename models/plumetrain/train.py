@@ -47,6 +47,10 @@ class TrainConfig:
     terminal_success: float = 0.0
     success_threshold: float = 0.5
     mirror: bool = True
+    # A fresh run starts from the weights of this exported model (same
+    # architecture), for example to continue a shipped net under another
+    # objective; "" starts from random weights.
+    init_from: str = ""
     seed: int = 1
     eval_every: int = 250
     eval_episodes: int = 2000
@@ -97,6 +101,21 @@ class Memory:
         self.filled = min(self.filled + n, size)
 
 
+def load_onnx_weights(net: nets.ValueNet, path: Path) -> None:
+    """Copies the weights of an exported model (its ONNX initialisers, which
+    the exporter names after the parameters) into ``net``; refuses a model
+    whose parameters differ in name or shape."""
+    import onnx
+    from onnx import numpy_helper
+
+    inits = {i.name: numpy_helper.to_array(i) for i in onnx.load(str(path)).graph.initializer}
+    state = net.state_dict()
+    wrong = [k for k, v in state.items() if k not in inits or tuple(inits[k].shape) != tuple(v.shape)]
+    if wrong:
+        raise ValueError(f"{path} does not hold this architecture's parameters: {', '.join(wrong)} differ or are missing")
+    net.load_state_dict({k: torch.from_numpy(inits[k].copy()) for k in state})
+
+
 @dataclass
 class Run:
     """A training run's folder: checkpoint, log, config."""
@@ -124,6 +143,8 @@ class Run:
         net = nets.build(cfg.arch, phys.n_flux, phys.m, phys.steps, cfg.width, cfg.entropy_input)
         if cfg.input_scale > 0:
             net.in_scale = cfg.input_scale
+        if cfg.init_from:
+            load_onnx_weights(net, Path(cfg.init_from))
         dev = phys.device
         net = net.to(dev)
         gen = torch.Generator(device=dev).manual_seed(cfg.seed)
