@@ -14,15 +14,21 @@ cd models
   --entropy-input false --threads 1 --eval-every 200
 "$py" -m plumetrain train --kernel ../target/kernel --run ../target/train/fc-plain --resume \
   --iterations 7000 --lr 1e-4 --lr-final 1e-5 --export ../target/train/fc-plain/model.onnx
-# FC with a terminal success cost (beyond the paper; the shipped fc-success.onnx):
-# the horizon's value is 10 nats * (1 - P(success)), a larger replay memory and a
+# FC with a terminal success cost (beyond the paper): first from random weights with
+# the horizon's value at 10 nats * (1 - P(success)), a larger replay memory and a
 # slower exploration decay. The shipped run began with --iterations 7500 and was
 # shortened to this 5,000-iteration schedule at iteration 91, on two threads from
 # iteration 1,238 (train_log.jsonl and the model's metadata log every command).
-"$py" -m plumetrain train --kernel ../target/kernel --run ../target/train/fc-success --resume \
+"$py" -m plumetrain train --kernel ../target/kernel --run ../target/train/fc-success10 --resume \
   --entropy-input false --threads 2 --iterations 5000 --lr 3e-4 --lr-final 2e-5 --memory 40000 \
   --eps-decay-iterations 1000 --eval-every 500 --terminal-success 10 \
-  --export ../target/train/fc-success/model.onnx
+  --export ../target/train/fc-success10/model.onnx
+# ... then 2,500 iterations more from its weights with a cost of 30 nats (the shipped
+# fc-success.onnx; its logged --init-from names the 10-nat net, then shipped under that name).
+"$py" -m plumetrain train --kernel ../target/kernel --run ../target/train/fc-success --resume \
+  --entropy-input false --threads 1 --iterations 2500 --lr 1e-4 --lr-final 1e-5 --memory 40000 \
+  --eps-start 0.05 --eps-decay-iterations 1000 --eval-every 250 --terminal-success 30 \
+  --init-from ../target/train/fc-success10/model.onnx --export ../target/train/fc-success/model.onnx
 # CNN: 4 conv layers of 16 filters (3x3, ReLU, 2/2 average pooling), linear output
 # (the shipped cnn.onnx stopped at iteration 1,324 of this schedule).
 "$py" -m plumetrain train --kernel ../target/kernel --run ../target/train/cnn16 --resume \

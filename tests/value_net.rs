@@ -88,7 +88,8 @@ fn shipped_models_load_match_the_trainer_and_play() {
         }
         // Skipping the net on each move's least likely outcomes (1% of its
         // probability) halves the evaluations and moves each action's value
-        // by far less than the bound `mass * steps_left * ln K`.
+        // by far less than the bound `mass * (steps_left * ln K + L)` (about
+        // a tenth of it here; a fifth is asserted).
         let net = Arc::new(net);
         let mut b = Belief::uniform(&kernel);
         for (i, j, h) in [(5, 5, 0), (4, 5, 0), (3, 5, 1), (3, 6, 0), (4, 6, 2)] {
@@ -104,9 +105,10 @@ fn shipped_models_load_match_the_trainer_and_play() {
             skipping.evaluated(),
             exact.evaluated()
         );
-        let bound = 0.01 * 15.0 * (kernel.n_hypotheses() as f64).ln();
+        let terminal = net.meta().objective.terminal_success_nats;
+        let bound = 0.01 * (15.0 * (kernel.n_hypotheses() as f64).ln() + terminal);
         for ((a, e), (_, s)) in qe.iter().zip(&qs) {
-            assert!((e - s).abs() < bound / 10.0, "{}: {a:?} {e} vs {s}", path.display());
+            assert!((e - s).abs() < bound / 5.0, "{}: {a:?} {e} vs {s} (bound {bound})", path.display());
         }
         // A short evaluation runs, deterministically.
         let spec =

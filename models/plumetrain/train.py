@@ -138,12 +138,14 @@ class Run:
         return self.folder / "checkpoint.pt"
 
     @staticmethod
-    def create(folder: Path, cfg: TrainConfig, phys: Physics) -> "Run":
+    def create(folder: Path, cfg: TrainConfig, phys: Physics, fresh: bool = True) -> "Run":
+        """A run at iteration 0; ``fresh=False`` (a checkpoint's weights
+        follow) skips ``init_from``."""
         torch.manual_seed(cfg.seed)
         net = nets.build(cfg.arch, phys.n_flux, phys.m, phys.steps, cfg.width, cfg.entropy_input)
         if cfg.input_scale > 0:
             net.in_scale = cfg.input_scale
-        if cfg.init_from:
+        if cfg.init_from and fresh:
             load_onnx_weights(net, Path(cfg.init_from))
         dev = phys.device
         net = net.to(dev)
@@ -167,7 +169,7 @@ class Run:
                 setattr(cfg, key, value)
         if state["signature"] != phys.signature:
             raise ValueError("the checkpoint was trained for another configuration (signature differs)")
-        run = Run.create(folder, cfg, phys)
+        run = Run.create(folder, cfg, phys, fresh=False)
         run.net.load_state_dict(state["net"])
         run.target.load_state_dict(state["net"])
         run.opt.load_state_dict(state["opt"])

@@ -78,7 +78,8 @@ impl ValueNetPolicy {
     /// still exact, their value is that of the nearest evaluated hit count
     /// of the same move. Each move's value then errs by at most
     /// `mass` times the spread of its successors' values (below
-    /// `steps_left * ln K` nats); 0 (the default) evaluates every outcome.
+    /// `steps_left * ln K + L` nats, `L` the objective's terminal success
+    /// cost); 0 (the default) evaluates every outcome.
     pub fn with_skip_mass(mut self, mass: f64) -> Self {
         self.skip_mass = if mass.is_finite() { mass.clamp(0.0, 0.5) } else { 0.0 };
         self
