@@ -35,8 +35,15 @@ cd models
   --arch cnn --width 16 --iterations 2000 --grad-steps 4 --episodes-per-iteration 10 --memory 4000 \
   --eps-decay-iterations 300 --eval-every 200 --eval-episodes 1000 --threads 1 \
   --export ../target/train/cnn16/model.onnx
+# ... and continued with a terminal success cost of 10 nats (the shipped cnn-success.onnx;
+# its logged --init-from names models/cnn.onnx, the same net).
+"$py" -m plumetrain train --kernel ../target/kernel --run ../target/train/cnn-success --resume \
+  --arch cnn --width 16 --iterations 1500 --grad-steps 4 --episodes-per-iteration 10 --memory 4000 \
+  --eps-start 0.05 --eps-decay-iterations 300 --eval-every 250 --eval-episodes 1000 --threads 1 \
+  --lr 1e-4 --lr-final 1e-5 --terminal-success 10 --init-from ../target/train/cnn16/model.onnx \
+  --export ../target/train/cnn-success/model.onnx
 cd ..
-for name in fc fc-success cnn; do
+for name in fc fc-success cnn cnn-success; do
   case $name in fc) run=fc-plain ;; cnn) run=cnn16 ;; *) run=$name ;; esac
   ./target/debug/plumepilot eval --policy value-net --model "target/train/$run/model.onnx" \
     --episodes 5000 --seed 1 --json "docs/results/value-net-$name.json"

@@ -6,19 +6,18 @@
 //! FC net three times slower than fixed plans here, so every plan has a
 //! fixed batch size and a batch is cut into pieces that have one:
 //! - [`Batching::PowersOfTwo`]: plans of 1, 2, 4, ... built at load; 45
-//!   successors run as 32 + 8 + 4 + 1. For the CNN, whose cost grows with
-//!   tract's im2col buffers (sonos/tract#570), pieces of at most 16 are the
-//!   fastest.
-//! - [`Batching::Exact`]: a plan for each batch size, built on its first
-//!   use; 45 successors run as one piece. The FC net's cost is mostly per
-//!   run, so one run is the fastest.
+//!   successors run as 32 + 8 + 4 + 1.
+//! - [`Batching::Exact`]: a plan for each batch size up to a largest one,
+//!   built on its first use; 45 successors run as one piece (FC, up to 64),
+//!   or as 16 + 16 + 13 (CNN, up to 16: its cost grows with tract's im2col
+//!   buffers, sonos/tract#570). Fewer runs cost less per-run overhead.
 
 use super::net::{ValueNet, ValueNetError};
 use serde::Serialize;
 use std::sync::{Arc, OnceLock};
 use tract_onnx::prelude::*;
 
-/// Largest fixed batch plan [`Batching::default_for`] gives a CNN.
+/// Largest plan [`Batching::default_for`] gives a CNN.
 pub const DEFAULT_MAX_BATCH: usize = 16;
 /// Largest exact plan [`Batching::default_for`] gives an FC net (five moves
 /// of nine hit values: a whole depth-1 decision).
@@ -41,11 +40,7 @@ pub enum Batching {
 impl Batching {
     /// The fastest measured choice for an architecture (`fc` or `cnn`).
     pub fn default_for(arch: &str) -> Self {
-        if arch == "fc" {
-            Batching::Exact(DEFAULT_MAX_EXACT)
-        } else {
-            Batching::PowersOfTwo(DEFAULT_MAX_BATCH)
-        }
+        if arch == "fc" { Batching::Exact(DEFAULT_MAX_EXACT) } else { Batching::Exact(DEFAULT_MAX_BATCH) }
     }
 }
 
@@ -74,7 +69,7 @@ impl Plans {
         transforms: &[&str],
     ) -> TractResult<Self> {
         let batching = match batching {
-            Batching::Auto => Batching::PowersOfTwo(DEFAULT_MAX_BATCH),
+            Batching::Auto => Batching::Exact(DEFAULT_MAX_BATCH),
             b => b,
         };
         let (sizes, eager) = match batching {
