@@ -227,11 +227,8 @@ impl ValueNet {
             }
         }
         let model = onnx.model_for_proto_model(&proto).map_err(|e| load_err(&e))?;
-        let batching = match batching {
-            Batching::Auto => Batching::default_for(meta.arch()),
-            other => other,
-        };
-        let plans = Plans::new(model, n_flux, side, batching, transforms).map_err(|e| load_err(&e))?;
+        let plans =
+            Plans::new(model, meta.arch(), n_flux, side, batching, transforms).map_err(|e| load_err(&e))?;
         Ok(ValueNet { meta, path: path.into(), plans })
     }
 
@@ -288,11 +285,6 @@ impl ValueNet {
     /// Floats per input belief (`Nflux * (2N-1)^2`).
     pub fn input_len(&self) -> usize {
         self.plans.input_len()
-    }
-
-    /// How batches are cut into tract runs.
-    pub fn batching(&self) -> Batching {
-        self.plans.batching()
     }
 
     pub(super) fn plans(&self) -> &Plans {

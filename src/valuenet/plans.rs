@@ -42,6 +42,23 @@ impl Batching {
     pub fn default_for(arch: &str) -> Self {
         if arch == "fc" { Batching::Exact(DEFAULT_MAX_EXACT) } else { Batching::Exact(DEFAULT_MAX_BATCH) }
     }
+
+    /// The plan sizes, ascending, and how many of them to build at load,
+    /// for a model of architecture `arch`.
+    fn plan_sizes(self, arch: &str) -> (Vec<usize>, usize) {
+        match self {
+            Batching::PowersOfTwo(max) => {
+                let sizes: Vec<usize> = std::iter::successors(Some(1usize), |b| b.checked_mul(2))
+                    .take_while(|b| *b <= max.max(1))
+                    .collect();
+                let n = sizes.len();
+                (sizes, n)
+            }
+            Batching::Exact(max) => ((1..=max.max(1)).collect(), 1),
+            // `default_for` never answers `Auto`.
+            Batching::Auto => Self::default_for(arch).plan_sizes(arch),
+        }
+    }
 }
 
 /// A model's plans: the batch sizes it runs at and, for each, the plan once
@@ -51,50 +68,31 @@ pub(super) struct Plans {
     n_flux: usize,
     side: usize,
     transforms: Vec<String>,
-    batching: Batching,
     /// Batch sizes, ascending; `sizes[k]` runs through `built[k]`.
     sizes: Vec<usize>,
     built: Vec<OnceLock<Arc<TypedRunnableModel>>>,
 }
 
 impl Plans {
-    /// Plans for `model` (inputs `[B, n_flux, side, side]` and `[B, 1]`);
-    /// builds the batch-1 plan and, for powers of two, every plan now, so
-    /// a model tract cannot run is refused at load.
+    /// Plans for `model` of architecture `arch` (inputs `[B, n_flux, side,
+    /// side]` and `[B, 1]`); builds the batch-1 plan and, for powers of
+    /// two, every plan now, so a model tract cannot run is refused at load.
     pub(super) fn new(
         model: InferenceModel,
+        arch: &str,
         n_flux: usize,
         side: usize,
         batching: Batching,
         transforms: &[&str],
     ) -> TractResult<Self> {
-        let batching = match batching {
-            Batching::Auto => Batching::Exact(DEFAULT_MAX_BATCH),
-            b => b,
-        };
-        let (sizes, eager) = match batching {
-            Batching::PowersOfTwo(max) => {
-                let sizes: Vec<usize> = std::iter::successors(Some(1usize), |b| b.checked_mul(2))
-                    .take_while(|b| *b <= max.max(1))
-                    .collect();
-                let n = sizes.len();
-                (sizes, n)
-            }
-            Batching::Exact(max) => ((1..=max.max(1)).collect(), 1),
-            Batching::Auto => (vec![1], 1),
-        };
+        let (sizes, eager) = batching.plan_sizes(arch);
         let built = sizes.iter().map(|_| OnceLock::new()).collect();
         let transforms = transforms.iter().map(|t| t.to_string()).collect();
-        let plans = Plans { model, n_flux, side, transforms, batching, sizes, built };
+        let plans = Plans { model, n_flux, side, transforms, sizes, built };
         for k in 0..eager {
             plans.plan(k)?;
         }
         Ok(plans)
-    }
-
-    /// How batches are cut.
-    pub(super) fn batching(&self) -> Batching {
-        self.batching
     }
 
     /// Floats per belief.
