@@ -57,7 +57,7 @@ pub struct NetbenchArgs {
     /// outcomes up to this total probability (`eval --skip-mass`).
     #[arg(long, default_value_t = 0.01)]
     pub skip_mass: f64,
-    /// Also time every node of the plans (largest plan: the fastest one
+    /// Also time every node of the plans (with the fastest batching
     /// found) and print where the net's time goes.
     #[arg(long)]
     pub profile: bool,
