@@ -323,6 +323,10 @@ pub struct EvalArgs {
     /// probabilities add up to at most this (0 = evaluate every outcome).
     #[arg(long, default_value_t = 0.0)]
     pub skip_mass: f64,
+    /// Value net: value each leaf as the mean over the belief and its
+    /// crosswind mirror image (twice the net evaluations).
+    #[arg(long)]
+    pub mirror: bool,
     /// No progress bar.
     #[arg(long, short)]
     pub quiet: bool,
@@ -360,6 +364,7 @@ impl EvalArgs {
             success_steps: self.success_steps,
             success_threshold: model.success_threshold,
             skip_mass: self.skip_mass,
+            mirror: self.mirror,
         })
     }
 }

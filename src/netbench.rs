@@ -114,6 +114,12 @@ pub fn run(args: &NetbenchArgs) -> Result<()> {
     report["skip_mass"] = serde_json::json!(args.skip_mass);
     report["tract_decision_skip_median_ms"] = serde_json::json!(decision_skip);
     report["skip_evaluated"] = serde_json::json!(skipping.evaluated());
+    let mut mirrored = ValueNetPolicy::new(policy.net().clone(), 1, 1e-9).with_mirror(true);
+    let decision_mirror = median_ms(args.repeats, || {
+        mirrored.decide(&ctx)?;
+        Ok(())
+    })?;
+    report["tract_decision_mirror_median_ms"] = serde_json::json!(decision_mirror);
     let mut policy2 = ValueNetPolicy::new(policy.net().clone(), 2, 1e-9);
     let decision2 = median_ms((args.repeats / 10).max(5), || {
         policy2.decide(&ctx)?;
@@ -171,6 +177,7 @@ pub fn run(args: &NetbenchArgs) -> Result<()> {
             args.skip_mass,
             skipping.evaluated()
         );
+        println!("  tract, depth 1, mirror images too: {decision_mirror:.3} ms");
         if let Some(r) = report.get("tract_over_onnxruntime") {
             println!("  onnxruntime (ms): {}", report["onnxruntime"]);
             println!("  tract (best plan) / onnxruntime (best) = {:.2}", r.as_f64().unwrap_or(f64::NAN));

@@ -12,7 +12,7 @@
 
 use plumepilot::config::ModelConfig;
 use plumepilot::eval::evaluate;
-use plumepilot::grid::Cell;
+use plumepilot::grid::{Action, Cell};
 use plumepilot::policy::{DecisionContext, Policy, PolicyKind, PolicySpec, ValueNetPolicy};
 use plumepilot::valuenet::{Batching, Signature, ValueNet, ValueNetError};
 use plumepilot::{Belief, HitKernel};
@@ -110,6 +110,28 @@ fn shipped_models_load_match_the_trainer_and_play() {
         for ((a, e), (_, s)) in qe.iter().zip(&qs) {
             assert!((e - s).abs() < bound / 5.0, "{}: {a:?} {e} vs {s} (bound {bound})", path.display());
         }
+        // The model is symmetric under the crosswind mirror j -> N-1-j; with
+        // `with_mirror` each leaf averages the net over both images, so the
+        // mirrored belief's action values are this one's with j-moves swapped.
+        let mut m = Belief::uniform(&kernel);
+        for (i, j, h) in [(5, 5, 0), (4, 5, 0), (3, 5, 1), (3, 4, 0), (4, 4, 2)] {
+            m.update(&kernel, Cell::new(i, j), h).unwrap();
+        }
+        let mctx = DecisionContext { kernel: &kernel, belief: &m, cell: Cell::new(4, 4), steps_left: 15 };
+        let swap = |a: Action| match a {
+            Action::JMinus => Action::JPlus,
+            Action::JPlus => Action::JMinus,
+            a => a,
+        };
+        let asymmetry = |mirror: bool| {
+            let mut p = ValueNetPolicy::new(net.clone(), 1, 1e-9).with_mirror(mirror);
+            let (q, qm) = (p.action_values(&ctx).unwrap(), p.action_values(&mctx).unwrap());
+            let value = |qs: &[(Action, f64)], a: Action| qs.iter().find(|(b, _)| *b == a).unwrap().1;
+            q.iter().map(|(a, v)| (v - value(&qm, swap(*a))).abs() / v.abs().max(1.0)).fold(0.0, f64::max)
+        };
+        let (plain, mirrored) = (asymmetry(false), asymmetry(true));
+        assert!(mirrored < 1e-5, "{}: mirrored values differ by {mirrored}", path.display());
+        assert!(plain > 10.0 * mirrored, "{}: the net alone is already symmetric ({plain})", path.display());
         // A short evaluation runs, deterministically.
         let spec =
             PolicySpec { kind: PolicyKind::ValueNet, depth: 1, net: Some(net), ..PolicySpec::default() };
@@ -339,6 +361,25 @@ fn the_command_line_flies_and_evaluates_a_value_net() {
     // The log records the policy and its model, so replay can check the actions.
     let text = run(Command::new(bin).arg("replay").arg(&log));
     assert!(!text.contains("warning"), "{text}");
+    // `survey.mirror` from a config file reaches the policy, the log and replay.
+    let config = dir.path().join("mirror.toml");
+    std::fs::write(&config, "[survey]\nmirror = true\n").unwrap();
+    let mirrored = dir.path().join("mirror.jsonl");
+    let out = Command::new(bin)
+        .args(["demo", "--json", "--virtual-clock", "--policy", "value-net", "--config"])
+        .arg(&config)
+        .arg("--model")
+        .arg(&model)
+        .arg("--log")
+        .arg(&mirrored)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let start: serde_json::Value =
+        serde_json::from_str(std::fs::read_to_string(&mirrored).unwrap().lines().next().unwrap()).unwrap();
+    assert_eq!(start["config"]["survey"]["mirror"], serde_json::json!(true), "{start}");
+    let out = Command::new(bin).arg("replay").arg(&mirrored).output().unwrap();
+    assert!(out.status.success() && out.stderr.is_empty(), "{}", String::from_utf8_lossy(&out.stderr));
 
     let out = run(Command::new(bin)
         .args([

@@ -192,6 +192,9 @@ pub struct SurveySection {
     /// Value net: skip the net on each move's least likely outcomes whose
     /// probabilities add up to at most this (0 = evaluate all; at most 0.5).
     pub skip_mass: f64,
+    /// Value net: average the net over each leaf and its crosswind mirror
+    /// image (twice the net evaluations).
+    pub mirror: bool,
     /// Seed of random policies.
     pub seed: u64,
     /// After the last step: `rtl` or `land`.
@@ -241,6 +244,7 @@ impl Default for SurveySection {
             depth: 2,
             success_steps: 0,
             skip_mass: 0.0,
+            mirror: false,
             seed: 1,
             finish: Finish::Rtl,
             min_battery_pct: 30.0,

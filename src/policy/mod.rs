@@ -138,6 +138,9 @@ pub struct PolicySpec {
     /// outcomes up to this total probability (0 = none; see
     /// [`ValueNetPolicy::with_skip_mass`]).
     pub skip_mass: f64,
+    /// [`PolicyKind::ValueNet`]: average the net over each leaf and its
+    /// crosswind mirror image (see [`ValueNetPolicy::with_mirror`]).
+    pub mirror: bool,
 }
 
 impl Default for PolicySpec {
@@ -151,6 +154,7 @@ impl Default for PolicySpec {
             success_steps: 0,
             success_threshold: 0.5,
             skip_mass: 0.0,
+            mirror: false,
         }
     }
 }
@@ -170,7 +174,8 @@ impl PolicySpec {
                 Some(net) => Box::new(
                     ValueNetPolicy::new(net.clone(), self.depth, self.prune_p)
                         .with_success_steps(self.success_steps, self.success_threshold)
-                        .with_skip_mass(self.skip_mass),
+                        .with_skip_mass(self.skip_mass)
+                        .with_mirror(self.mirror),
                 ),
                 None => Box::new(NoModel),
             },
@@ -197,6 +202,7 @@ impl PolicySpec {
             success_steps: survey.success_steps,
             success_threshold: model.success_threshold,
             skip_mass: survey.skip_mass,
+            mirror: survey.mirror,
             ..PolicySpec::default()
         })
     }
@@ -213,6 +219,9 @@ impl PolicySpec {
                 }
                 if self.skip_mass > 0.0 {
                     label += &format!(", skip mass {}", self.skip_mass);
+                }
+                if self.mirror {
+                    label += ", mirror";
                 }
                 label + "]"
             }

@@ -40,6 +40,7 @@ pub struct ValueNetPolicy {
     success_steps: usize,
     success_threshold: f64,
     skip_mass: f64,
+    mirror: bool,
     inputs: Vec<f32>,
     steps: Vec<f32>,
     values: Vec<f32>,
@@ -58,6 +59,7 @@ impl ValueNetPolicy {
             success_steps: 0,
             success_threshold: 0.5,
             skip_mass: 0.0,
+            mirror: false,
             inputs: Vec::new(),
             steps: Vec::new(),
             values: Vec::new(),
@@ -82,6 +84,15 @@ impl ValueNetPolicy {
     /// cost); 0 (the default) evaluates every outcome.
     pub fn with_skip_mass(mut self, mass: f64) -> Self {
         self.skip_mass = if mass.is_finite() { mass.clamp(0.0, 0.5) } else { 0.0 };
+        self
+    }
+
+    /// Value each leaf as the mean of the net's values of the belief and of
+    /// its crosswind mirror image (`j -> N-1-j`, under which the model is
+    /// symmetric; the net, trained on both images, is not exactly). Twice
+    /// the net evaluations per decision.
+    pub fn with_mirror(mut self, mirror: bool) -> Self {
+        self.mirror = mirror;
         self
     }
 
@@ -145,7 +156,8 @@ impl ValueNetPolicy {
         Ok(total)
     }
 
-    /// How many beliefs the last decision evaluated with the net.
+    /// How many beliefs the last decision evaluated with the net (mirror
+    /// images included).
     pub fn evaluated(&self) -> usize {
         self.steps.len()
     }
@@ -242,15 +254,40 @@ impl ValueNetPolicy {
         self.steps.clear();
         let depth = self.depth.min(ctx.steps_left.max(1));
         let tree = self.expand(ctx.kernel, ctx.belief, ctx.cell, ctx.steps_left.max(1), depth, 1.0)?;
-        if !self.steps.is_empty() {
+        let leaves = self.steps.len();
+        if leaves > 0 {
+            if self.mirror {
+                append_mirrored(&mut self.inputs, &mut self.steps, 2 * ctx.kernel.grid_size() - 1);
+            }
             let session = match &mut self.session {
                 Some(s) => s,
                 None => self.session.insert(self.net.session()?),
             };
             session.values(&self.net, &self.inputs, &self.steps, &mut self.values)?;
+            if self.mirror && self.values.len() == 2 * leaves {
+                let (own, image) = self.values.split_at_mut(leaves);
+                for (v, w) in own.iter_mut().zip(image.iter()) {
+                    *v = 0.5 * (*v + *w);
+                }
+                self.values.truncate(leaves);
+            }
         }
         Ok(self.backup(&tree))
     }
+}
+
+/// Appends the crosswind mirror image of every agent-centred belief in
+/// `inputs` (`[Nflux][side][side]` each, side `2N-1`): the agent sits on
+/// the centre column, so mirroring the world in `j` reverses each row.
+fn append_mirrored(inputs: &mut Vec<f32>, steps: &mut Vec<f32>, side: usize) {
+    let len = inputs.len();
+    inputs.reserve(len);
+    for r in 0..len / side {
+        for c in (0..side).rev() {
+            inputs.push(inputs[r * side + c]);
+        }
+    }
+    steps.extend_from_within(..);
 }
 
 impl Policy for ValueNetPolicy {
