@@ -283,9 +283,9 @@ fn append_mirrored(inputs: &mut Vec<f32>, steps: &mut Vec<f32>, side: usize) {
     let len = inputs.len();
     inputs.reserve(len);
     for r in 0..len / side {
-        for c in (0..side).rev() {
-            inputs.push(inputs[r * side + c]);
-        }
+        inputs.extend_from_within(r * side..(r + 1) * side);
+        let end = inputs.len();
+        inputs[end - side..].reverse();
     }
     steps.extend_from_within(..);
 }
