@@ -120,6 +120,13 @@ pub fn run(args: &NetbenchArgs) -> Result<()> {
         Ok(())
     })?;
     report["tract_decision_mirror_median_ms"] = serde_json::json!(decision_mirror);
+    let mut mirrored_skip =
+        ValueNetPolicy::new(policy.net().clone(), 1, 1e-9).with_mirror(true).with_skip_mass(args.skip_mass);
+    let decision_mirror_skip = median_ms(args.repeats, || {
+        mirrored_skip.decide(&ctx)?;
+        Ok(())
+    })?;
+    report["tract_decision_mirror_skip_median_ms"] = serde_json::json!(decision_mirror_skip);
     let mut policy2 = ValueNetPolicy::new(policy.net().clone(), 2, 1e-9);
     let decision2 = median_ms((args.repeats / 10).max(5), || {
         policy2.decide(&ctx)?;
@@ -177,7 +184,10 @@ pub fn run(args: &NetbenchArgs) -> Result<()> {
             args.skip_mass,
             skipping.evaluated()
         );
-        println!("  tract, depth 1, mirror images too: {decision_mirror:.3} ms");
+        println!(
+            "  tract, depth 1, mirror images too: {decision_mirror:.3} ms; with skip mass {}: {decision_mirror_skip:.3} ms",
+            args.skip_mass
+        );
         if let Some(r) = report.get("tract_over_onnxruntime") {
             println!("  onnxruntime (ms): {}", report["onnxruntime"]);
             println!("  tract (best plan) / onnxruntime (best) = {:.2}", r.as_f64().unwrap_or(f64::NAN));
