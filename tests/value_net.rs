@@ -345,14 +345,19 @@ fn the_command_line_flies_and_evaluates_a_value_net() {
     let bin = env!("CARGO_BIN_EXE_plumepilot");
     let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/fc.onnx");
     let dir = tempfile::tempdir().unwrap();
+    let demo = |config: Option<&Path>, log: &Path| {
+        let mut cmd = Command::new(bin);
+        cmd.args(["demo", "--json", "--virtual-clock", "--policy", "value-net", "--model"])
+            .arg(&model)
+            .arg("--log")
+            .arg(log);
+        if let Some(config) = config {
+            cmd.arg("--config").arg(config);
+        }
+        cmd.output().unwrap()
+    };
     let log = dir.path().join("demo.jsonl");
-    let out = Command::new(bin)
-        .args(["demo", "--json", "--virtual-clock", "--policy", "value-net", "--model"])
-        .arg(&model)
-        .arg("--log")
-        .arg(&log)
-        .output()
-        .unwrap();
+    let out = demo(None, &log);
     let stdout = String::from_utf8_lossy(&out.stdout);
     let summary: serde_json::Value = serde_json::from_str(&stdout)
         .unwrap_or_else(|e| panic!("{e}: {stdout}\n{}", String::from_utf8_lossy(&out.stderr)));
@@ -365,15 +370,7 @@ fn the_command_line_flies_and_evaluates_a_value_net() {
     let config = dir.path().join("mirror.toml");
     std::fs::write(&config, "[survey]\nmirror = true\n").unwrap();
     let mirrored = dir.path().join("mirror.jsonl");
-    let out = Command::new(bin)
-        .args(["demo", "--json", "--virtual-clock", "--policy", "value-net", "--config"])
-        .arg(&config)
-        .arg("--model")
-        .arg(&model)
-        .arg("--log")
-        .arg(&mirrored)
-        .output()
-        .unwrap();
+    let out = demo(Some(&config), &mirrored);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let start: serde_json::Value =
         serde_json::from_str(std::fs::read_to_string(&mirrored).unwrap().lines().next().unwrap()).unwrap();
