@@ -72,7 +72,7 @@ pub fn run(args: &NetbenchArgs) -> Result<()> {
     let choices = [1usize, 4, 8, 16, 64].map(Batching::PowersOfTwo);
     for batching in choices.into_iter().chain([Batching::Exact(64), Batching::Exact(16)]) {
         let plans = ValueNet::load_with(&args.model, &signature, batching, &transforms)?;
-        let mut session = plans.session()?;
+        let mut session = plans.session();
         let mut out = Vec::new();
         let ms = median_ms(args.repeats, || Ok(session.values(&plans, &inputs, &steps, &mut out)?))?;
         if ms < best.0 {
@@ -85,7 +85,7 @@ pub fn run(args: &NetbenchArgs) -> Result<()> {
     report["default_batching"] = serde_json::json!(batching_name(Batching::default_for(net.meta().arch())));
     if args.profile {
         let plans = ValueNet::load_with(&args.model, &signature, best.1, &transforms)?;
-        let mut session = plans.session()?;
+        let mut session = plans.session();
         let mut nodes = session.profile(&plans, &inputs, &steps, args.repeats)?;
         for n in &mut nodes {
             n.total_ms /= args.repeats.max(1) as f64;
@@ -99,39 +99,28 @@ pub fn run(args: &NetbenchArgs) -> Result<()> {
         }
     }
     // A whole decision (successors, entropies, net, argmin) with the default plans.
-    let mut policy = ValueNetPolicy::new(Arc::new(net), 1, 1e-9);
+    let net = Arc::new(net);
     let ctx = DecisionContext { kernel: &kernel, belief: &belief, cell, steps_left };
-    let decision = median_ms(args.repeats, || {
-        policy.decide(&ctx)?;
-        Ok(())
-    })?;
+    let time = |mut policy: ValueNetPolicy, repeats: usize| -> Result<(f64, usize)> {
+        let ms = median_ms(repeats, || {
+            policy.decide(&ctx)?;
+            Ok(())
+        })?;
+        Ok((ms, policy.evaluated()))
+    };
+    let plain = || ValueNetPolicy::new(net.clone(), 1, 1e-9);
+    let (decision, _) = time(plain(), args.repeats)?;
     report["tract_decision_median_ms"] = serde_json::json!(decision);
-    let mut skipping = ValueNetPolicy::new(policy.net().clone(), 1, 1e-9).with_skip_mass(args.skip_mass);
-    let decision_skip = median_ms(args.repeats, || {
-        skipping.decide(&ctx)?;
-        Ok(())
-    })?;
+    let (decision_skip, skip_evaluated) = time(plain().with_skip_mass(args.skip_mass), args.repeats)?;
     report["skip_mass"] = serde_json::json!(args.skip_mass);
     report["tract_decision_skip_median_ms"] = serde_json::json!(decision_skip);
-    report["skip_evaluated"] = serde_json::json!(skipping.evaluated());
-    let mut mirrored = ValueNetPolicy::new(policy.net().clone(), 1, 1e-9).with_mirror(true);
-    let decision_mirror = median_ms(args.repeats, || {
-        mirrored.decide(&ctx)?;
-        Ok(())
-    })?;
+    report["skip_evaluated"] = serde_json::json!(skip_evaluated);
+    let (decision_mirror, _) = time(plain().with_mirror(true), args.repeats)?;
     report["tract_decision_mirror_median_ms"] = serde_json::json!(decision_mirror);
-    let mut mirrored_skip =
-        ValueNetPolicy::new(policy.net().clone(), 1, 1e-9).with_mirror(true).with_skip_mass(args.skip_mass);
-    let decision_mirror_skip = median_ms(args.repeats, || {
-        mirrored_skip.decide(&ctx)?;
-        Ok(())
-    })?;
+    let (decision_mirror_skip, _) =
+        time(plain().with_mirror(true).with_skip_mass(args.skip_mass), args.repeats)?;
     report["tract_decision_mirror_skip_median_ms"] = serde_json::json!(decision_mirror_skip);
-    let mut policy2 = ValueNetPolicy::new(policy.net().clone(), 2, 1e-9);
-    let decision2 = median_ms((args.repeats / 10).max(5), || {
-        policy2.decide(&ctx)?;
-        Ok(())
-    })?;
+    let (decision2, _) = time(ValueNetPolicy::new(net.clone(), 2, 1e-9), (args.repeats / 10).max(5))?;
     report["tract_depth2_decision_median_ms"] = serde_json::json!(decision2);
     if let Some(python) = &args.onnxruntime {
         let dir = tempfile_dir()?;
@@ -181,8 +170,7 @@ pub fn run(args: &NetbenchArgs) -> Result<()> {
         println!("  tract, one whole decision, depth 1: {decision:.3} ms; depth 2: {decision2:.2} ms");
         println!(
             "  tract, depth 1, skip mass {}: {decision_skip:.3} ms ({} of {n} successors evaluated)",
-            args.skip_mass,
-            skipping.evaluated()
+            args.skip_mass, skip_evaluated
         );
         println!(
             "  tract, depth 1, mirror images too: {decision_mirror:.3} ms; with skip mass {}: {decision_mirror_skip:.3} ms",

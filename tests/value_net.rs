@@ -76,7 +76,7 @@ fn shipped_models_load_match_the_trainer_and_play() {
         assert!(err.to_string().contains("tract has no model transform `no_such_transform`"), "{err}");
         for batching in [Batching::PowersOfTwo(4), Batching::Exact(64), Batching::Exact(3)] {
             let cut = ValueNet::load_with(&path, &signature, batching, &[]).unwrap();
-            let mut session = cut.session().unwrap();
+            let mut session = cut.session();
             let mut got = Vec::new();
             for _ in 0..2 {
                 session.values(&cut, &xs, &ts, &mut got).unwrap();

@@ -261,10 +261,10 @@ impl ValueNetPolicy {
             }
             let session = match &mut self.session {
                 Some(s) => s,
-                None => self.session.insert(self.net.session()?),
+                None => self.session.insert(self.net.session()),
             };
             session.values(&self.net, &self.inputs, &self.steps, &mut self.values)?;
-            if self.mirror && self.values.len() == 2 * leaves {
+            if self.mirror {
                 let (own, image) = self.values.split_at_mut(leaves);
                 for (v, w) in own.iter_mut().zip(image.iter()) {
                     *v = 0.5 * (*v + *w);

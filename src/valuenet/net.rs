@@ -155,14 +155,9 @@ impl std::fmt::Debug for ValueNet {
 impl ValueNet {
     /// Loads `path` for the running configuration `running`; refuses a
     /// model trained for another configuration or with other input shapes.
-    /// `max_batch` (rounded down to a power of two, at least 1) is the
-    /// largest fixed batch plan.
-    pub fn load(path: &Path, running: &Signature, max_batch: usize) -> Result<Self, ValueNetError> {
-        Self::load_with(path, running, Batching::PowersOfTwo(max_batch), &[])
-    }
-
-    /// [`Self::load`], applying tract's named model transforms (for example
-    /// `conv_nhwc`) to each plan before it is optimised.
+    /// Its batches run as `batching` says, through plans to which tract's
+    /// named model `transforms` (for example `conv_nhwc`) are applied
+    /// before they are optimised.
     pub fn load_with(
         path: &Path,
         running: &Signature,
@@ -295,13 +290,13 @@ impl ValueNet {
     /// `beliefs`, with `steps[k]` actions left after belief `k` (a one-off
     /// [`Session`]; a policy keeps its own).
     pub fn values(&self, beliefs: &[f32], steps: &[f32], out: &mut Vec<f32>) -> Result<(), ValueNetError> {
-        self.session()?.values(self, beliefs, steps, out)
+        self.session().values(self, beliefs, steps, out)
     }
 
-    /// Run states for this net's plans, reused across calls (a policy
-    /// keeps one per thread).
-    pub fn session(&self) -> Result<Session, ValueNetError> {
-        Ok(Session::new(&self.plans))
+    /// Run states for this net's plans, spawned as they are first used and
+    /// reused across calls (a policy keeps one per thread).
+    pub fn session(&self) -> Session {
+        Session::new(&self.plans)
     }
 }
 
