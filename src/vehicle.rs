@@ -133,6 +133,21 @@ pub struct Telemetry {
     pub battery_v: Option<f64>,
     /// Landed state.
     pub landed: Landed,
+    /// The autopilot's pre-arm checks pass (SYS_STATUS); None if unreported.
+    pub prearm_ok: Option<bool>,
+}
+
+impl Telemetry {
+    /// Whether the autopilot says it can arm: its pre-arm bit where it
+    /// reports one; PX4, which sets the bit only once its checks pass, is not
+    /// armable without it; others that report nothing are taken as armable.
+    pub fn armable(&self) -> bool {
+        match (self.flavor, self.prearm_ok) {
+            (_, Some(ok)) => ok,
+            (Some(Flavor::Px4), None) => false,
+            (_, None) => true,
+        }
+    }
 }
 
 impl Default for Telemetry {
@@ -149,6 +164,7 @@ impl Default for Telemetry {
             battery_pct: None,
             battery_v: None,
             landed: Landed::Undefined,
+            prearm_ok: None,
         }
     }
 }
@@ -310,6 +326,46 @@ impl Vehicle {
         self.command(CommandKind::SetMessageInterval, [id as f32, us, 0.0, 0.0, 0.0, 0.0, 0.0], 2, 1.0).await
     }
 
+    /// SET_MESSAGE_INTERVAL for each `(id, hz)`; a refusal is logged.
+    pub async fn request_streams(&self, rates: &[(u32, f64)]) {
+        for &(id, hz) in rates {
+            let r = self.set_message_rate(id, hz).await;
+            if !r.ok() {
+                tracing::warn!(id, ?r, "message rate not set");
+            }
+        }
+    }
+
+    /// Asks for `rates` again whenever the autopilot is heard but its local
+    /// position has not arrived for 2 vehicle seconds (an autopilot that
+    /// rebooted, or a port whose rates were reset), at most every 3 s, until
+    /// `cancel` or the link closes.
+    pub fn keep_streams(
+        &self,
+        rates: &'static [(u32, f64)],
+        cancel: tokio_util::sync::CancellationToken,
+    ) -> tokio::task::JoinHandle<()> {
+        let v = self.clone();
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(v.wall(1.0));
+            let mut asked_at = Instant::now();
+            loop {
+                tokio::select! {
+                    _ = cancel.cancelled() => return,
+                    _ = tick.tick() => {}
+                }
+                let t = v.telemetry();
+                let heard = t.heartbeat_at.is_some_and(|h| v.since_s(h) < 2.0);
+                let stale = t.pos_m.is_none_or(|(_, at)| v.since_s(at) > 2.0);
+                if heard && stale && v.since_s(asked_at) > 3.0 {
+                    tracing::info!("position stream stopped; asking the autopilot again");
+                    asked_at = Instant::now();
+                    v.request_streams(rates).await;
+                }
+            }
+        })
+    }
+
     /// Waits until `pred` holds on the telemetry, for at most `limit_s`
     /// vehicle seconds; returns whether it did.
     pub async fn wait_until(&self, limit_s: f64, mut pred: impl FnMut(&Telemetry) -> bool) -> bool {
@@ -350,9 +406,10 @@ fn track(t: &mut Telemetry, msg: Inbound) {
                 t.global_deg = Some((lat_deg, lon_deg, p));
             }
         }
-        Inbound::Battery { voltage_v, remaining_pct } => {
+        Inbound::Battery { voltage_v, remaining_pct, prearm_ok } => {
             t.battery_v = Some(voltage_v);
             t.battery_pct = remaining_pct;
+            t.prearm_ok = prearm_ok;
         }
         Inbound::Landed(l) => t.landed = l,
         Inbound::CommandAck { .. } | Inbound::NamedValue { .. } | Inbound::StatusText { .. } => {}

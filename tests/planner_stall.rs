@@ -29,6 +29,7 @@ async fn a_stalled_planner_lets_px4_fail_safe() {
             setpoint_hz: 10.0,
             time_scale: 20.0,
             signing: None,
+            connect_timeout_s: 0.0,
         })
         .await
         .unwrap(),

@@ -192,12 +192,16 @@ pub enum Inbound {
         /// Altitude above mean sea level, metres.
         alt_amsl_m: f64,
     },
-    /// SYS_STATUS battery fields.
+    /// SYS_STATUS: the battery and the pre-arm checks.
     Battery {
         /// Voltage, volts.
         voltage_v: f64,
         /// Remaining charge, percent (None if unknown).
         remaining_pct: Option<f64>,
+        /// Whether the autopilot's pre-arm checks pass (the PREARM_CHECK
+        /// health bit); None when not reported as present and not healthy
+        /// (PX4 reports nothing until they pass).
+        prearm_ok: Option<bool>,
     },
     /// EXTENDED_SYS_STATE.
     Landed(Landed),
@@ -298,6 +302,10 @@ pub struct LinkConfig {
     pub time_scale: f64,
     /// MAVLink 2 signing: sign what we send, verify what we receive.
     pub signing: Option<Signing>,
+    /// A `tcpout:` server that refuses or does not answer yet (an autopilot
+    /// or SITL still booting) is retried every second for this long, wall
+    /// seconds; other endpoints must open at once.
+    pub connect_timeout_s: f64,
 }
 
 /// A MAVLink 2 signing key and policy.
@@ -323,6 +331,9 @@ pub enum LinkError {
         #[source]
         source: std::io::Error,
     },
+    /// Shut down while still connecting.
+    #[error("shut down while connecting to {0}")]
+    Cancelled(String),
 }
 
 /// What the link knows about the other side.

@@ -142,7 +142,11 @@ impl Mission<'_> {
     pub(super) async fn takeoff(&mut self, flavor: Flavor, map: &GridMap, start: Cell) -> Result<(), Stop> {
         let link = self.vehicle.link().clone();
         let sp = map.setpoint(start);
-        link.set_setpoint(Some(sp), self.vehicle.wall(1.0));
+        // PX4 needs the stream before OFFBOARD; ArduPilot ignores NAV_TAKEOFF
+        // while position targets stream (the copter stays on the ground and
+        // disarms), so it gets none until the climb is done.
+        let stream_first = flavor == Flavor::Px4;
+        link.set_setpoint(stream_first.then_some(sp), self.vehicle.wall(1.0));
         match flavor {
             Flavor::Px4 => {
                 // PX4 accepts OFFBOARD only once the stream has run for a while.
@@ -166,7 +170,16 @@ impl Mission<'_> {
                 })
                 .await?;
                 let alt = map.altitude_m;
-                self.retry("take off", 3, |v| async move { v.takeoff(alt).await }).await?;
+                // ArduPilot fails a NAV_TAKEOFF once the climb has begun: a
+                // resend after a lost ACK is answered FAILED while climbing.
+                self.retry("take off", 3, |v| async move {
+                    let r = v.takeoff(alt).await;
+                    let t = v.telemetry();
+                    let climbing = t.pos_m.is_some_and(|(p, _)| -p[2] > 0.3)
+                        || matches!(t.landed, crate::link::Landed::Takeoff | crate::link::Landed::InAir);
+                    if !r.ok() && t.armed && climbing { CommandOutcome::Accepted } else { r }
+                })
+                .await?;
             }
         }
         // The failsafes watch the mode only once telemetry shows it ours.
@@ -180,6 +193,10 @@ impl Mission<'_> {
         let climbed = self.wait(60.0, |t| t.pos_m.is_some_and(|(p, _)| -p[2] > alt - 1.0)).await?;
         if !climbed {
             return Err(Stop::Failed("did not reach survey altitude".into()));
+        }
+        if !stream_first {
+            link.set_setpoint(Some(sp), self.vehicle.wall(1.0));
+            self.event("at survey altitude; streaming position targets");
         }
         Ok(())
     }

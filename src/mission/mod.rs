@@ -121,17 +121,20 @@ pub async fn fly(
         link_id: 0,
         allow_unsigned: cfg.link.signing_allow_unsigned,
     });
-    let link = Arc::new(
-        link::open(LinkConfig {
-            endpoint: endpoint.clone(),
-            component_id: cfg.link.component_id,
-            default_system_id: cfg.link.system_id,
-            setpoint_hz: cfg.link.setpoint_hz,
-            time_scale,
-            signing,
-        })
-        .await?,
-    );
+    let opening = link::open(LinkConfig {
+        endpoint: endpoint.clone(),
+        component_id: cfg.link.component_id,
+        default_system_id: cfg.link.system_id,
+        setpoint_hz: cfg.link.setpoint_hz,
+        time_scale,
+        signing,
+        connect_timeout_s: cfg.link.connect_timeout_s,
+    });
+    // Connecting can take `connect_timeout_s`: a shutdown meanwhile ends it.
+    let link = Arc::new(tokio::select! {
+        _ = cancel.cancelled() => return Err(MissionError::Link(LinkError::Cancelled(endpoint.to_string()))),
+        l = opening => l?,
+    });
     let gas: Box<dyn GasSensor> = match cfg.sensor.kind {
         SensorKind::Mavlink => Box::new(sensor::MavlinkNamedValue::new(
             &link,
@@ -154,6 +157,7 @@ pub async fn fly(
                 setpoint_hz: cfg.link.setpoint_hz,
                 time_scale,
                 signing: None,
+                connect_timeout_s: cfg.link.connect_timeout_s,
             })
             .await?;
             let g = Arc::new(g);
@@ -193,8 +197,13 @@ pub async fn fly(
         flying: false,
         resume,
         gcs: gcs.clone(),
+        keeper: None,
     };
     let result = m.run(kernel, &spec, &mut on_step).await;
+    if let Some(keeper) = m.keeper.take() {
+        keeper.abort();
+        let _ = keeper.await;
+    }
     let link = m.vehicle.link().clone();
     drop(m);
     if let Ok(link) = Arc::try_unwrap(link) {
@@ -208,6 +217,10 @@ pub async fn fly(
         e
     })
 }
+
+/// The telemetry the mission asks for: (message id, Hz): LOCAL_POSITION_NED,
+/// GLOBAL_POSITION_INT, SYS_STATUS, EXTENDED_SYS_STATE.
+const STREAMS: &[(u32, f64)] = &[(32, 10.0), (33, 5.0), (1, 2.0), (245, 2.0)];
 
 struct Mission<'a> {
     cfg: &'a FileConfig,
@@ -223,6 +236,8 @@ struct Mission<'a> {
     resume: Option<Resume>,
     /// The ground station's link, if any.
     gcs: Option<Arc<link::Link>>,
+    /// The task that re-requests telemetry streams.
+    keeper: Option<tokio::task::JoinHandle<()>>,
 }
 
 /// What `--resume` continues from.
@@ -382,12 +397,11 @@ impl Mission<'_> {
             return Err(MissionError::UnknownAutopilot);
         }
         tracing::info!(?flavor, "autopilot found");
-        for (id, hz) in [(32, 10.0), (33, 5.0), (1, 2.0), (245, 2.0)] {
-            let r = self.vehicle.set_message_rate(id, hz).await;
-            if !r.ok() {
-                tracing::warn!(id, ?r, "message rate not set");
-            }
-        }
+        // ArduPilot streams nothing to a port that has not asked (stock
+        // SRn_* are zero), and forgets after a reboot: ask now, and again
+        // whenever the position stops while the autopilot is still heard.
+        self.vehicle.request_streams(STREAMS).await;
+        self.keeper = Some(self.vehicle.keep_streams(STREAMS, self.cancel.child_token()));
         let start = cfg.model.start();
         let start = Cell::new(start[0], start[1]);
         let (mut survey, next) = match &self.resume {
@@ -487,14 +501,23 @@ impl Mission<'_> {
     ) -> Result<(), Stop> {
         let cfg = self.cfg;
         let min_pct = cfg.survey.min_battery_pct;
-        let ready =
-            self.wait(60.0, |t| t.pos_m.is_some() && t.battery_pct.is_none_or(|b| b >= min_pct)).await?;
+        // A booting autopilot (PX4 SITL needs about 40 s) first gets a
+        // position, then passes its pre-arm checks: arm only after both.
+        let ready = self
+            .wait(cfg.link.connect_timeout_s.max(60.0), |t| {
+                t.pos_m.is_some() && t.battery_pct.is_none_or(|b| b >= min_pct) && t.armable()
+            })
+            .await?;
         if !ready {
             let t = self.vehicle.telemetry();
             return Err(Stop::Failed(match t.pos_m {
                 None => "no position estimate".into(),
+                Some(_) if !t.armable() => "the autopilot's pre-arm checks do not pass".into(),
                 Some(_) => format!("battery {:.0}% below {min_pct}%", t.battery_pct.unwrap_or(0.0)),
             }));
+        }
+        if self.vehicle.telemetry().prearm_ok == Some(true) {
+            self.event("pre-arm checks pass");
         }
         let here = self.vehicle.telemetry().pos_m.map_or([0.0; 3], |p| p.0);
         if let Some(r) = &self.resume {

@@ -6,7 +6,7 @@ use super::super::{AckResult, CommandKind, Flavor, Inbound, Landed};
 use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::{
     HEARTBEAT_DATA, MavAutopilot, MavCmd, MavLandedState, MavMessage, MavModeFlag, MavResult, MavSeverity,
-    MavState, MavType,
+    MavState, MavSysStatusSensor, MavType,
 };
 
 pub(super) fn heartbeat() -> MavMessage {
@@ -108,10 +108,20 @@ pub(super) fn to_inbound(h: &MavHeader, msg: MavMessage, our_sys: u8, our_comp: 
             lon_deg: f64::from(g.lon) / 1e7,
             alt_amsl_m: f64::from(g.alt) / 1e3,
         },
-        MavMessage::SYS_STATUS(s) => Inbound::Battery {
-            voltage_v: f64::from(s.voltage_battery) / 1e3,
-            remaining_pct: (s.battery_remaining >= 0).then_some(f64::from(s.battery_remaining)),
-        },
+        MavMessage::SYS_STATUS(s) => {
+            let prearm = MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK;
+            Inbound::Battery {
+                voltage_v: f64::from(s.voltage_battery) / 1e3,
+                remaining_pct: (s.battery_remaining >= 0).then_some(f64::from(s.battery_remaining)),
+                // PX4 1.15 sets only the health bit, once its checks pass;
+                // ArduPilot marks the check present too.
+                prearm_ok: if s.onboard_control_sensors_present.contains(prearm) {
+                    Some(s.onboard_control_sensors_health.contains(prearm))
+                } else {
+                    s.onboard_control_sensors_health.contains(prearm).then_some(true)
+                },
+            }
+        }
         MavMessage::EXTENDED_SYS_STATE(e) => Inbound::Landed(match e.landed_state {
             MavLandedState::MAV_LANDED_STATE_ON_GROUND => Landed::OnGround,
             MavLandedState::MAV_LANDED_STATE_IN_AIR => Landed::InAir,

@@ -137,11 +137,43 @@ async fn open_io(endpoint: &Endpoint) -> std::io::Result<Io> {
     }
 }
 
+/// The first open: a `tcpout:` server that is not listening yet is retried
+/// every second until `connect_timeout_s` (as MAVProxy and MAVSDK do), with
+/// a log line per attempt; anything else must open at once.
+async fn open_first(cfg: &LinkConfig) -> std::io::Result<Io> {
+    let deadline = Instant::now() + Duration::from_secs_f64(cfg.connect_timeout_s.max(0.0));
+    let mut attempt = 0u32;
+    loop {
+        attempt += 1;
+        match open_io(&cfg.endpoint).await {
+            Ok(io) => {
+                if attempt > 1 {
+                    tracing::info!(endpoint = %cfg.endpoint, attempt, "connected");
+                }
+                return Ok(io);
+            }
+            Err(e) if matches!(cfg.endpoint, Endpoint::TcpOut(_)) && Instant::now() < deadline => {
+                let left_s = deadline.saturating_duration_since(Instant::now()).as_secs_f64();
+                tracing::info!(
+                    endpoint = %cfg.endpoint,
+                    error = %e,
+                    attempt,
+                    left_s = left_s.round(),
+                    "autopilot not reachable yet; retrying every second"
+                );
+                tokio::time::sleep(Duration::from_secs(1)).await;
+            }
+            Err(e) => return Err(e),
+        }
+    }
+}
+
 /// Opens the endpoint and starts the link's tasks. The first open must
-/// succeed (a wrong serial path is an error at start-up); later failures are
-/// retried every second until [`Link::close`].
+/// succeed (a wrong serial path is an error at start-up; a `tcpout:` server
+/// gets `connect_timeout_s` to appear); later failures are retried every
+/// second until [`Link::close`].
 pub async fn open(cfg: LinkConfig) -> Result<Link, LinkError> {
-    let io = open_io(&cfg.endpoint)
+    let io = open_first(&cfg)
         .await
         .map_err(|source| LinkError::Open { endpoint: cfg.endpoint.to_string(), source })?;
     let (inbound, _) = broadcast::channel(1024);
