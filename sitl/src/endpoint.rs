@@ -67,6 +67,9 @@ pub struct Outgoing {
     pub bytes: Arc<Vec<u8>>,
     /// For a forwarded frame, where it came from.
     pub origin: Option<Origin>,
+    /// Only to the clients of this endpoint (a reply, or a stream one port
+    /// asked for); `None` to every endpoint.
+    pub port: Option<usize>,
 }
 
 /// What endpoints share with the world.
@@ -179,9 +182,11 @@ fn spawn_udp(sock: Arc<UdpSocket>, target: Option<SocketAddr>, index: usize, ctx
             }
             if rctx.forward {
                 let origin = Some(Origin::Udp(index, from));
-                let _ = rctx.outgoing.send(Outgoing { bytes: Arc::new(buf[..len].to_vec()), origin });
+                let _ =
+                    rctx.outgoing.send(Outgoing { bytes: Arc::new(buf[..len].to_vec()), origin, port: None });
             }
-            for frame in decode_datagram_signed(&buf[..len], rctx.signing.as_deref()) {
+            for mut frame in decode_datagram_signed(&buf[..len], rctx.signing.as_deref()) {
+                frame.port = index;
                 // A full queue means the world is behind: drop, as a radio would.
                 let _ = rctx.incoming.try_send(frame);
             }
@@ -201,6 +206,9 @@ fn spawn_udp(sock: Arc<UdpSocket>, target: Option<SocketAddr>, index: usize, ctx
                 Err(broadcast::error::RecvError::Lagged(_)) => continue,
                 Err(broadcast::error::RecvError::Closed) => break,
             };
+            if frame.port.is_some_and(|p| p != index) {
+                continue;
+            }
             let faults = *ctx.faults.borrow();
             if drop_out(&faults, &mut rng) {
                 continue;
@@ -262,9 +270,14 @@ async fn serve_tcp(stream: tokio::net::TcpStream, index: usize, client: u64, ctx
                     if rctx.forward {
                         let bytes = crate::wire::encode(sys, comp, h.sequence, &msg);
                         let origin = Some(Origin::Tcp(index, client));
-                        let _ = rctx.outgoing.send(Outgoing { bytes: Arc::new(bytes), origin });
+                        let _ = rctx.outgoing.send(Outgoing { bytes: Arc::new(bytes), origin, port: None });
                     }
-                    let _ = rctx.incoming.try_send(Frame { system_id: sys, component_id: comp, msg });
+                    let _ = rctx.incoming.try_send(Frame {
+                        system_id: sys,
+                        component_id: comp,
+                        msg,
+                        port: index,
+                    });
                 }
                 Err(mavlink::error::MessageReadError::Io(_)) => break,
                 Err(_) => continue,
@@ -280,7 +293,10 @@ async fn serve_tcp(stream: tokio::net::TcpStream, index: usize, client: u64, ctx
                 Err(broadcast::error::RecvError::Lagged(_)) => continue,
                 Err(broadcast::error::RecvError::Closed) => break,
             };
-            if frame.origin == Some(Origin::Tcp(index, client)) || drop_out(&ctx.faults.borrow(), &mut rng) {
+            if frame.origin == Some(Origin::Tcp(index, client))
+                || frame.port.is_some_and(|p| p != index)
+                || drop_out(&ctx.faults.borrow(), &mut rng)
+            {
                 continue;
             }
             if write.write_all(&frame.bytes).await.is_err() {

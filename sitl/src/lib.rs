@@ -230,13 +230,13 @@ pub async fn start(cfg: SitlConfig) -> Result<SitlHandle, SitlError> {
                 Some(event) = control_rx.recv() => world.apply_fault(event),
             }
             for bytes in world.junk_out.drain(..) {
-                let _ = out_tx.send(Outgoing { bytes: Arc::new(bytes), origin: None });
+                let _ = out_tx.send(Outgoing { bytes: Arc::new(bytes), origin: None, port: None });
             }
-            for (comp, msg) in world.take_outgoing() {
+            for (comp, port, msg) in world.take_outgoing() {
                 let s = &mut seq[usize::from(comp)];
                 let bytes = wire::encode_signed(cfg.system_id, comp, *s, &msg, signing.as_deref());
                 *s = s.wrapping_add(1);
-                let _ = out_tx.send(Outgoing { bytes: Arc::new(bytes), origin: None });
+                let _ = out_tx.send(Outgoing { bytes: Arc::new(bytes), origin: None, port });
             }
         }
     });

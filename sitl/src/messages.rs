@@ -4,7 +4,7 @@ use crate::flavor::{Autopilot, Mode};
 use crate::wire::MavMessage;
 use crate::world::World;
 use mavlink::dialects::ardupilotmega::{
-    ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, COMMAND_ACK_DATA, EXTENDED_SYS_STATE_DATA,
+    ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, COMMAND_ACK_DATA, COMMAND_LONG_DATA, EXTENDED_SYS_STATE_DATA,
     GLOBAL_POSITION_INT_DATA, HEARTBEAT_DATA, HOME_POSITION_DATA, LOCAL_POSITION_NED_DATA, MavAutopilot,
     MavCmd, MavLandedState, MavModeFlag, MavProtocolCapability, MavResult, MavSeverity, MavState,
     MavSysStatusSensor, MavType, MavVtolState, NAMED_VALUE_INT_DATA, STATUSTEXT_DATA, SYS_STATUS_DATA,
@@ -20,7 +20,30 @@ pub const WIND_ID: u32 = 168;
 /// WIND_COV (PX4's wind estimate) message id.
 pub const WIND_COV_ID: u32 = 231;
 
+/// LOCAL_POSITION_NED message id.
+pub const LOCAL_POSITION_NED_ID: u32 = 32;
+/// GLOBAL_POSITION_INT message id.
+pub const GLOBAL_POSITION_INT_ID: u32 = 33;
+
 const EARTH_RADIUS_M: f64 = 6_378_137.0;
+
+/// MAV_CMD_SET_MESSAGE_INTERVAL to the autopilot of `target_system`: send
+/// message `id` at `hz` on the link this arrives on.
+pub fn set_message_interval(target_system: u8, id: u32, hz: f64) -> MavMessage {
+    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        target_system,
+        target_component: 1,
+        command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        confirmation: 0,
+        param1: id as f32,
+        param2: (1e6 / hz) as f32,
+        param3: 0.0,
+        param4: 0.0,
+        param5: 0.0,
+        param6: 0.0,
+        param7: 0.0,
+    })
+}
 
 /// A STATUSTEXT, cut to the 50 characters of one frame.
 pub fn statustext(severity: MavSeverity, text: &str) -> MavMessage {
@@ -103,13 +126,24 @@ impl World {
             | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_MAG
             | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
             | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_BATTERY;
-        let present = basic | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_GPS;
-        let health = if self.position_valid() { present } else { basic };
+        let gps = MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_GPS;
+        let prearm = MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK;
+        let mut present = basic | gps;
+        let mut health = if self.position_valid() { present } else { basic };
+        // The pre-arm bit: ArduPilot marks it present and sets its health
+        // when the checks pass; PX4 1.15 sets only the health bit, then
+        // (both measured against their SITL).
+        if self.cfg.autopilot == Autopilot::Ardupilot {
+            present |= prearm;
+        }
+        if self.prearm_failure().is_none() {
+            health |= prearm;
+        }
         let b = self.cfg.battery;
         let volts = b.empty_v + (b.full_v - b.empty_v) * self.battery;
         MavMessage::SYS_STATUS(SYS_STATUS_DATA {
             onboard_control_sensors_present: present,
-            onboard_control_sensors_enabled: present,
+            onboard_control_sensors_enabled: present | prearm,
             onboard_control_sensors_health: health,
             load: 250,
             voltage_battery: (volts * 1000.0) as u16,
@@ -133,6 +167,24 @@ impl World {
 
     /// Builds message `id` from the current state; `None` when the mock
     /// does not produce it (or cannot now, e.g. position without estimate).
+    /// Whether this personality has message `id` at all (whether or not it
+    /// can be built now).
+    pub(crate) fn streamable(&self, id: u32) -> bool {
+        match id {
+            0
+            | 1
+            | 30
+            | LOCAL_POSITION_NED_ID
+            | GLOBAL_POSITION_INT_ID
+            | 245
+            | HOME_POSITION_ID
+            | AUTOPILOT_VERSION_ID => true,
+            WIND_ID => self.cfg.autopilot == Autopilot::Ardupilot,
+            WIND_COV_ID => self.cfg.autopilot == Autopilot::Px4,
+            _ => false,
+        }
+    }
+
     pub(crate) fn build(&self, id: u32) -> Option<MavMessage> {
         let v = &self.vehicle;
         let position = self.position_valid();

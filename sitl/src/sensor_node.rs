@@ -95,6 +95,12 @@ impl SensorNode {
 }
 
 const EARTH_RADIUS_M: f64 = 6_378_137.0;
+/// The position stream the node asks for, Hz.
+const POSITION_RATE_HZ: f64 = 10.0;
+/// A position this old (simulated seconds) means the stream stopped.
+const REQUEST_AFTER_S: f64 = 1.0;
+/// At most one request this often while it stays stopped, simulated seconds.
+const REQUEST_EVERY_S: f64 = 2.0;
 
 /// Starts a sensor node.
 pub async fn start(cfg: SensorNodeConfig) -> Result<SensorNode, SitlError> {
@@ -140,12 +146,21 @@ pub async fn start(cfg: SensorNodeConfig) -> Result<SensorNode, SitlError> {
         let mut position: Option<([f64; 2], f64)> = None;
         let (mut window_start, mut mu_dt, mut covered, mut last_t) = (0.0, 0.0, 0.0, 0.0);
         let mut next_heartbeat = 0.0;
+        // ArduPilot streams nothing to a port that has not asked (or whose
+        // SRn_* rates are zero): ask for the position message on our own
+        // link, and again whenever it stops arriving.
+        let position_id = match cfg.position {
+            PositionSource::Local => messages::LOCAL_POSITION_NED_ID,
+            PositionSource::Global { .. } => messages::GLOBAL_POSITION_INT_ID,
+        };
+        let mut next_request = 0.0;
+        let mut requests = 0u32;
         let mut seq = 0u8;
         let mut published = 0u64;
         let send = |msg: &MavMessage, sys: u8, seq: &mut u8| {
             let bytes = encode(sys, cfg.sensor.component_id, *seq, msg);
             *seq = seq.wrapping_add(1);
-            let _ = out_tx.send(Outgoing { bytes: Arc::new(bytes), origin: None });
+            let _ = out_tx.send(Outgoing { bytes: Arc::new(bytes), origin: None, port: None });
         };
         loop {
             tokio::select! {
@@ -176,6 +191,17 @@ pub async fn start(cfg: SensorNodeConfig) -> Result<SensorNode, SitlError> {
                     let dt = t - last_t;
                     last_t = t;
                     let sys = vehicle_sys.unwrap_or(1);
+                    let stale = position.is_none_or(|(_, at)| t - at > REQUEST_AFTER_S);
+                    if let Some(target) = vehicle_sys
+                        && stale
+                        && t >= next_request
+                    {
+                        next_request = t + REQUEST_EVERY_S;
+                        requests += 1;
+                        tracing::info!(id = position_id, requests, "asking the autopilot for the position stream");
+                        let ask = messages::set_message_interval(target, position_id, POSITION_RATE_HZ);
+                        send(&ask, sys, &mut seq);
+                    }
                     if t >= next_heartbeat {
                         next_heartbeat = t + 1.0;
                         let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {

@@ -33,6 +33,9 @@ pub struct Frame {
     pub component_id: u8,
     /// The message.
     pub msg: MavMessage,
+    /// Index of the endpoint (the autopilot's "serial port") it arrived on;
+    /// 0 where no endpoint is involved.
+    pub port: usize,
 }
 
 /// Decodes every valid MAVLink 1 or 2 frame in a datagram; bytes that are
@@ -49,9 +52,12 @@ pub fn decode_datagram_signed(buf: &[u8], signing: Option<&SigningData>) -> Vec<
     // Each iteration consumes at least one byte or ends the datagram.
     for _ in 0..buf.len() {
         match reader.read_any_message_signed::<MavMessage>(signing) {
-            Ok((h, msg)) => {
-                frames.push(Frame { system_id: h.system_id as u8, component_id: h.component_id, msg })
-            }
+            Ok((h, msg)) => frames.push(Frame {
+                system_id: h.system_id as u8,
+                component_id: h.component_id,
+                msg,
+                port: 0,
+            }),
             Err(mavlink::error::MessageReadError::Io(_)) => break,
             Err(_) => continue,
         }

@@ -124,6 +124,10 @@ async fn reboot_stops_heartbeats_and_resets_state() {
     let hb = c.wait_heartbeat(|_| true).await;
     assert!(world.snapshot().t_s - t0 >= 3.5, "silent while rebooting");
     assert_ne!(hb.custom_mode, 4, "GUIDED does not survive a reboot");
+    // Nor do the stream rates this port asked for: nothing until asked again.
+    c.drain().await;
+    assert!(!c.sees_within(Duration::from_millis(100), |f| matches!(f.msg, MavMessage::ATTITUDE(_))).await);
+    c.request_streams().await;
     let after = c.wait_for("attitude", |f| matches!(f.msg, MavMessage::ATTITUDE(_))).await;
     let MavMessage::ATTITUDE(after) = after.msg else { unreachable!() };
     assert!(after.time_boot_ms < before.time_boot_ms, "boot clock restarted");

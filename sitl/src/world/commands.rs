@@ -3,6 +3,7 @@
 
 use super::{AUTOPILOT_COMPONENT, Stream, World};
 use crate::flavor::{Autopilot, Mode};
+use crate::messages::{GLOBAL_POSITION_INT_ID, LOCAL_POSITION_NED_ID, WIND_ID};
 use crate::wire::{Frame, MavMessage};
 use mavlink::dialects::ardupilotmega::{
     COMMAND_LONG_DATA, MavCmd, MavFrame, MavResult, MavSeverity, PositionTargetTypemask,
@@ -19,14 +20,31 @@ impl World {
         let for_us = |ts: u8, tc: u8| (ts == sys || ts == 0) && (tc == AUTOPILOT_COMPONENT || tc == 0);
         match frame.msg {
             MavMessage::COMMAND_LONG(cmd) if for_us(cmd.target_system, cmd.target_component) => {
-                let result = self.command(&cmd);
+                let result = self.command(&cmd, frame.port);
                 let ack =
                     crate::messages::command_ack(cmd.command, result, frame.system_id, frame.component_id);
                 if self.ack_loss > 0.0 && self.fault_rng.random::<f64>() < self.ack_loss {
                     return;
                 }
-                self.pending_acks.push((self.t_s + self.ack_delay_s, ack));
+                let port = self.reply_port(frame.port);
+                self.pending_acks.push((self.t_s + self.ack_delay_s, port, ack));
                 self.release_acks();
+            }
+            // The legacy stream request MAVProxy and QGroundControl send to
+            // ArduPilot; PX4 ignores it.
+            #[allow(deprecated)]
+            MavMessage::REQUEST_DATA_STREAM(r)
+                if self.cfg.autopilot == Autopilot::Ardupilot
+                    && (r.target_system == sys || r.target_system == 0) =>
+            {
+                let interval_s = if r.start_stop == 0 || r.req_message_rate == 0 {
+                    0.0
+                } else {
+                    1.0 / f64::from(r.req_message_rate)
+                };
+                for &id in data_stream_messages(r.req_stream_id as u8) {
+                    self.streams.insert((Some(frame.port), id), Stream { interval_s, next_s: self.t_boot_s });
+                }
             }
             // Deprecated in MAVLink, but pymavlink and older tools still send it
             // and both firmwares accept it.
@@ -47,26 +65,31 @@ impl World {
                 if sp.coordinate_frame != MavFrame::MAV_FRAME_LOCAL_NED || position_ignored {
                     return;
                 }
-                let gap = self.sp_last_s.map_or(f64::INFINITY, |t| self.t_s - t);
-                if gap > 0.5 {
-                    self.sp_stream_since = Some(self.t_s);
-                }
                 self.sp_last_s = Some(self.t_s);
-                let accept = match self.cfg.autopilot {
-                    Autopilot::Px4 => true,
-                    Autopilot::Ardupilot => self.vehicle.mode == Mode::Guided,
-                };
-                if accept {
-                    self.vehicle.target_m = Some([f64::from(sp.x), f64::from(sp.y), f64::from(sp.z)]);
+                match self.cfg.autopilot {
+                    Autopilot::Px4 => {
+                        self.vehicle.target_m = Some([f64::from(sp.x), f64::from(sp.y), f64::from(sp.z)]);
+                    }
+                    // ArduCopter: a position target on the ground replaces a
+                    // pending take-off and never lifts off; the copter sits
+                    // armed and disarms itself (measured on 4.5.7 SITL).
+                    Autopilot::Ardupilot if self.vehicle.mode == Mode::Guided && self.vehicle.on_ground() => {
+                        self.vehicle.target_m = None;
+                    }
+                    Autopilot::Ardupilot if self.vehicle.mode == Mode::Guided => {
+                        self.vehicle.target_m = Some([f64::from(sp.x), f64::from(sp.y), f64::from(sp.z)]);
+                    }
+                    Autopilot::Ardupilot => {}
                 }
             }
             _ => {}
         }
     }
 
+    /// PX4 (`offboardCheck.cpp`): OFFBOARD is available while the last
+    /// setpoint is younger than COM_OF_LOSS_T; one setpoint is enough.
     fn offboard_ready(&self) -> bool {
-        let streaming = self.sp_last_s.is_some_and(|t| self.t_s - t <= 0.5);
-        streaming && self.sp_stream_since.is_some_and(|t| self.t_s - t >= 1.0)
+        self.sp_last_s.is_some_and(|t| self.t_s - t <= self.cfg.offboard_loss_s)
     }
 
     /// Switches mode if the firmware would.
@@ -107,15 +130,8 @@ impl World {
         if self.vehicle.armed {
             return MavResult::MAV_RESULT_ACCEPTED;
         }
-        let reason = if self.deny_arm {
-            Some("Arming denied: safety check failed")
-        } else if !self.position_valid() {
-            Some(match self.cfg.autopilot {
-                Autopilot::Px4 => "Arming denied: no valid position estimate",
-                Autopilot::Ardupilot => "PreArm: Need Position Estimate",
-            })
-        } else if self.battery < self.cfg.battery.low_fraction {
-            Some("Arming denied: battery low")
+        let reason = if let Some(why) = self.prearm_failure() {
+            Some(why)
         } else if self.cfg.autopilot == Autopilot::Ardupilot
             && !matches!(self.vehicle.mode, Mode::Guided | Mode::Hold | Mode::Stabilize)
         {
@@ -132,7 +148,24 @@ impl World {
         MavResult::MAV_RESULT_ACCEPTED
     }
 
-    fn command(&mut self, cmd: &COMMAND_LONG_DATA) -> MavResult {
+    /// Why the pre-arm checks fail now, if they do (SYS_STATUS reports the
+    /// result, arming refuses with it).
+    pub(crate) fn prearm_failure(&self) -> Option<&'static str> {
+        if self.deny_arm {
+            Some("Arming denied: safety check failed")
+        } else if !self.position_valid() {
+            Some(match self.cfg.autopilot {
+                Autopilot::Px4 => "Arming denied: no valid position estimate",
+                Autopilot::Ardupilot => "PreArm: Need Position Estimate",
+            })
+        } else if self.battery < self.cfg.battery.low_fraction {
+            Some("Arming denied: battery low")
+        } else {
+            None
+        }
+    }
+
+    fn command(&mut self, cmd: &COMMAND_LONG_DATA, port: usize) -> MavResult {
         match cmd.command {
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => self.arm(cmd.param1 > 0.5, cmd.param2 as i32 == 21196),
             MavCmd::MAV_CMD_DO_SET_MODE => {
@@ -149,7 +182,10 @@ impl World {
             MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => self.change_mode(Mode::Rtl),
             MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
                 let id = cmd.param1 as u32;
-                if self.build(id).is_none() && !self.streams.contains_key(&id) {
+                let key = (self.reply_port(port), id);
+                // A message the firmware has, even if it cannot send it yet
+                // (a position before the EKF has one), is accepted.
+                if !self.streamable(id) {
                     return MavResult::MAV_RESULT_DENIED;
                 }
                 // -1 disables, 0 restores the default, else microseconds.
@@ -160,12 +196,13 @@ impl World {
                 } else {
                     f64::from(cmd.param2) / 1e6
                 };
-                self.streams.insert(id, Stream { interval_s, next_s: self.t_boot_s });
+                self.streams.insert(key, Stream { interval_s, next_s: self.t_boot_s });
                 MavResult::MAV_RESULT_ACCEPTED
             }
             MavCmd::MAV_CMD_REQUEST_MESSAGE => match self.build(cmd.param1 as u32) {
                 Some(msg) => {
-                    self.out.push((AUTOPILOT_COMPONENT, msg));
+                    let to = self.reply_port(port);
+                    self.out.push((AUTOPILOT_COMPONENT, to, msg));
                     MavResult::MAV_RESULT_ACCEPTED
                 }
                 None => MavResult::MAV_RESULT_DENIED,
@@ -174,7 +211,8 @@ impl World {
             #[allow(deprecated)]
             MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
                 if let Some(msg) = self.build(crate::messages::AUTOPILOT_VERSION_ID) {
-                    self.out.push((AUTOPILOT_COMPONENT, msg));
+                    let to = self.reply_port(port);
+                    self.out.push((AUTOPILOT_COMPONENT, to, msg));
                 }
                 MavResult::MAV_RESULT_ACCEPTED
             }
@@ -203,7 +241,9 @@ impl World {
                 self.vehicle.start_takeoff(alt, false);
             }
             Autopilot::Ardupilot => {
-                if self.vehicle.mode != Mode::Guided {
+                // Only from the ground: a second NAV_TAKEOFF while climbing
+                // or flying fails (measured on 4.5.7 SITL).
+                if self.vehicle.mode != Mode::Guided || !self.vehicle.on_ground() {
                     return MavResult::MAV_RESULT_FAILED;
                 }
                 // ArduPilot: param7 is the altitude above home.
@@ -211,5 +251,18 @@ impl World {
             }
         }
         MavResult::MAV_RESULT_ACCEPTED
+    }
+}
+
+/// The messages of a REQUEST_DATA_STREAM group (MAV_DATA_STREAM), as
+/// ArduPilot Copter assigns them, limited to what the mock builds.
+fn data_stream_messages(stream_id: u8) -> &'static [u32] {
+    match stream_id {
+        0 => &[1, 30, LOCAL_POSITION_NED_ID, GLOBAL_POSITION_INT_ID, 245, WIND_ID],
+        2 => &[1, 245],
+        6 => &[LOCAL_POSITION_NED_ID, GLOBAL_POSITION_INT_ID],
+        10 => &[30],
+        12 => &[WIND_ID],
+        _ => &[],
     }
 }

@@ -76,9 +76,11 @@ pub struct World {
     rng: Pcg64,
     sensor_rng: Pcg64,
     fault_rng: Pcg64,
-    streams: BTreeMap<u32, Stream>,
+    /// Telemetry streams by (port, message id): port `None` streams to every
+    /// endpoint (PX4's default streams), `Some(p)` only to endpoint `p`
+    /// (ArduPilot's are per serial port, and only once asked for).
+    streams: BTreeMap<(Option<usize>, u32), Stream>,
     sp_last_s: Option<f64>,
-    sp_stream_since: Option<f64>,
     pub(crate) battery: f64,
     drain: f64,
     link: LinkFaults,
@@ -89,8 +91,8 @@ pub struct World {
     reboot_until: f64,
     position_lost_until: f64,
     sensor_silent_until: f64,
-    pending_acks: Vec<(f64, MavMessage)>,
-    out: Vec<(u8, MavMessage)>,
+    pending_acks: Vec<(f64, Option<usize>, MavMessage)>,
+    out: Vec<(u8, Option<usize>, MavMessage)>,
     sensor_window_s: f64,
     sensor_mu_dt: f64,
     pub(crate) readings: u64,
@@ -121,7 +123,6 @@ impl World {
             fault_rng: Pcg64::seed_from_u64(seed ^ 0x33),
             streams: BTreeMap::new(),
             sp_last_s: None,
-            sp_stream_since: None,
             battery: 1.0,
             drain: 1.0,
             link: LinkFaults::default(),
@@ -150,16 +151,35 @@ impl World {
         w
     }
 
+    /// The streams after boot. PX4 streams its defaults on every link;
+    /// ArduPilot Copter with stock parameters (`SRn_*` zero) sends only its
+    /// heartbeat until a port asks (measured against ArduCopter 4.5.7 SITL).
     fn reset_streams(&mut self) {
         self.streams.clear();
-        let wind = match self.cfg.autopilot {
-            Autopilot::Px4 => crate::messages::WIND_COV_ID,
-            Autopilot::Ardupilot => crate::messages::WIND_ID,
+        let defaults: &[(u32, f64)] = match self.cfg.autopilot {
+            Autopilot::Px4 => &[
+                (0, 1.0),
+                (1, 0.5),
+                (30, 0.1),
+                (32, 0.1),
+                (33, 0.2),
+                (245, 1.0),
+                (242, 5.0),
+                (crate::messages::WIND_COV_ID, 1.0),
+            ],
+            Autopilot::Ardupilot => &[(0, 1.0)],
         };
-        for (id, interval_s) in
-            [(0, 1.0), (1, 0.5), (30, 0.1), (32, 0.1), (33, 0.2), (245, 1.0), (242, 5.0), (wind, 1.0)]
-        {
-            self.streams.insert(id, Stream { interval_s, next_s: 0.0 });
+        for &(id, interval_s) in defaults {
+            self.streams.insert((None, id), Stream { interval_s, next_s: 0.0 });
+        }
+    }
+
+    /// The port a stream request or a reply belongs to: ArduPilot answers
+    /// and streams per serial port, PX4 (as modelled) on every link.
+    pub(crate) fn reply_port(&self, port: usize) -> Option<usize> {
+        match self.cfg.autopilot {
+            Autopilot::Px4 => None,
+            Autopilot::Ardupilot => Some(port),
         }
     }
 
@@ -193,19 +213,20 @@ impl World {
         }
     }
 
-    /// Frames to send since the last call: `(component id, message)`.
-    pub fn take_outgoing(&mut self) -> Vec<(u8, MavMessage)> {
+    /// Frames to send since the last call: `(component id, only to this
+    /// endpoint or to all, message)`.
+    pub fn take_outgoing(&mut self) -> Vec<(u8, Option<usize>, MavMessage)> {
         let rebooting = self.rebooting();
         let mut out = std::mem::take(&mut self.out);
         if rebooting {
-            out.retain(|(comp, _)| *comp != AUTOPILOT_COMPONENT);
+            out.retain(|(comp, _, _)| *comp != AUTOPILOT_COMPONENT);
         }
         out
     }
 
     pub(crate) fn text(&mut self, severity: MavSeverity, text: &str) {
         let msg = crate::messages::statustext(severity, text);
-        self.out.push((AUTOPILOT_COMPONENT, msg));
+        self.out.push((AUTOPILOT_COMPONENT, None, msg));
     }
 
     fn set_mode(&mut self, mode: Mode) {
@@ -343,7 +364,6 @@ impl World {
         self.t_boot_s = 0.0;
         self.reset_streams();
         self.sp_last_s = None;
-        self.sp_stream_since = None;
         let mode = if self.vehicle.on_ground() { self.cfg.autopilot.boot_mode() } else { Mode::Hold };
         self.vehicle.set_mode(mode);
         self.vehicle.target_m = None;
@@ -397,24 +417,24 @@ impl World {
                     self.new_readings.push(hits);
                 }
                 let msg = crate::messages::named_value_int(&self.cfg.sensor.name, self.t_s, hits as i32);
-                self.out.push((self.cfg.sensor.component_id, msg));
+                self.out.push((self.cfg.sensor.component_id, None, msg));
             }
         }
     }
 
     fn telemetry(&mut self) {
-        let due: Vec<u32> = self
+        let due: Vec<(Option<usize>, u32)> = self
             .streams
             .iter()
             .filter(|(_, s)| s.interval_s > 0.0 && self.t_boot_s >= s.next_s)
-            .map(|(&id, _)| id)
+            .map(|(&key, _)| key)
             .collect();
-        for id in due {
-            if let Some(s) = self.streams.get_mut(&id) {
+        for key in due {
+            if let Some(s) = self.streams.get_mut(&key) {
                 s.next_s = self.t_boot_s + s.interval_s;
             }
-            if let Some(msg) = self.build(id) {
-                self.out.push((AUTOPILOT_COMPONENT, msg));
+            if let Some(msg) = self.build(key.1) {
+                self.out.push((AUTOPILOT_COMPONENT, key.0, msg));
             }
         }
     }
@@ -422,10 +442,10 @@ impl World {
     fn release_acks(&mut self) {
         let now = self.t_s;
         let (due, keep): (Vec<_>, Vec<_>) =
-            std::mem::take(&mut self.pending_acks).into_iter().partition(|(t, _)| *t <= now);
+            std::mem::take(&mut self.pending_acks).into_iter().partition(|(t, _, _)| *t <= now);
         self.pending_acks = keep;
-        for (_, msg) in due {
-            self.out.push((AUTOPILOT_COMPONENT, msg));
+        for (_, port, msg) in due {
+            self.out.push((AUTOPILOT_COMPONENT, port, msg));
         }
     }
 }

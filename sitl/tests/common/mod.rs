@@ -33,6 +33,7 @@ pub async fn world(cfg: SitlConfig) -> (SitlHandle, Client) {
     let sock = Arc::new(UdpSocket::bind("127.0.0.1:0").await.unwrap());
     let mut c = Client { sock, peer, seq: 0, queue: VecDeque::new() };
     c.heartbeat().await;
+    c.request_streams().await;
     (handle, c)
 }
 
@@ -57,6 +58,24 @@ impl Client {
             mavlink_version: 3,
         };
         self.send(&MavMessage::HEARTBEAT(hb)).await;
+    }
+
+    /// Asks for the telemetry a ground station uses, as a real client of
+    /// ArduPilot must (it streams nothing unasked); PX4 streams it anyway.
+    pub async fn request_streams(&mut self) {
+        for (id, interval_us) in
+            [(1, 500_000.0), (30, 100_000.0), (32, 100_000.0), (33, 200_000.0), (245, 1e6)]
+        {
+            let cmd = COMMAND_LONG_DATA {
+                param1: id as f32,
+                param2: interval_us,
+                command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                target_system: 1,
+                target_component: 1,
+                ..Default::default()
+            };
+            self.send(&MavMessage::COMMAND_LONG(cmd)).await;
+        }
     }
 
     /// The next frame, or None when nothing arrives within `limit`.
