@@ -338,8 +338,9 @@ impl Vehicle {
 
     /// Asks for `rates` again whenever the autopilot is heard but its local
     /// position has not arrived for 2 vehicle seconds (an autopilot that
-    /// rebooted, or a port whose rates were reset), at most every 3 s, until
-    /// `cancel` or the link closes.
+    /// rebooted, or a port whose rates were reset), at most every 3 s (every
+    /// 10 s while no position has ever come), until `cancel` or the link
+    /// closes.
     pub fn keep_streams(
         &self,
         rates: &'static [(u32, f64)],
@@ -356,9 +357,14 @@ impl Vehicle {
                 }
                 let t = v.telemetry();
                 let heard = t.heartbeat_at.is_some_and(|h| v.since_s(h) < 2.0);
-                let stale = t.pos_m.is_none_or(|(_, at)| v.since_s(at) > 2.0);
-                if heard && stale && v.since_s(asked_at) > 3.0 {
-                    tracing::info!("position stream stopped; asking the autopilot again");
+                // Before the EKF has a position ArduPilot sends none however
+                // often it is asked: then ask only every 10 s.
+                let (stale, every_s) = match t.pos_m {
+                    Some((_, at)) => (v.since_s(at) > 2.0, 3.0),
+                    None => (true, 10.0),
+                };
+                if heard && stale && v.since_s(asked_at) > every_s {
+                    tracing::info!("no fresh position from the autopilot; asking for its streams again");
                     asked_at = Instant::now();
                     v.request_streams(rates).await;
                 }

@@ -118,8 +118,21 @@ pub async fn start(spec: EndpointSpec, index: usize, ctx: EndpointCtx) -> std::i
             Ok(local)
         }
         EndpointSpec::TcpOut(addr) => {
-            // The first connection must succeed; later drops reconnect.
-            let stream = tokio::net::TcpStream::connect(addr).await?;
+            // The server may not listen yet (ArduPilot SITL opens SERIAL1 and
+            // SERIAL2 only once SERIAL0 has a client): retry for a minute;
+            // later drops reconnect.
+            let mut tries = 0;
+            let stream = loop {
+                match tokio::net::TcpStream::connect(addr).await {
+                    Ok(s) => break s,
+                    Err(e) if tries < 60 => {
+                        tries += 1;
+                        tracing::info!(%addr, error = %e, "not listening yet; retrying every second");
+                        tokio::time::sleep(Duration::from_secs(1)).await;
+                    }
+                    Err(e) => return Err(e),
+                }
+            };
             let local = stream.local_addr()?;
             tokio::spawn(async move {
                 let mut stream = Some(stream);

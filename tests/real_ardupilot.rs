@@ -1,0 +1,184 @@
+//! The daemon against real ArduCopter 4.5.7 SITL (see `real_sitl/mod.rs`):
+//! the whole survey from `docs/ardupilot.toml` with only its link and log
+//! path changed, with infotaxis and with the value net; an operator taking
+//! over; a low battery; a kill and `--resume`; the TCP link cut and back.
+//!
+//! The daemon is on SERIAL0 (5760), the sensor node on SERIAL1 (5762), a
+//! pymavlink ground station on SERIAL2 (5763). Stock `copter.parm`: no
+//! `SRn_*` rates, so the daemon and the sensor ask for their streams.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+mod real_sitl;
+
+use common::{logged_events, logged_steps};
+use real_sitl::*;
+use std::path::Path;
+use std::time::Duration;
+
+/// The true source: (3, 2) on the 11 x 11 grid from home, flux 3.
+const SOURCE_NE: [f64; 2] = [30.0, -20.0];
+/// Wall-clock limit of one whole survey at [`SPEEDUP`].
+const FLIGHT: Duration = Duration::from_secs(150);
+
+fn ardupilot_config(dir: &Path, link: &str, extra: &[(&str, &str)]) -> std::path::PathBuf {
+    let log = dir.join("flight.jsonl");
+    let link_line = format!("autopilot = \"{link}\"");
+    let log_line = format!("path = \"{}\"", log.display());
+    let mut replace = vec![
+        ("autopilot = \"udpin:0.0.0.0:14550\"", link_line.as_str()),
+        ("path = \"/var/lib/plumepilot/flight.jsonl\"", log_line.as_str()),
+    ];
+    replace.extend_from_slice(extra);
+    config_from_docs("ardupilot.toml", dir, "ardupilot.toml", &replace)
+}
+
+/// A complete survey: 21 observations in order, RTL, landed and disarmed.
+fn assert_complete(dir: &Path, fly: &str) {
+    let records = records(&dir.join("flight.jsonl"));
+    let events = logged_events(&records);
+    assert_eq!(end_reason(&records), "completed", "{events}\n{}", tail(dir, fly, 20));
+    assert_eq!(logged_steps(&records), (0..21).collect::<Vec<_>>(), "{events}");
+    assert!(has_event(&records, "landed and disarmed"), "{events}");
+}
+
+fn survey(test: &str, extra: &[(&str, &str)]) {
+    let _one = exclusive();
+    let Some(ns) = ready(test, false, false) else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+    let cfg = ardupilot_config(dir, "tcpout:127.0.0.1:5760", extra);
+    // The daemon first, as systemd would at boot: it retries until SITL listens.
+    let mut fly = start_fly(&ns, dir, &cfg, &[], "fly");
+    wait_log_line(dir, "fly", "retrying every second", Duration::from_secs(20));
+    let _ap = start_arducopter(&ns, dir);
+    let _sensor = start_sensor(&ns, dir, "tcpout:127.0.0.1:5762", SOURCE_NE);
+    let status = wait_exit(&mut fly, FLIGHT, dir, "fly");
+    assert!(status.success(), "fly failed ({status}):\n{}\n{}", tail(dir, "fly", 30), tail(dir, "arducopter", 10));
+    assert_complete(dir, "fly");
+}
+
+#[test]
+fn real_arducopter_whole_survey_with_infotaxis() {
+    survey("real_arducopter_whole_survey_with_infotaxis", &[]);
+}
+
+#[test]
+fn real_arducopter_whole_survey_with_the_value_net() {
+    let model = format!(
+        "policy = \"value-net\"\nmodel = \"{}/models/fc.onnx\"",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    survey("real_arducopter_whole_survey_with_the_value_net", &[("policy = \"infotaxis\"", model.as_str())]);
+}
+
+/// Starts SITL, sensor and daemon; returns them once `n` observations are logged.
+fn flying(
+    ns: &Netns,
+    dir: &Path,
+    cfg: &Path,
+    n: usize,
+) -> (real_sitl::Proc, real_sitl::Proc, real_sitl::Proc) {
+    let ap = start_arducopter(ns, dir);
+    let sensor = start_sensor(ns, dir, "tcpout:127.0.0.1:5762", SOURCE_NE);
+    let fly = start_fly(ns, dir, cfg, &[], "fly");
+    wait_observations(&dir.join("flight.jsonl"), n, FLIGHT, dir, "fly");
+    (ap, sensor, fly)
+}
+
+#[test]
+fn real_arducopter_operator_takeover_is_never_fought() {
+    let test = "real_arducopter_operator_takeover_is_never_fought";
+    let _one = exclusive();
+    let Some(ns) = ready(test, false, true) else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+    let cfg = ardupilot_config(dir, "tcpout:127.0.0.1:5760", &[]);
+    let (_ap, _sensor, mut fly) = flying(&ns, dir, &cfg, 5);
+    // The ground station switches to LOITER and watches 20 s that it stays.
+    let speed = SPEEDUP.to_string();
+    let out = python(&ns, "gcs_action.py", &["tcp:127.0.0.1:5763", &speed, "loiter", "20"]).unwrap();
+    assert!(out.contains("held LOITER"), "{out}");
+    let status = wait_exit(&mut fly, FLIGHT, dir, "fly");
+    let records = records(&dir.join("flight.jsonl"));
+    let events = logged_events(&records);
+    assert!(!status.success(), "an overridden survey is not complete");
+    assert!(end_reason(&records).contains("override") || events.contains("override"), "{events}");
+    let steps = logged_steps(&records);
+    assert!(steps.len() >= 5 && steps.len() < 21, "{steps:?}");
+}
+
+#[test]
+fn real_arducopter_low_battery_returns() {
+    let test = "real_arducopter_low_battery_returns";
+    let _one = exclusive();
+    let Some(ns) = ready(test, false, true) else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+    // SITL's battery sits at 12.6 V: return below 11 V.
+    let cfg = ardupilot_config(dir, "tcpout:127.0.0.1:5760", &[("finish = \"rtl\"", "finish = \"rtl\"\nrtl_battery_v = 11.0")]);
+    let (_ap, _sensor, mut fly) = flying(&ns, dir, &cfg, 4);
+    let speed = SPEEDUP.to_string();
+    let out = python(&ns, "gcs_action.py", &["tcp:127.0.0.1:5763", &speed, "param", "SIM_BATT_VOLTAGE", "10.5"]).unwrap();
+    assert!(out.contains("set SIM_BATT_VOLTAGE"), "{out}");
+    let status = wait_exit(&mut fly, FLIGHT, dir, "fly");
+    let records = records(&dir.join("flight.jsonl"));
+    let events = logged_events(&records);
+    assert!(!status.success(), "a survey cut short by the battery is not complete");
+    assert!(end_reason(&records).contains("battery"), "{events}");
+    assert!(events.contains("returning to launch") && events.contains("landed and disarmed"), "{events}");
+    assert!(logged_steps(&records).len() < 21, "{events}");
+}
+
+#[test]
+fn real_arducopter_killed_and_resumed_loses_nothing() {
+    let test = "real_arducopter_killed_and_resumed_loses_nothing";
+    let _one = exclusive();
+    let Some(ns) = ready(test, false, false) else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+    let cfg = ardupilot_config(dir, "tcpout:127.0.0.1:5760", &[]);
+    let log = dir.join("flight.jsonl");
+    let (_ap, _sensor, fly) = flying(&ns, dir, &cfg, 7);
+    drop(fly); // SIGKILL mid-survey: no chance to clean up.
+    let before = logged_steps(&records(&log));
+    let mut again = start_fly(&ns, dir, &cfg, &["--resume", log.to_str().unwrap()], "resume");
+    let status = wait_exit(&mut again, FLIGHT, dir, "resume");
+    assert!(status.success(), "resume failed:\n{}", tail(dir, "resume", 30));
+    let records = records(&log);
+    let events = logged_events(&records);
+    assert!(has_event(&records, "resumed from the log"), "{events}");
+    assert_eq!(logged_steps(&records), (0..21).collect::<Vec<_>>(), "killed after {before:?}\n{events}");
+    assert_eq!(end_reason(&records), "completed", "{events}");
+}
+
+#[test]
+fn real_arducopter_tcp_link_cut_and_back() {
+    let test = "real_arducopter_tcp_link_cut_and_back";
+    let _one = exclusive();
+    let Some(ns) = ready(test, false, true) else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+    let trigger = dir.join("cut-now");
+    let python_bin = std::env::var_os("PLUMEPILOT_PYTHON").unwrap();
+    let mut relay = ns.command(python_bin);
+    relay
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/sitl/tests/python/tcp_cut.py"))
+        .args(["6760", "5760"])
+        .arg(&trigger);
+    let _ap = start_arducopter(&ns, dir);
+    let _relay = spawn_logged(relay, dir, "relay");
+    let _sensor = start_sensor(&ns, dir, "tcpout:127.0.0.1:5762", SOURCE_NE);
+    let cfg = ardupilot_config(dir, "tcpout:127.0.0.1:6760", &[]);
+    let mut fly = start_fly(&ns, dir, &cfg, &[], "fly");
+    let log = dir.join("flight.jsonl");
+    wait_observations(&log, 6, FLIGHT, dir, "fly");
+    std::fs::write(&trigger, b"").unwrap();
+    let status = wait_exit(&mut fly, FLIGHT, dir, "fly");
+    assert!(status.success(), "fly failed:\n{}", tail(dir, "fly", 30));
+    assert!(tail(dir, "relay", 20).contains("cut"), "the relay cut the link:\n{}", tail(dir, "relay", 20));
+    let out = std::fs::read_to_string(dir.join("fly.log")).unwrap();
+    assert!(out.contains("link reopened"), "{}", tail(dir, "fly", 30));
+    assert_complete(dir, "fly");
+}

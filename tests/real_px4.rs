@@ -1,0 +1,42 @@
+//! The daemon against real PX4 v1.15.4 SITL with SIH (see
+//! `real_sitl/mod.rs`): the whole survey from `docs/px4.toml` with only its
+//! log path changed, the daemon on the onboard link (14540), the sensor
+//! node on the ground-station link (14550).
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+mod real_sitl;
+
+use common::{logged_events, logged_steps};
+use real_sitl::*;
+use std::time::Duration;
+
+#[test]
+fn real_px4_whole_survey() {
+    let test = "real_px4_whole_survey";
+    let _one = exclusive();
+    let Some(ns) = ready(test, true, false) else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+    let log = dir.join("flight.jsonl");
+    let log_line = format!("path = \"{}\"", log.display());
+    let cfg = config_from_docs(
+        "px4.toml",
+        dir,
+        "px4.toml",
+        &[("path = \"/var/lib/plumepilot/flight.jsonl\"", log_line.as_str())],
+    );
+    let _px4 = start_px4(&ns, dir);
+    let _sensor = start_sensor(&ns, dir, "udpin:127.0.0.1:14550", [30.0, -20.0]);
+    // Started with PX4: it waits for the pre-arm checks (about 40 simulated s).
+    let mut fly = start_fly(&ns, dir, &cfg, &[], "fly");
+    let status = wait_exit(&mut fly, Duration::from_secs(180), dir, "fly");
+    assert!(status.success(), "fly failed:\n{}\n{}", tail(dir, "fly", 30), tail(dir, "px4", 10));
+    let records = records(&log);
+    let events = logged_events(&records);
+    assert_eq!(end_reason(&records), "completed", "{events}");
+    assert_eq!(logged_steps(&records), (0..21).collect::<Vec<_>>(), "{events}");
+    assert!(has_event(&records, "pre-arm checks pass") || events.contains("armed"), "{events}");
+    assert!(has_event(&records, "landed and disarmed"), "{events}");
+}
