@@ -151,6 +151,10 @@ impl Vehicle {
         self.grounded_for_s = 0.0;
         if armed {
             self.hold_m = self.pos_m;
+        } else {
+            // A position target does not outlive the flight: armed again in
+            // GUIDED, the copter waits on the ground for its take-off.
+            self.target_m = None;
         }
     }
 
@@ -239,7 +243,7 @@ impl Vehicle {
             let limit =
                 if landing { self.params.disarm_after_land_s } else { self.params.disarm_preflight_s };
             if self.grounded_for_s >= limit {
-                self.armed = false;
+                self.set_armed(false);
                 events.push(VehicleEvent::AutoDisarmed);
             }
         } else {

@@ -188,7 +188,7 @@ def main():
     ap.pump(90.0, lambda: ap.a.prearm is not None and ap.a.prearm[1])
     ap.note("prearm_bit.ready", ap.a.prearm)
     ap.arm_when_ready()
-    ap.note("mode.guided", ap.mode())
+    ap.note("mode.guided", ap.mode() if ap.wait_mode(GUIDED) else "not switched")
     ap.note("arm.guided.armed", ap.pump(2.0, ap.armed))
     ap.climb()
     ap.note("takeoff.reached_m", round(ap.alt_m()))
