@@ -28,7 +28,14 @@ fn observations(stdout: &str) -> BTreeMap<String, serde_json::Value> {
 fn against_mock() -> BTreeMap<String, serde_json::Value> {
     let bin = std::path::Path::new(env!("CARGO_BIN_EXE_plumepilot")).with_file_name("plumepilot-sitl");
     let mut mock = Command::new(bin)
-        .args(["--autopilot", "ardupilot", "--mavlink", "tcpin:127.0.0.1:0", "--mavlink", "tcpin:127.0.0.1:0"])
+        .args([
+            "--autopilot",
+            "ardupilot",
+            "--mavlink",
+            "tcpin:127.0.0.1:0",
+            "--mavlink",
+            "tcpin:127.0.0.1:0",
+        ])
         // ArduCopter SITL needs about 20 simulated seconds for its EKF.
         .args(["--speedup", SPEED, "--ekf-ready-s", "20", "--no-sensor"])
         .stdout(Stdio::piped())

@@ -55,7 +55,12 @@ fn survey(test: &str, extra: &[(&str, &str)]) {
     let _ap = start_arducopter(&ns, dir);
     let _sensor = start_sensor(&ns, dir, "tcpout:127.0.0.1:5762", SOURCE_NE);
     let status = wait_exit(&mut fly, FLIGHT, dir, "fly");
-    assert!(status.success(), "fly failed ({status}):\n{}\n{}", tail(dir, "fly", 30), tail(dir, "arducopter", 10));
+    assert!(
+        status.success(),
+        "fly failed ({status}):\n{}\n{}",
+        tail(dir, "fly", 30),
+        tail(dir, "arducopter", 10)
+    );
     assert_complete(dir, "fly");
 }
 
@@ -66,10 +71,7 @@ fn real_arducopter_whole_survey_with_infotaxis() {
 
 #[test]
 fn real_arducopter_whole_survey_with_the_value_net() {
-    let model = format!(
-        "policy = \"value-net\"\nmodel = \"{}/models/fc.onnx\"",
-        env!("CARGO_MANIFEST_DIR")
-    );
+    let model = format!("policy = \"value-net\"\nmodel = \"{}/models/fc.onnx\"", env!("CARGO_MANIFEST_DIR"));
     survey("real_arducopter_whole_survey_with_the_value_net", &[("policy = \"infotaxis\"", model.as_str())]);
 }
 
@@ -117,10 +119,16 @@ fn real_arducopter_low_battery_returns() {
     let dir = tempfile::tempdir().unwrap();
     let dir = dir.path();
     // SITL's battery sits at 12.6 V: return below 11 V.
-    let cfg = ardupilot_config(dir, "tcpout:127.0.0.1:5760", &[("finish = \"rtl\"", "finish = \"rtl\"\nrtl_battery_v = 11.0")]);
+    let cfg = ardupilot_config(
+        dir,
+        "tcpout:127.0.0.1:5760",
+        &[("finish = \"rtl\"", "finish = \"rtl\"\nrtl_battery_v = 11.0")],
+    );
     let (_ap, _sensor, mut fly) = flying(&ns, dir, &cfg, 4);
     let speed = SPEEDUP.to_string();
-    let out = python(&ns, "gcs_action.py", &["tcp:127.0.0.1:5763", &speed, "param", "SIM_BATT_VOLTAGE", "10.5"]).unwrap();
+    let out =
+        python(&ns, "gcs_action.py", &["tcp:127.0.0.1:5763", &speed, "param", "SIM_BATT_VOLTAGE", "10.5"])
+            .unwrap();
     assert!(out.contains("set SIM_BATT_VOLTAGE"), "{out}");
     let status = wait_exit(&mut fly, FLIGHT, dir, "fly");
     let records = records(&dir.join("flight.jsonl"));

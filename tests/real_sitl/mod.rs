@@ -233,7 +233,11 @@ pub fn wait_log_line(dir: &Path, name: &str, what: &str, limit: Duration) {
 pub fn wait_observations(log: &Path, n: usize, limit: Duration, dir: &Path, name: &str) {
     let deadline = Instant::now() + limit;
     while observations(log) < n {
-        assert!(Instant::now() < deadline, "fewer than {n} observations in {limit:?}:\n{}", tail(dir, name, 30));
+        assert!(
+            Instant::now() < deadline,
+            "fewer than {n} observations in {limit:?}:\n{}",
+            tail(dir, name, 30)
+        );
         std::thread::sleep(Duration::from_millis(100));
     }
 }
