@@ -59,17 +59,15 @@ fn against_mock() -> BTreeMap<String, serde_json::Value> {
 #[test]
 fn the_mock_ardupilot_answers_as_real_arducopter_does() {
     let test = "the_mock_ardupilot_answers_as_real_arducopter_does";
-    let _one = exclusive();
-    let Some(ns) = ready(test, false, true) else { return };
-    let dir = tempfile::tempdir().unwrap();
-    let dir = dir.path();
+    let Some(bench) = Bench::new(test, false, true) else { return };
+    let (ns, dir) = (&bench.ns, bench.dir());
     let (bin, parm) = arducopter().unwrap();
     let mut sitl = ns.command(bin);
     sitl.args(["--model", "+", "--speedup", SPEED, "--defaults"]).arg(parm).arg("-I0");
     let _ap = spawn_logged(sitl, dir, "arducopter");
     let speed: &str = SPEED;
     let real = observations(
-        &python(&ns, "conformance.py", &["tcp:127.0.0.1:5760", "tcp:127.0.0.1:5762", speed]).unwrap(),
+        &python(ns, "conformance.py", &["tcp:127.0.0.1:5760", "tcp:127.0.0.1:5762", speed]).unwrap(),
     );
     let mock = against_mock();
     let mut table = String::from("| observation | ArduCopter 4.5.7 SITL | mock |\n|---|---|---|\n");

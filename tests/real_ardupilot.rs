@@ -44,16 +44,14 @@ fn assert_complete(dir: &Path, fly: &str) {
 }
 
 fn survey(test: &str, extra: &[(&str, &str)]) {
-    let _one = exclusive();
-    let Some(ns) = ready(test, false, false) else { return };
-    let dir = tempfile::tempdir().unwrap();
-    let dir = dir.path();
+    let Some(bench) = Bench::new(test, false, false) else { return };
+    let (ns, dir) = (&bench.ns, bench.dir());
     let cfg = ardupilot_config(dir, "tcpout:127.0.0.1:5760", extra);
     // The daemon first, as systemd would at boot: it retries until SITL listens.
-    let mut fly = start_fly(&ns, dir, &cfg, &[], "fly");
+    let mut fly = start_fly(ns, dir, &cfg, &[], "fly");
     wait_log_line(dir, "fly", "retrying every second", Duration::from_secs(20));
-    let _ap = start_arducopter(&ns, dir);
-    let _sensor = start_sensor(&ns, dir, "tcpout:127.0.0.1:5762", SOURCE_NE);
+    let _ap = start_arducopter(ns, dir);
+    let _sensor = start_sensor(ns, dir, "tcpout:127.0.0.1:5762", SOURCE_NE);
     let status = wait_exit(&mut fly, FLIGHT, dir, "fly");
     assert!(
         status.success(),
@@ -92,15 +90,13 @@ fn flying(
 #[test]
 fn real_arducopter_operator_takeover_is_never_fought() {
     let test = "real_arducopter_operator_takeover_is_never_fought";
-    let _one = exclusive();
-    let Some(ns) = ready(test, false, true) else { return };
-    let dir = tempfile::tempdir().unwrap();
-    let dir = dir.path();
+    let Some(bench) = Bench::new(test, false, true) else { return };
+    let (ns, dir) = (&bench.ns, bench.dir());
     let cfg = ardupilot_config(dir, "tcpout:127.0.0.1:5760", &[]);
-    let (_ap, _sensor, mut fly) = flying(&ns, dir, &cfg, 5);
+    let (_ap, _sensor, mut fly) = flying(ns, dir, &cfg, 5);
     // The ground station switches to LOITER and watches 20 s that it stays.
     let speed = SPEEDUP.to_string();
-    let out = python(&ns, "gcs_action.py", &["tcp:127.0.0.1:5763", &speed, "loiter", "20"]).unwrap();
+    let out = python(ns, "gcs_action.py", &["tcp:127.0.0.1:5763", &speed, "loiter", "20"]).unwrap();
     assert!(out.contains("held LOITER"), "{out}");
     let status = wait_exit(&mut fly, FLIGHT, dir, "fly");
     let records = records(&dir.join("flight.jsonl"));
@@ -114,20 +110,18 @@ fn real_arducopter_operator_takeover_is_never_fought() {
 #[test]
 fn real_arducopter_low_battery_returns() {
     let test = "real_arducopter_low_battery_returns";
-    let _one = exclusive();
-    let Some(ns) = ready(test, false, true) else { return };
-    let dir = tempfile::tempdir().unwrap();
-    let dir = dir.path();
+    let Some(bench) = Bench::new(test, false, true) else { return };
+    let (ns, dir) = (&bench.ns, bench.dir());
     // SITL's battery sits at 12.6 V: return below 11 V.
     let cfg = ardupilot_config(
         dir,
         "tcpout:127.0.0.1:5760",
         &[("finish = \"rtl\"", "finish = \"rtl\"\nrtl_battery_v = 11.0")],
     );
-    let (_ap, _sensor, mut fly) = flying(&ns, dir, &cfg, 4);
+    let (_ap, _sensor, mut fly) = flying(ns, dir, &cfg, 4);
     let speed = SPEEDUP.to_string();
     let out =
-        python(&ns, "gcs_action.py", &["tcp:127.0.0.1:5763", &speed, "param", "SIM_BATT_VOLTAGE", "10.5"])
+        python(ns, "gcs_action.py", &["tcp:127.0.0.1:5763", &speed, "param", "SIM_BATT_VOLTAGE", "10.5"])
             .unwrap();
     assert!(out.contains("set SIM_BATT_VOLTAGE"), "{out}");
     let status = wait_exit(&mut fly, FLIGHT, dir, "fly");
@@ -142,16 +136,14 @@ fn real_arducopter_low_battery_returns() {
 #[test]
 fn real_arducopter_killed_and_resumed_loses_nothing() {
     let test = "real_arducopter_killed_and_resumed_loses_nothing";
-    let _one = exclusive();
-    let Some(ns) = ready(test, false, false) else { return };
-    let dir = tempfile::tempdir().unwrap();
-    let dir = dir.path();
+    let Some(bench) = Bench::new(test, false, false) else { return };
+    let (ns, dir) = (&bench.ns, bench.dir());
     let cfg = ardupilot_config(dir, "tcpout:127.0.0.1:5760", &[]);
     let log = dir.join("flight.jsonl");
-    let (_ap, _sensor, fly) = flying(&ns, dir, &cfg, 7);
+    let (_ap, _sensor, fly) = flying(ns, dir, &cfg, 7);
     drop(fly); // SIGKILL mid-survey: no chance to clean up.
     let before = logged_steps(&records(&log));
-    let mut again = start_fly(&ns, dir, &cfg, &["--resume", log.to_str().unwrap()], "resume");
+    let mut again = start_fly(ns, dir, &cfg, &["--resume", log.to_str().unwrap()], "resume");
     let status = wait_exit(&mut again, FLIGHT, dir, "resume");
     assert!(status.success(), "resume failed:\n{}", tail(dir, "resume", 30));
     let records = records(&log);
@@ -164,10 +156,8 @@ fn real_arducopter_killed_and_resumed_loses_nothing() {
 #[test]
 fn real_arducopter_tcp_link_cut_and_back() {
     let test = "real_arducopter_tcp_link_cut_and_back";
-    let _one = exclusive();
-    let Some(ns) = ready(test, false, true) else { return };
-    let dir = tempfile::tempdir().unwrap();
-    let dir = dir.path();
+    let Some(bench) = Bench::new(test, false, true) else { return };
+    let (ns, dir) = (&bench.ns, bench.dir());
     let trigger = dir.join("cut-now");
     let python_bin = std::env::var_os("PLUMEPILOT_PYTHON").unwrap();
     let mut relay = ns.command(python_bin);
@@ -175,11 +165,11 @@ fn real_arducopter_tcp_link_cut_and_back() {
         .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/sitl/tests/python/tcp_cut.py"))
         .args(["6760", "5760"])
         .arg(&trigger);
-    let _ap = start_arducopter(&ns, dir);
+    let _ap = start_arducopter(ns, dir);
     let _relay = spawn_logged(relay, dir, "relay");
-    let _sensor = start_sensor(&ns, dir, "tcpout:127.0.0.1:5762", SOURCE_NE);
+    let _sensor = start_sensor(ns, dir, "tcpout:127.0.0.1:5762", SOURCE_NE);
     let cfg = ardupilot_config(dir, "tcpout:127.0.0.1:6760", &[]);
-    let mut fly = start_fly(&ns, dir, &cfg, &[], "fly");
+    let mut fly = start_fly(ns, dir, &cfg, &[], "fly");
     let log = dir.join("flight.jsonl");
     wait_observations(&log, 6, FLIGHT, dir, "fly");
     std::fs::write(&trigger, b"").unwrap();

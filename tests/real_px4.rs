@@ -15,10 +15,8 @@ use std::time::Duration;
 #[test]
 fn real_px4_whole_survey() {
     let test = "real_px4_whole_survey";
-    let _one = exclusive();
-    let Some(ns) = ready(test, true, false) else { return };
-    let dir = tempfile::tempdir().unwrap();
-    let dir = dir.path();
+    let Some(bench) = Bench::new(test, true, false) else { return };
+    let (ns, dir) = (&bench.ns, bench.dir());
     let log = dir.join("flight.jsonl");
     let log_line = format!("path = \"{}\"", log.display());
     let cfg = config_from_docs(
@@ -27,10 +25,10 @@ fn real_px4_whole_survey() {
         "px4.toml",
         &[("path = \"/var/lib/plumepilot/flight.jsonl\"", log_line.as_str())],
     );
-    let _px4 = start_px4(&ns, dir);
-    let _sensor = start_sensor(&ns, dir, "udpin:127.0.0.1:14550", [30.0, -20.0]);
+    let _px4 = start_px4(ns, dir);
+    let _sensor = start_sensor(ns, dir, "udpin:127.0.0.1:14550", [30.0, -20.0]);
     // Started with PX4: it waits for the pre-arm checks (about 40 simulated s).
-    let mut fly = start_fly(&ns, dir, &cfg, &[], "fly");
+    let mut fly = start_fly(ns, dir, &cfg, &[], "fly");
     let status = wait_exit(&mut fly, Duration::from_secs(180), dir, "fly");
     assert!(status.success(), "fly failed:\n{}\n{}", tail(dir, "fly", 30), tail(dir, "px4", 10));
     let records = records(&log);

@@ -37,7 +37,9 @@ pub struct LinkSection {
     pub setpoint_hz: f64,
     /// No autopilot heartbeat for this long counts as a lost link, seconds.
     pub heartbeat_timeout_s: f64,
-    /// Give up if the autopilot is not heard within this long at start, seconds.
+    /// At start, how long a `tcpout:` autopilot that refuses the connection
+    /// is retried (every second), then how long its heartbeat and its
+    /// pre-arm checks are waited for, each, seconds.
     pub connect_timeout_s: f64,
     /// After losing the link in flight, wait this long for it to come back, seconds.
     pub lost_wait_s: f64,

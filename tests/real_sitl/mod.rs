@@ -287,6 +287,29 @@ pub fn python(ns: &Netns, script: &str, args: &[&str]) -> Result<String, String>
     }
 }
 
+/// One real-SITL test's bench: this binary's turn, a namespace and a
+/// temporary directory (removed at the end).
+pub struct Bench {
+    /// The private network namespace.
+    pub ns: Netns,
+    dir: tempfile::TempDir,
+    _turn: MutexGuard<'static, ()>,
+}
+
+impl Bench {
+    /// The bench for `test`, or `None` when it must be skipped (recorded).
+    pub fn new(test: &str, needs_px4: bool, needs_python: bool) -> Option<Bench> {
+        let turn = exclusive();
+        let ns = ready(test, needs_px4, needs_python)?;
+        Some(Bench { ns, dir: tempfile::tempdir().unwrap(), _turn: turn })
+    }
+
+    /// The temporary directory: SITL's working directory, logs, configs.
+    pub fn dir(&self) -> &Path {
+        self.dir.path()
+    }
+}
+
 /// What the real-SITL tests need, or why a test must be skipped.
 pub fn ready(test: &str, needs_px4: bool, needs_python: bool) -> Option<Netns> {
     let bins = if needs_px4 { px4_dir().map(|_| ()) } else { arducopter().map(|_| ()) };
