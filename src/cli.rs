@@ -330,6 +330,59 @@ pub struct EvalArgs {
     /// No progress bar.
     #[arg(long, short)]
     pub quiet: bool,
+    /// The true world (default: the paper's, the belief's own model).
+    #[command(flatten)]
+    pub world: WorldArgs,
+}
+
+/// `eval`'s true world, when it is not the belief's model.
+#[derive(Debug, Clone, clap::Args)]
+pub struct WorldArgs {
+    /// Where the true source sits: centre (of its cell, the paper's) or
+    /// continuous (uniform over the grid's area).
+    #[arg(long, default_value = "centre", value_parser = ["centre", "continuous"])]
+    pub world_source: String,
+    /// Sensor position error: standard deviation per axis about the cell's
+    /// centre, metres.
+    #[arg(long, default_value_t = 0.0)]
+    pub world_position_sd_m: f64,
+    /// Cell size, metres (for the position and location errors).
+    #[arg(long, default_value_t = 10.0)]
+    pub cell_m: f64,
+    /// The world's wind speed V (default: the model's).
+    #[arg(long = "world-V")]
+    pub world_v: Option<f64>,
+    /// The world's diffusivity D (default: the model's).
+    #[arg(long = "world-D")]
+    pub world_d: Option<f64>,
+    /// Probability that a whole interval reads zero (intermittency).
+    #[arg(long, default_value_t = 0.0)]
+    pub world_zero_p: f64,
+    /// The true wind's direction off the grid's +i axis, degrees.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub world_wind_offset_deg: f64,
+}
+
+impl WorldArgs {
+    /// The world these flags describe, validated.
+    pub fn world(&self) -> Result<plumepilot::eval::World> {
+        use plumepilot::eval::{SourcePlacement, World};
+        let w = World {
+            source: if self.world_source == "continuous" {
+                SourcePlacement::Continuous
+            } else {
+                SourcePlacement::Centre
+            },
+            position_sd_m: self.world_position_sd_m,
+            cell_m: self.cell_m,
+            wind_speed: self.world_v,
+            diffusivity: self.world_d,
+            zero_p: self.world_zero_p,
+            wind_offset_deg: self.world_wind_offset_deg,
+        };
+        w.validate().map_err(anyhow::Error::msg)?;
+        Ok(w)
+    }
 }
 
 impl EvalArgs {

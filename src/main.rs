@@ -8,7 +8,7 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use cli::{Cli, Command, EvalArgs, KernelArgs, PlotCommand};
 use indicatif::{ProgressBar, ProgressStyle};
-use plumepilot::eval::{EvalReport, evaluate};
+use plumepilot::eval::{EvalReport, evaluate_in};
 use plumepilot::plot::{HitmapSpec, hitmap, trace_plot};
 use plumepilot::trace::{Trace, write_trace};
 use plumepilot::{Cell, HitKernel};
@@ -88,8 +88,9 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
         ProgressBar::hidden()
     };
     let tick = || bar.inc(1);
+    let world = args.world.world()?;
     let (report, results) =
-        evaluate(&kernel, &model, &spec, args.episodes, args.seed, args.trace.is_some(), &tick)?;
+        evaluate_in(&world, &kernel, &model, &spec, args.episodes, args.seed, args.trace.is_some(), &tick)?;
     bar.finish_and_clear();
     if let Some(path) = &args.trace {
         let file =
@@ -149,13 +150,27 @@ fn report_text(r: &EvalReport) -> String {
         "policy {}  episodes {}  seed {}  ({:.2} s, {:.0} episodes/s, {} threads)",
         r.policy, r.episodes, r.seed, r.wall_s, r.episodes_per_s, r.threads
     );
+    let _ = writeln!(s, "world {}", r.world_label);
     let _ = writeln!(
         s,
-        "success {:.1}%  (95% CI {:.1}-{:.1}%)",
+        "success {:.1}%  (95% CI {:.1}-{:.1}%)  confidently wrong {:.1}%  truth eliminated {:.1}%",
         100.0 * r.success,
         100.0 * r.success_ci95[0],
-        100.0 * r.success_ci95[1]
+        100.0 * r.success_ci95[1],
+        100.0 * r.confidently_wrong,
+        100.0 * r.truth_eliminated
     );
+    let _ = writeln!(
+        s,
+        "location error {:.1} m median, {:.1} m p90  flux error {:.2} mean",
+        r.location_error_m.median, r.location_error_m.p90, r.flux_error_mean
+    );
+    let cal: Vec<String> = r
+        .calibration
+        .iter()
+        .map(|b| format!("[{:.2},{:.2}): {:.0}% of {}", b.p_lo, b.p_hi, 100.0 * b.right, b.episodes))
+        .collect();
+    let _ = writeln!(s, "calibration (success by final p)  {}", cal.join("  "));
     let per_flux: Vec<String> = r
         .model
         .fluxes

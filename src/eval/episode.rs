@@ -1,6 +1,7 @@
 //! One simulated episode: the world draws hits from the same kernel the
 //! belief uses (the paper's evaluation protocol).
 
+use super::world::World;
 use crate::belief::{Belief, BeliefError, Drps};
 use crate::config::ModelConfig;
 use crate::grid::{Action, Cell};
@@ -43,6 +44,19 @@ pub struct EpisodeResult {
     pub drps_rel: Drps,
     /// Every observation, when tracing.
     pub steps: Vec<StepRecord>,
+    /// Probability of the final estimate (the MAP hypothesis).
+    pub map_p: f64,
+    /// Distance from the MAP cell's centre to the true source, metres.
+    pub location_error_m: f64,
+    /// |MAP flux - true flux|.
+    pub flux_error: f64,
+    /// The final estimate holds `p >= 0.5` and is wrong.
+    pub confidently_wrong: bool,
+    /// The true hypothesis has posterior probability zero at the end.
+    pub truth_eliminated: bool,
+    /// Readings every hypothesis gave probability zero (left out of the
+    /// belief; only in worlds that are not the model).
+    pub impossible_readings: usize,
 }
 
 /// The episode could not run to its end.
@@ -81,14 +95,48 @@ pub fn run_episode(
     rng: &mut impl Rng,
     trace: bool,
 ) -> Result<EpisodeResult, EpisodeError> {
+    run_episode_in(&World::default(), kernel, cfg, policy, truth, episode, rng, trace)
+}
+
+/// [`run_episode`] in `world`: the true source is in hypothesis `truth`'s
+/// cell (where the world puts it) with its flux, and readings come from the
+/// world. The paper's world draws from the belief's own kernel, exactly as
+/// [`run_episode`] always has.
+#[allow(clippy::too_many_arguments)]
+pub fn run_episode_in(
+    world: &World,
+    kernel: &HitKernel,
+    cfg: &ModelConfig,
+    policy: &mut dyn Policy,
+    truth: usize,
+    episode: usize,
+    rng: &mut impl Rng,
+    trace: bool,
+) -> Result<EpisodeResult, EpisodeError> {
     let n = kernel.grid_size();
     let [si, sj] = cfg.start();
     let mut cell = Cell::new(si, sj);
     let mut belief = Belief::uniform(kernel);
+    let truth_hyp = belief.hypothesis(truth);
+    let paper = world.is_paper();
+    let source = world.truth(Cell::new(truth_hyp.i, truth_hyp.j), truth_hyp.flux_index, rng);
+    // The paper's kernel caps each flux at its own top value (the reading
+    // at the source); the world's readings saturate there too.
+    let max_hits = kernel.caps()[truth_hyp.flux_index] as usize;
+    let mut impossible = 0;
     let mut steps = Vec::new();
     let mut observe = |belief: &mut Belief, cell: Cell, step: usize, action: Option<Action>, rng: &mut _| {
-        let hits = sample_hits(kernel.hit_distribution(truth, cell), rng);
-        belief.update(kernel, cell, hits)?;
+        let hits = if paper {
+            sample_hits(kernel.hit_distribution(truth, cell), rng)
+        } else {
+            world.reading(cfg, &source, cell, max_hits, rng)
+        };
+        match belief.update(kernel, cell, hits) {
+            Ok(_) => {}
+            // The model cannot explain it: the belief stays as it was.
+            Err(BeliefError::Impossible { .. }) if !paper => impossible += 1,
+            Err(e) => return Err(e.into()),
+        }
         if trace {
             steps.push(StepRecord {
                 episode,
@@ -111,10 +159,18 @@ pub fn run_episode(
         cumulative += belief.entropy();
     }
     let map = belief.map();
-    let truth_hyp = belief.hypothesis(truth);
-    let success = map.p >= cfg.success_threshold
-        && (map.i, map.j, map.flux_index) == (truth_hyp.i, truth_hyp.j, truth_hyp.flux_index);
+    let right = (map.i, map.j, map.flux_index) == (truth_hyp.i, truth_hyp.j, truth_hyp.flux_index);
+    let success = map.p >= cfg.success_threshold && right;
+    let src = source.position();
+    let location_error_m = (map.i as f64 - src[0]).hypot(map.j as f64 - src[1]) * world.cell_m;
+    let fluxes = kernel.fluxes();
     Ok(EpisodeResult {
+        map_p: map.p,
+        location_error_m,
+        flux_error: (fluxes[map.flux_index] - fluxes[truth_hyp.flux_index]).abs(),
+        confidently_wrong: map.p >= 0.5 && !right,
+        truth_eliminated: belief.probs()[truth] <= 0.0,
+        impossible_readings: impossible,
         truth,
         truth_flux: truth_hyp.flux_index,
         success,

@@ -6,8 +6,10 @@
 
 pub mod episode;
 pub mod stats;
+pub mod world;
 
-pub use episode::{EpisodeError, EpisodeResult, StepRecord, run_episode, sample_hits};
+pub use episode::{EpisodeError, EpisodeResult, StepRecord, run_episode, run_episode_in, sample_hits};
+pub use world::{SourcePlacement, World};
 
 use crate::config::ModelConfig;
 use crate::grid::Cell;
@@ -85,12 +87,77 @@ pub struct EvalReport {
     pub threads: usize,
     /// The model configuration evaluated.
     pub model: ModelConfig,
+    /// The true world: `paper`, or the knobs that differ from it.
+    #[serde(default)]
+    pub world_label: String,
+    /// The true world's settings.
+    #[serde(default)]
+    pub world: World,
+    /// Fraction of surveys ending confidently wrong (p >= 0.5 on a wrong
+    /// hypothesis).
+    #[serde(default)]
+    pub confidently_wrong: f64,
+    /// Fraction of surveys whose true hypothesis ended with probability zero.
+    #[serde(default)]
+    pub truth_eliminated: f64,
+    /// Median and 90th percentile of the distance from the MAP cell's
+    /// centre to the true source, metres.
+    #[serde(default)]
+    pub location_error_m: Quantiles,
+    /// Mean |MAP flux - true flux|.
+    #[serde(default)]
+    pub flux_error_mean: f64,
+    /// Success rate per bin of the final MAP probability.
+    #[serde(default)]
+    pub calibration: Vec<CalibrationBin>,
 }
+
+/// A median and a 90th percentile.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct Quantiles {
+    /// Median.
+    pub median: f64,
+    /// 90th percentile.
+    pub p90: f64,
+}
+
+/// Surveys whose final MAP probability fell in `[p_lo, p_hi)`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CalibrationBin {
+    /// Lower edge.
+    pub p_lo: f64,
+    /// Upper edge (the last bin includes 1).
+    pub p_hi: f64,
+    /// Surveys in the bin.
+    pub episodes: usize,
+    /// Their success rate (the estimate right and `p >= threshold`) —
+    /// for a calibrated belief about the bin's probabilities.
+    pub right: f64,
+}
+
+/// Edges of the calibration bins.
+const CALIBRATION_EDGES: [f64; 6] = [0.0, 0.25, 0.5, 0.75, 0.9, 1.0];
 
 /// Runs `episodes` episodes of `spec` and summarises them. `on_episode` is
 /// called once per finished episode (from worker threads) for progress.
 /// Returns the report and every episode's result, in episode order.
 pub fn evaluate(
+    kernel: &HitKernel,
+    cfg: &ModelConfig,
+    spec: &PolicySpec,
+    episodes: usize,
+    seed: u64,
+    trace: bool,
+    on_episode: &(dyn Fn() + Sync),
+) -> Result<(EvalReport, Vec<EpisodeResult>), EpisodeError> {
+    evaluate_in(&World::default(), kernel, cfg, spec, episodes, seed, trace, on_episode)
+}
+
+/// [`evaluate`] in `world` (the paper's world gives exactly [`evaluate`]'s
+/// results).
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate_in(
+    world: &World,
     kernel: &HitKernel,
     cfg: &ModelConfig,
     spec: &PolicySpec,
@@ -109,13 +176,15 @@ pub fn evaluate(
             let truth = rng.random_range(0..n_hyp);
             let policy_seed = mix_seed(seed ^ mix_seed(ep as u64 ^ 0x5EED));
             let mut policy = spec.build(cfg.grid_size, Cell::new(si, sj), policy_seed);
-            let r = run_episode(kernel, cfg, policy.as_mut(), truth, ep, &mut rng, trace);
+            let r = run_episode_in(world, kernel, cfg, policy.as_mut(), truth, ep, &mut rng, trace);
             on_episode();
             r
         })
         .collect::<Result<Vec<_>, _>>()?;
     let wall_s = start.elapsed().as_secs_f64();
-    let report = summarise(&spec.label(), cfg, seed, &results, wall_s);
+    let mut report = summarise(&spec.label(), cfg, seed, &results, wall_s);
+    report.world = *world;
+    report.world_label = world.label();
     Ok((report, results))
 }
 
@@ -142,7 +211,30 @@ pub fn summarise(
     let cum: Vec<f64> = results.iter().map(|r| r.cumulative_entropy).collect();
     let fin: Vec<f64> = results.iter().map(|r| r.final_entropy).collect();
     let n = results.len();
+    let frac =
+        |f: fn(&EpisodeResult) -> bool| results.iter().filter(|r| f(r)).count() as f64 / n.max(1) as f64;
+    let mut loc: Vec<f64> = results.iter().map(|r| r.location_error_m).collect();
+    let location_error_m =
+        Quantiles { median: stats::quantile(&mut loc, 0.5), p90: stats::quantile(&mut loc, 0.9) };
+    let flux_err: Vec<f64> = results.iter().map(|r| r.flux_error).collect();
+    let calibration = CALIBRATION_EDGES
+        .windows(2)
+        .map(|e| {
+            let last = e[1] >= 1.0;
+            let inside: Vec<&EpisodeResult> =
+                results.iter().filter(|r| r.map_p >= e[0] && (r.map_p < e[1] || last)).collect();
+            let right = inside.iter().filter(|r| r.success).count() as f64 / inside.len().max(1) as f64;
+            CalibrationBin { p_lo: e[0], p_hi: e[1], episodes: inside.len(), right }
+        })
+        .collect();
     EvalReport {
+        world_label: World::default().label(),
+        world: World::default(),
+        confidently_wrong: frac(|r| r.confidently_wrong),
+        truth_eliminated: frac(|r| r.truth_eliminated),
+        location_error_m,
+        flux_error_mean: stats::mean(&flux_err),
+        calibration,
         policy: policy.to_string(),
         episodes: n,
         seed,

@@ -1,0 +1,56 @@
+//! `eval` in worlds that are not the belief's model: the paper's world is
+//! unchanged, and a source anywhere in its cell breaks the paper's belief
+//! as measured independently (issue: 4% success, 24% confidently wrong, the
+//! truth eliminated in 53% of 1,000 episodes).
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use plumepilot::eval::{SourcePlacement, World, evaluate, evaluate_in};
+use plumepilot::policy::{PolicyKind, PolicySpec};
+use plumepilot::{HitKernel, ModelConfig};
+
+fn infotaxis() -> PolicySpec {
+    PolicySpec { kind: PolicyKind::Infotaxis, ..PolicySpec::default() }
+}
+
+#[test]
+fn the_papers_world_gives_exactly_the_old_results() {
+    let cfg = ModelConfig::default();
+    let k = HitKernel::new(&cfg).unwrap();
+    let (a, ra) = evaluate(&k, &cfg, &infotaxis(), 300, 9, false, &|| {}).unwrap();
+    let (b, rb) = evaluate_in(&World::default(), &k, &cfg, &infotaxis(), 300, 9, false, &|| {}).unwrap();
+    assert_eq!(a.success, b.success);
+    assert_eq!(a.cumulative_entropy_mean, b.cumulative_entropy_mean);
+    assert_eq!(ra, rb);
+    assert_eq!(b.world_label, "paper");
+    // Centred sources: a right estimate is at distance 0.
+    assert!(rb.iter().filter(|r| r.success).all(|r| r.location_error_m == 0.0));
+    assert!(rb.iter().all(|r| !r.truth_eliminated && r.impossible_readings == 0));
+    let in_bins: usize = b.calibration.iter().map(|c| c.episodes).sum();
+    assert_eq!(in_bins, 300, "every survey in one calibration bin");
+}
+
+#[test]
+fn a_source_anywhere_in_its_cell_breaks_the_papers_belief() {
+    let cfg = ModelConfig::default();
+    let k = HitKernel::new(&cfg).unwrap();
+    let world = World { source: SourcePlacement::Continuous, position_sd_m: 0.5, ..World::default() };
+    let (r, results) = evaluate_in(&world, &k, &cfg, &infotaxis(), 1000, 1, false, &|| {}).unwrap();
+    assert_eq!(r.world_label, "continuous source, position sd 0.5 m");
+    assert!(r.success < 0.10, "success {}", r.success);
+    assert!(
+        r.confidently_wrong > 0.15 && r.confidently_wrong < 0.35,
+        "confidently wrong {}",
+        r.confidently_wrong
+    );
+    assert!(r.truth_eliminated > 0.4 && r.truth_eliminated < 0.7, "eliminated {}", r.truth_eliminated);
+    assert!(r.location_error_m.median > 5.0, "{:?}", r.location_error_m);
+    // Eliminated truths end wrong (or with no estimate at all), never right.
+    assert!(results.iter().filter(|e| e.truth_eliminated).all(|e| !e.success));
+    // Deterministic: the same seed, the same numbers.
+    let (again, _) = evaluate_in(&world, &k, &cfg, &infotaxis(), 1000, 1, false, &|| {}).unwrap();
+    assert_eq!(
+        (again.success, again.confidently_wrong, again.location_error_m),
+        (r.success, r.confidently_wrong, r.location_error_m)
+    );
+}
