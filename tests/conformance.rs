@@ -65,9 +65,8 @@ fn the_mock_ardupilot_answers_as_real_arducopter_does() {
     let mut sitl = ns.command(bin);
     sitl.args(["--model", "+", "--speedup", SPEED, "--defaults"]).arg(parm).arg("-I0");
     let _ap = spawn_logged(sitl, dir, "arducopter");
-    let speed: &str = SPEED;
     let real = observations(
-        &python(ns, "conformance.py", &["tcp:127.0.0.1:5760", "tcp:127.0.0.1:5762", speed]).unwrap(),
+        &python(ns, "conformance.py", &["tcp:127.0.0.1:5760", "tcp:127.0.0.1:5762", SPEED]).unwrap(),
     );
     let mock = against_mock();
     let mut table = String::from("| observation | ArduCopter 4.5.7 SITL | mock |\n|---|---|---|\n");

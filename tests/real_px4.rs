@@ -35,6 +35,8 @@ fn real_px4_whole_survey() {
     let events = logged_events(&records);
     assert_eq!(end_reason(&records), "completed", "{events}");
     assert_eq!(logged_steps(&records), (0..21).collect::<Vec<_>>(), "{events}");
-    assert!(has_event(&records, "pre-arm checks pass") || events.contains("armed"), "{events}");
+    // Started with PX4, so it armed only after PX4 reported its checks passed.
+    let out = std::fs::read_to_string(dir.join("fly.log")).unwrap();
+    assert!(out.contains("pre-arm checks pass"), "{}", tail(dir, "fly", 30));
     assert!(has_event(&records, "landed and disarmed"), "{events}");
 }

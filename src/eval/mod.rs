@@ -182,9 +182,7 @@ pub fn evaluate_in(
         })
         .collect::<Result<Vec<_>, _>>()?;
     let wall_s = start.elapsed().as_secs_f64();
-    let mut report = summarise(&spec.label(), cfg, seed, &results, wall_s);
-    report.world = *world;
-    report.world_label = world.label();
+    let report = summarise(&spec.label(), cfg, world, seed, &results, wall_s);
     Ok((report, results))
 }
 
@@ -192,6 +190,7 @@ pub fn evaluate_in(
 pub fn summarise(
     policy: &str,
     cfg: &ModelConfig,
+    world: &World,
     seed: u64,
     results: &[EpisodeResult],
     wall_s: f64,
@@ -228,8 +227,8 @@ pub fn summarise(
         })
         .collect();
     EvalReport {
-        world_label: World::default().label(),
-        world: World::default(),
+        world_label: world.label(),
+        world: *world,
         confidently_wrong: frac(|r| r.confidently_wrong),
         truth_eliminated: frac(|r| r.truth_eliminated),
         location_error_m,
