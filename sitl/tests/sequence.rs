@@ -167,7 +167,10 @@ async fn gas_sensor_publishes_one_reading_per_interval() {
     world.shutdown().await;
 }
 
-#[tokio::test(start_paused = true)]
+// Real sockets on the real clock: with a paused clock the runtime jumps
+// time ahead whenever it waits on the kernel's sockets, so a loaded machine
+// made the waits below time out in virtual seconds.
+#[tokio::test]
 async fn tcp_and_udpout_endpoints() {
     use plumepilot_sitl::wire::encode;
     use tokio::io::{AsyncReadExt, AsyncWriteExt};
@@ -218,7 +221,14 @@ async fn tcp_and_udpout_endpoints() {
     .await
     .unwrap();
     assert_eq!(ack.result, MavResult::MAV_RESULT_ACCEPTED);
-    assert_eq!(world.snapshot().mode, Mode::Hold);
+    // The snapshot follows at the world's next tick.
+    tokio::time::timeout(WAIT, async {
+        while world.snapshot().mode != Mode::Hold {
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    })
+    .await
+    .unwrap();
     world.shutdown().await;
 }
 
