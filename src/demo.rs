@@ -6,10 +6,10 @@
 //! plume and sensor produce the readings. The daemon flies the ordinary
 //! mission over UDP, exactly as it would against PX4 or ArduPilot.
 
-use crate::config::{FileConfig, LogSection, SurveySection};
 use crate::eval::episode_rng;
 use crate::grid::Cell;
 use crate::link::Endpoint;
+use crate::mission::config::{FileConfig, LogSection, SurveySection};
 use crate::mission::grid_map::GridMap;
 use crate::mission::{self, MissionError, MissionSummary, StepReport};
 use plumepilot_sitl::plume::PlumeConfig;
@@ -80,7 +80,9 @@ pub struct DemoResult {
     pub track: Vec<TrackPoint>,
 }
 
-/// Draws the true source from the seed: uniform over cells and fluxes.
+/// Draws the true source from the seed: uniform over cells and fluxes, and
+/// uniform within its cell (a real source sits anywhere, not at a cell's
+/// centre).
 pub fn draw_truth(base: &FileConfig, survey: &SurveySection, seed: u64) -> Truth {
     let m = &base.model;
     let n = m.grid_size;
@@ -96,7 +98,8 @@ pub fn draw_truth(base: &FileConfig, survey: &SurveySection, seed: u64) -> Truth
         wind_from_deg: survey.wind_from_deg,
         altitude_m: survey.altitude_m,
     };
-    let ne = map.cell_ne_m(Cell::new(i, j));
+    let (du, dv) = (rng.random::<f64>() - 0.5, rng.random::<f64>() - 0.5);
+    let ne = map.fractional_ne_m(i as f64 + du, j as f64 + dv);
     Truth { i, j, flux: m.fluxes[f], north_m: ne[0], east_m: ne[1] }
 }
 

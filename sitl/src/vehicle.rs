@@ -22,8 +22,10 @@ pub struct VehicleParams {
     pub descent_m_s: f64,
     /// Position controller gain, 1/s.
     pub gain_per_s: f64,
-    /// Hover noise: standard deviation of the position random walk, m/√s.
-    pub hover_noise_m: f64,
+    /// Hover error: the stationary standard deviation, per axis, of the
+    /// position about the setpoint while airborne, m (a random walk pulled
+    /// back by the position controller; real PX4 SITL hovers 0.3-0.7 m off).
+    pub hover_sd_m: f64,
     /// PX4 AUTO.TAKEOFF altitude when NAV_TAKEOFF gives none (MIS_TAKEOFF_ALT), m.
     pub takeoff_alt_m: f64,
     /// Return altitude (PX4 RTL_RETURN_ALT, ArduPilot RTL_ALT), m above home.
@@ -42,7 +44,7 @@ impl Default for VehicleParams {
             climb_m_s: 2.5,
             descent_m_s: 1.5,
             gain_per_s: 1.0,
-            hover_noise_m: 0.05,
+            hover_sd_m: 0.5,
             takeoff_alt_m: 2.5,
             rtl_alt_m: 30.0,
             disarm_after_land_s: 2.0,
@@ -221,10 +223,13 @@ impl Vehicle {
             self.vel_m_s[axis] += dv;
             self.pos_m[axis] += self.vel_m_s[axis] * dt_s;
         }
-        if self.alt_m() > 0.2 && prm.hover_noise_m > 0.0 {
-            let s = prm.hover_noise_m * dt_s.sqrt();
-            for axis in 0..3 {
-                self.pos_m[axis] += s * gauss(rng);
+        if self.alt_m() > 0.2 && prm.hover_sd_m > 0.0 {
+            // An Ornstein-Uhlenbeck error with rate `gain`: increments of
+            // sd * sqrt(2 gain dt) keep its stationary spread at sd.
+            let s = prm.hover_sd_m * (2.0 * prm.gain_per_s * dt_s).sqrt();
+            // Height holds about three times tighter than position.
+            for (axis, scale) in [1.0, 1.0, 0.3].into_iter().enumerate() {
+                self.pos_m[axis] += scale * s * gauss(rng);
             }
         }
         if self.pos_m[2] >= 0.0 {
