@@ -1,9 +1,12 @@
 //! Criterion benchmarks of the engine's hot paths: kernel build, one Bayes
-//! update, one infotaxis decision, one n-step decision, and a whole episode.
+//! update, one infotaxis decision, one n-step decision, and a whole episode,
+//! with the paper's belief; and the kernel build, one update and one
+//! infotaxis decision (both objectives) with the default field belief.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use plumepilot::config::{BeliefConfig, Objective};
 use plumepilot::eval::{episode_rng, run_episode};
 use plumepilot::policy::{DecisionContext, Infotaxis, NStepInfotaxis, Policy};
 use plumepilot::{Belief, Cell, HitKernel, ModelConfig};
@@ -31,7 +34,9 @@ fn engine(c: &mut Criterion) {
         )
     });
     let ctx = DecisionContext { kernel: &k, belief: &belief, cell: Cell::new(4, 6), steps_left: 15 };
-    c.bench_function("infotaxis_decision", |b| b.iter(|| Infotaxis.decide(black_box(&ctx)).unwrap()));
+    c.bench_function("infotaxis_decision", |b| {
+        b.iter(|| Infotaxis::default().decide(black_box(&ctx)).unwrap())
+    });
     let mut two = NStepInfotaxis::new(2, 1e-9);
     c.bench_function("nstep2_decision", |b| b.iter(|| two.decide(black_box(&ctx)).unwrap()));
     c.bench_function("infotaxis_episode", |b| {
@@ -39,10 +44,35 @@ fn engine(c: &mut Criterion) {
         b.iter(|| {
             ep += 1;
             let mut rng = episode_rng(1, ep, 0);
-            run_episode(&k, &cfg, &mut Infotaxis, ep % 605, ep, &mut rng, false).unwrap()
+            run_episode(&k, &cfg, &mut Infotaxis::default(), ep % 605, ep, &mut rng, false).unwrap()
         })
     });
 }
 
-criterion_group!(benches, engine);
+fn field(c: &mut Criterion) {
+    let cfg = ModelConfig::default();
+    let bc = BeliefConfig::default();
+    c.bench_function("kernel_build_field", |b| {
+        b.iter(|| HitKernel::for_belief(black_box(&cfg), &bc, 10.0).unwrap())
+    });
+    let k = HitKernel::for_belief(&cfg, &bc, 10.0).unwrap();
+    let belief = mid_episode(&k);
+    c.bench_function("field_bayes_update", |b| {
+        b.iter_batched_ref(
+            || belief.clone(),
+            |bel| bel.update(&k, black_box(Cell::new(4, 6)), 3).unwrap(),
+            criterion::BatchSize::SmallInput,
+        )
+    });
+    let ctx = DecisionContext { kernel: &k, belief: &belief, cell: Cell::new(4, 6), steps_left: 15 };
+    for (name, objective) in [
+        ("field_infotaxis_decision", Objective::Joint),
+        ("field_source_infotaxis_decision", Objective::Source),
+    ] {
+        let mut policy = Infotaxis { objective, ..Infotaxis::default() };
+        c.bench_function(name, |b| b.iter(|| policy.decide(black_box(&ctx)).unwrap()));
+    }
+}
+
+criterion_group!(benches, engine, field);
 criterion_main!(benches);

@@ -1,7 +1,12 @@
-//! The Bayesian belief over source hypotheses `(i_s, j_s, flux)`.
+//! The Bayesian belief over source hypotheses `(i_s, j_s, flux)`, and with
+//! the field belief over the atmosphere as a nuisance.
 //!
-//! Hypotheses are stored flat, index `flux*N*N + i*N + j` (the tie-break
-//! order of the most probable hypothesis). Next to the probabilities the
+//! Hypotheses are stored flat, index `plane*N*N + i*N + j` with one plane
+//! per (atmosphere, flux), `plane = atmosphere*Nflux + flux`. The paper's
+//! belief has one atmosphere, so its index is `flux*N*N + i*N + j` (the
+//! tie-break order of the most probable hypothesis). Estimates, marginals,
+//! DRPS and the value net's input are on the (cell, flux) marginal; the
+//! entropy is the joint one. Next to the probabilities the
 //! belief keeps their logarithms, updated by addition, so the entropy after
 //! each Bayes update costs one logarithm instead of one per hypothesis.
 //!
@@ -14,6 +19,7 @@ use crate::grid::Cell;
 use crate::model::HitKernel;
 use crate::model::kernel::LN_ZERO;
 use serde::{Deserialize, Serialize};
+use std::borrow::Cow;
 use wide::f64x4;
 
 /// A Bayes update that cannot be applied.
@@ -70,9 +76,10 @@ pub struct Drps {
 pub struct Belief {
     n: usize,
     fluxes: Vec<f64>,
+    planes: usize,
     p: Vec<f64>,
     ln_p: Vec<f64>,
-    /// Probability mass of each grid row of each flux (`[flux][i]`).
+    /// Probability mass of each grid row of each plane (`[plane][i]`).
     row_mass: Vec<f64>,
     entropy: f64,
 }
@@ -84,23 +91,59 @@ pub struct Belief {
 pub const SKIP_MASS: f64 = 1e-16;
 
 impl Belief {
-    /// The uniform prior over every hypothesis of `kernel`.
+    /// The uniform prior over every source hypothesis of `kernel`, times the
+    /// kernel's prior over atmospheres.
     pub fn uniform(kernel: &HitKernel) -> Self {
-        let len = kernel.n_hypotheses();
-        let p0 = 1.0 / len as f64;
+        let n = kernel.grid_size();
+        let sources = kernel.n_hypotheses();
+        let mut p = Vec::with_capacity(sources * kernel.atmospheres().len());
+        for atm in kernel.atmospheres() {
+            p.extend(std::iter::repeat_n(atm.prior / sources as f64, sources));
+        }
+        let ln_p: Vec<f64> = p.iter().map(|&q| if q > 0.0 { q.ln() } else { LN_ZERO }).collect();
+        let row_mass = p.chunks_exact(n).map(|r| r.iter().sum()).collect();
         Belief {
-            n: kernel.grid_size(),
+            n,
             fluxes: kernel.fluxes().to_vec(),
-            p: vec![p0; len],
-            ln_p: vec![p0.ln(); len],
-            row_mass: vec![p0 * kernel.grid_size() as f64; len / kernel.grid_size()],
-            entropy: (len as f64).ln(),
+            planes: kernel.n_planes(),
+            // The paper's prior is uniform: its entropy is exactly ln(len).
+            entropy: if kernel.atmospheres().len() == 1 { (sources as f64).ln() } else { entropy_of(&p) },
+            p,
+            ln_p,
+            row_mass,
         }
     }
 
-    /// Probabilities, flat index `flux*N*N + i*N + j`.
+    /// Joint probabilities, flat index `plane*N*N + i*N + j`.
     pub fn probs(&self) -> &[f64] {
         &self.p
+    }
+
+    /// Probabilities of the source hypotheses (the atmosphere summed out),
+    /// flat index `flux*N*N + i*N + j`.
+    pub fn source_probs(&self) -> Cow<'_, [f64]> {
+        let len = self.n * self.n * self.fluxes.len();
+        if self.planes == self.fluxes.len() {
+            return Cow::Borrowed(&self.p);
+        }
+        let mut out = vec![0.0; len];
+        for chunk in self.p.chunks_exact(len) {
+            for (o, q) in out.iter_mut().zip(chunk) {
+                *o += q;
+            }
+        }
+        Cow::Owned(out)
+    }
+
+    /// Posterior over the kernel's atmospheres, in its order.
+    pub fn atmosphere_posterior(&self) -> Vec<f64> {
+        let len = self.n * self.n * self.fluxes.len();
+        self.p.chunks_exact(len).map(|c| c.iter().sum()).collect()
+    }
+
+    /// Entropy of the (cell, flux) marginal, nats.
+    pub fn source_entropy(&self) -> f64 {
+        entropy_of(&self.source_probs())
     }
 
     /// Grid cells per side.
@@ -206,6 +249,7 @@ impl Belief {
     }
 
     fn accumulate(&self, kernel: &HitKernel, cell: Cell, acc: &mut [f64]) {
+        debug_assert_eq!(kernel.n_planes(), self.planes);
         let mut small = [f64x4::ZERO; 5];
         let mut big = Vec::new();
         let total = if acc.len() / 4 <= small.len() {
@@ -214,7 +258,7 @@ impl Belief {
             big.resize(acc.len() / 4, f64x4::ZERO);
             &mut big[..]
         };
-        for flux in 0..self.fluxes.len() {
+        for flux in 0..self.planes {
             match kernel.flux_vectors(flux) {
                 1 => self.accumulate_flux::<1>(kernel, cell, flux, total),
                 2 => self.accumulate_flux::<2>(kernel, cell, flux, total),
@@ -315,18 +359,76 @@ impl Belief {
         (self.entropy - entropy_of(ph) + weighted_hit_entropy).max(0.0)
     }
 
+    /// Expected entropy of the (cell, flux) marginal after sampling from
+    /// `cell`: `sum_h P(h) H(marginal | h)`. Equals
+    /// [`Self::expected_entropy`] for a belief of one atmosphere.
+    pub fn expected_source_entropy(&self, kernel: &HitKernel, cell: Cell) -> f64 {
+        if self.planes == self.fluxes.len() {
+            return self.expected_entropy(kernel, cell);
+        }
+        let mut total = 0.0;
+        self.for_each_outcome(kernel, cell, |m| {
+            // P(h) H(m / P(h)) = -sum m ln m + P(h) ln P(h).
+            let z: f64 = m.iter().sum();
+            if z > 0.0 {
+                total += entropy_of(m) + z * z.ln();
+            }
+        });
+        total.max(0.0)
+    }
+
+    /// The probability that sampling from `cell` ends in success at the
+    /// next update: `sum_h P(h) max_k P(k | h)` over the outcomes whose
+    /// largest source probability reaches `threshold`.
+    pub fn expected_source_success(&self, kernel: &HitKernel, cell: Cell, threshold: f64) -> f64 {
+        let mut total = 0.0;
+        self.for_each_outcome(kernel, cell, |m| {
+            let z: f64 = m.iter().sum();
+            let best = m.iter().copied().fold(0.0, f64::max);
+            if z > 0.0 && best >= threshold * z {
+                total += best;
+            }
+        });
+        total
+    }
+
+    /// Calls `f` with `P(k, h | cell)` over the source hypotheses `k`
+    /// (atmosphere summed out, unnormalised) for every hit value `h`.
+    fn for_each_outcome(&self, kernel: &HitKernel, cell: Cell, mut f: impl FnMut(&[f64])) {
+        let n = self.n;
+        let len = n * n * self.fluxes.len();
+        let mut m = vec![0.0; len];
+        for h in 0..kernel.n_hits() {
+            m.fill(0.0);
+            let plane = kernel.prob_plane(h);
+            kernel.for_each_row(cell, |b0, w0| {
+                if self.row_mass[b0 / n] < SKIP_MASS {
+                    return;
+                }
+                let t = b0 % len;
+                let (out, bs, ks) = (&mut m[t..t + n], &self.p[b0..b0 + n], &plane[w0..w0 + n]);
+                for ((o, b), k) in out.iter_mut().zip(bs).zip(ks) {
+                    *o = b.mul_add(*k, *o);
+                }
+            });
+            f(&m);
+        }
+    }
+
     /// The probability that this belief meets the success criterion: its
     /// largest probability (that its MAP is the truth) once that reaches
     /// `threshold`, 0 below.
     pub fn expected_success(&self, threshold: f64) -> f64 {
-        let best = self.p.iter().copied().fold(0.0, f64::max);
+        let best = self.source_probs().iter().copied().fold(0.0, f64::max);
         if best >= threshold { best } else { 0.0 }
     }
 
-    /// The most probable hypothesis; ties go to the lowest flat index.
+    /// The most probable source hypothesis (atmosphere summed out); ties go
+    /// to the lowest flat index.
     pub fn map(&self) -> Hypothesis {
+        let probs = self.source_probs();
         let (mut best, mut best_p) = (0, f64::NEG_INFINITY);
-        for (k, &q) in self.p.iter().enumerate() {
+        for (k, &q) in probs.iter().enumerate() {
             if q > best_p {
                 best = k;
                 best_p = q;
@@ -335,22 +437,25 @@ impl Belief {
         self.hypothesis(best)
     }
 
-    /// Hypothesis `k` (flat index) with its probability.
+    /// Source hypothesis `k` (flat index `flux*N*N + i*N + j`) with its
+    /// probability, the atmosphere summed out.
     pub fn hypothesis(&self, k: usize) -> Hypothesis {
         let n2 = self.n * self.n;
         let flux_index = k / n2;
+        let stride = n2 * self.fluxes.len();
         Hypothesis {
             i: (k % n2) / self.n,
             j: k % self.n,
             flux_index,
             flux: self.fluxes[flux_index],
-            p: self.p[k],
+            p: self.p.iter().skip(k).step_by(stride).sum(),
         }
     }
 
     /// Marginal over the source's wind-axis index `i_s`.
     pub fn marginal_i(&self) -> Vec<f64> {
         let mut m = vec![0.0; self.n];
+        // Rows run plane by plane, N rows a plane: row r is i = r % N.
         for (r, row) in self.p.chunks_exact(self.n).enumerate() {
             m[r % self.n] += row.iter().sum::<f64>();
         }
@@ -370,7 +475,11 @@ impl Belief {
 
     /// Marginal over the flux index.
     pub fn marginal_flux(&self) -> Vec<f64> {
-        self.p.chunks_exact(self.n * self.n).map(|c| c.iter().sum()).collect()
+        let mut m = vec![0.0; self.fluxes.len()];
+        for (plane, c) in self.p.chunks_exact(self.n * self.n).enumerate() {
+            m[plane % self.fluxes.len()] += c.iter().sum::<f64>();
+        }
+        m
     }
 
     /// Marginal over the source cell, `[i][j]` flat (flux summed out).
@@ -436,11 +545,12 @@ impl Belief {
         let n = self.n;
         let m = 2 * n - 1;
         let base = out.len();
+        let probs = self.source_probs();
         out.resize(base + self.fluxes.len() * m * m, T::default());
         for f in 0..self.fluxes.len() {
             for i in 0..n {
                 let ci = i + (n - 1) - cell.i;
-                let src = &self.p[(f * n + i) * n..(f * n + i + 1) * n];
+                let src = &probs[(f * n + i) * n..(f * n + i + 1) * n];
                 let start = base + (f * m + ci) * m + (n - 1) - cell.j;
                 for (o, &x) in out[start..start + n].iter_mut().zip(src) {
                     *o = convert(x);

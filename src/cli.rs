@@ -3,7 +3,8 @@
 use anyhow::{Result, bail};
 use clap::{Args, Parser, Subcommand};
 use plumepilot::HitKernel;
-use plumepilot::config::{FileConfig, HitCaps, ModelConfig};
+use plumepilot::config::{BeliefConfig, BeliefKind, HitCaps, ModelConfig, Objective};
+use plumepilot::mission::config::FileConfig;
 use plumepilot::policy::{PolicyKind, PolicySpec};
 use plumepilot::valuenet::ValueNet;
 use std::path::PathBuf;
@@ -117,6 +118,16 @@ pub struct DemoArgs {
     /// Lookahead depth of the n-step (default 2) and value-net (default 1) policies.
     #[arg(long)]
     pub depth: Option<usize>,
+    /// The belief: field or paper. Default: the config's `belief.kind`
+    /// (field), but paper with `--policy value-net`, as the shipped nets
+    /// were trained for the paper's belief.
+    #[arg(long, value_parser = ["paper", "field"])]
+    pub belief: Option<String>,
+    /// The simulated world's true wind, where it blows from, degrees
+    /// (default: the config's `survey.wind_from_deg`, 270 with "auto"); the
+    /// mock autopilot reports it as its wind estimate.
+    #[arg(long, allow_negative_numbers = true)]
+    pub world_wind_from_deg: Option<f64>,
     /// Flight log path.
     #[arg(long, default_value = "plumepilot-demo.jsonl")]
     pub log: PathBuf,
@@ -227,12 +238,22 @@ pub struct ModelArgs {
 }
 
 impl ModelArgs {
-    /// The config file (or the paper setting) with the flags applied, validated.
+    /// The config file, or the defaults (the paper setting) without one.
+    pub fn file(&self) -> Result<FileConfig> {
+        Ok(match &self.config {
+            Some(path) => FileConfig::load(path)?,
+            None => FileConfig::default(),
+        })
+    }
+
+    /// The config file's model (or the paper setting) with the flags
+    /// applied, validated.
     pub fn resolve(&self) -> Result<ModelConfig> {
-        let mut m = match &self.config {
-            Some(path) => FileConfig::load(path)?.model,
-            None => ModelConfig::default(),
-        };
+        self.apply(self.file()?.model)
+    }
+
+    /// `m` with the flags applied, validated.
+    pub fn apply(&self, mut m: ModelConfig) -> Result<ModelConfig> {
         if let Some(v) = self.grid_size {
             m.grid_size = v;
         }
@@ -315,8 +336,9 @@ pub struct EvalArgs {
     /// The ONNX value net of `--policy value-net` (see models/).
     #[arg(long = "model", value_name = "FILE")]
     pub model_file: Option<PathBuf>,
-    /// Value net: over this many last actions, maximise the probability of
-    /// success instead of the entropy (0 = the paper's objective throughout).
+    /// Value net and infotaxis: over this many last actions, maximise the
+    /// probability of success instead of the entropy (0 = the paper's
+    /// objective throughout).
     #[arg(long, default_value_t = 0)]
     pub success_steps: usize,
     /// Value net: skip the net on each move's least likely outcomes whose
@@ -330,7 +352,17 @@ pub struct EvalArgs {
     /// No progress bar.
     #[arg(long, short)]
     pub quiet: bool,
-    /// The true world (default: the paper's, the belief's own model).
+    /// The belief: paper (the paper's, the default of `eval`) or field
+    /// (with the `[belief]` table's settings; see docs/architecture.md).
+    #[arg(long, default_value = "paper", value_parser = ["paper", "field"])]
+    pub belief: String,
+    /// Field belief: what infotaxis minimises, joint (the whole belief's
+    /// entropy) or source (the (cell, flux) marginal's); default: the
+    /// config's `belief.objective`.
+    #[arg(long, value_parser = ["joint", "source"])]
+    pub objective: Option<String>,
+    /// The true world (default: the config's `[world]`, else the paper's,
+    /// the belief's own model).
     #[command(flatten)]
     pub world: WorldArgs,
 }
@@ -340,15 +372,16 @@ pub struct EvalArgs {
 pub struct WorldArgs {
     /// Where the true source sits: centre (of its cell, the paper's) or
     /// continuous (uniform over the grid's area).
-    #[arg(long, default_value = "centre", value_parser = ["centre", "continuous"])]
-    pub world_source: String,
+    #[arg(long, value_parser = ["centre", "continuous"])]
+    pub world_source: Option<String>,
     /// Sensor position error: standard deviation per axis about the cell's
     /// centre, metres.
-    #[arg(long, default_value_t = 0.0)]
-    pub world_position_sd_m: f64,
-    /// Cell size, metres (for the position and location errors).
-    #[arg(long, default_value_t = 10.0)]
-    pub cell_m: f64,
+    #[arg(long)]
+    pub world_position_sd_m: Option<f64>,
+    /// Cell size, metres (for the position and location errors, and the
+    /// field belief's position error); default 10.
+    #[arg(long)]
+    pub cell_m: Option<f64>,
     /// The world's wind speed V (default: the model's).
     #[arg(long = "world-V")]
     pub world_v: Option<f64>,
@@ -356,31 +389,28 @@ pub struct WorldArgs {
     #[arg(long = "world-D")]
     pub world_d: Option<f64>,
     /// Probability that a whole interval reads zero (intermittency).
-    #[arg(long, default_value_t = 0.0)]
-    pub world_zero_p: f64,
+    #[arg(long)]
+    pub world_zero_p: Option<f64>,
     /// The true wind's direction off the grid's +i axis, degrees.
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
-    pub world_wind_offset_deg: f64,
+    #[arg(long, allow_negative_numbers = true)]
+    pub world_wind_offset_deg: Option<f64>,
 }
 
 impl WorldArgs {
-    /// The world these flags describe, validated.
-    pub fn world(&self) -> Result<plumepilot::eval::World> {
-        use plumepilot::eval::{SourcePlacement, World};
-        let w = World {
-            source: if self.world_source == "continuous" {
-                SourcePlacement::Continuous
-            } else {
-                SourcePlacement::Centre
-            },
-            position_sd_m: self.world_position_sd_m,
-            cell_m: self.cell_m,
-            wind_speed: self.world_v,
-            diffusivity: self.world_d,
-            zero_p: self.world_zero_p,
-            wind_offset_deg: self.world_wind_offset_deg,
-        };
-        w.validate().map_err(anyhow::Error::msg)?;
+    /// `base` (the config's `[world]`) with these flags applied, validated.
+    pub fn world(&self, base: plumepilot::eval::World) -> Result<plumepilot::eval::World> {
+        use plumepilot::eval::SourcePlacement;
+        let mut w = base;
+        if let Some(s) = &self.world_source {
+            w.source = if s == "continuous" { SourcePlacement::Continuous } else { SourcePlacement::Centre };
+        }
+        w.position_sd_m = self.world_position_sd_m.unwrap_or(w.position_sd_m);
+        w.cell_m = self.cell_m.unwrap_or(w.cell_m);
+        w.wind_speed = self.world_v.or(w.wind_speed);
+        w.diffusivity = self.world_d.or(w.diffusivity);
+        w.zero_p = self.world_zero_p.unwrap_or(w.zero_p);
+        w.wind_offset_deg = self.world_wind_offset_deg.unwrap_or(w.wind_offset_deg);
+        w.validate()?;
         Ok(w)
     }
 }
@@ -388,7 +418,12 @@ impl WorldArgs {
 impl EvalArgs {
     /// The policy to build for each episode; a value net is loaded (and
     /// checked against the running configuration) here.
-    pub fn policy_spec(&self, model: &ModelConfig, kernel: &HitKernel) -> Result<PolicySpec> {
+    pub fn policy_spec(
+        &self,
+        model: &ModelConfig,
+        belief: &BeliefConfig,
+        kernel: &HitKernel,
+    ) -> Result<PolicySpec> {
         let Some(kind) = PolicyKind::parse(&self.policy) else {
             bail!(
                 "unknown policy {:?}: use infotaxis, n-step, space-aware, random, lawnmower, stay or value-net",
@@ -418,7 +453,20 @@ impl EvalArgs {
             success_threshold: model.success_threshold,
             skip_mass: self.skip_mass,
             mirror: self.mirror,
+            objective: belief.objective,
         })
+    }
+
+    /// The belief: `--belief` with the file's `[belief]` settings and
+    /// `--objective` applied, validated.
+    pub fn belief(&self, file: &FileConfig) -> Result<BeliefConfig> {
+        let mut b = file.belief.clone();
+        b.kind = BeliefKind::parse(&self.belief).unwrap_or(BeliefKind::Paper);
+        if let Some(o) = &self.objective {
+            b.objective = if o == "source" { Objective::Source } else { Objective::Joint };
+        }
+        b.validate()?;
+        Ok(b)
     }
 }
 

@@ -2,13 +2,14 @@
 
 use crate::cli::{DemoArgs, FlyArgs, LogArgs, ReplayArgs};
 use anyhow::{Context, Result, bail};
-use plumepilot::config::{FileConfig, SurveySection};
+use plumepilot::Cell;
+use plumepilot::config::BeliefKind;
 use plumepilot::demo::{DemoOptions, DemoResult};
 use plumepilot::flightlog::{LogRecord, read_log};
+use plumepilot::mission::config::{FileConfig, SurveySection};
 use plumepilot::mission::survey::Survey;
 use plumepilot::mission::{self, StepReport};
 use plumepilot::policy::{PolicyKind, PolicySpec};
-use plumepilot::{Cell, HitKernel};
 use std::io::Write;
 use tokio_util::sync::CancellationToken;
 
@@ -107,6 +108,11 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
     if args.policy == "value-net" && args.model.is_none() && base.survey.model.is_none() {
         bail!("--policy value-net needs --model FILE.onnx");
     }
+    match args.belief.as_deref() {
+        Some(kind) => base.belief.kind = BeliefKind::parse(kind).unwrap_or_default(),
+        None if args.policy == "value-net" => base.belief.kind = BeliefKind::Paper,
+        None => {}
+    }
     if !(args.speedup > 0.0 && args.speedup <= 100.0) {
         bail!("invalid value for `--speedup`: {} (must be in (0, 100])", args.speedup);
     }
@@ -127,6 +133,7 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
     let faults =
         specs.iter().map(|f| plumepilot_sitl::ScheduledFault::parse(f)).collect::<Result<Vec<_>, _>>()?;
     let opts = DemoOptions {
+        true_wind_from_deg: args.world_wind_from_deg,
         autopilot,
         seed: args.seed,
         speedup: args.speedup,
@@ -229,11 +236,15 @@ pub fn fly(args: &FlyArgs) -> Result<()> {
 
 pub fn replay(args: &ReplayArgs) -> Result<()> {
     let records = read_log(&args.log)?;
-    let Some(LogRecord::Start { config, map, .. }) = records.first() else {
+    let Some(LogRecord::Start { config, .. }) = records.first() else {
         bail!("{} has no start record", args.log.display());
     };
-    let kernel = HitKernel::new(&config.model)?;
-    let spec = match PolicySpec::for_survey(&config.survey, &config.model, &kernel) {
+    // With "auto" wind the grid (and the field belief's wind prior) are the
+    // measured ones, from the log's wind record.
+    let (map, wind) = plumepilot::flightlog::survey_grid(&records)
+        .with_context(|| format!("{} has no grid", args.log.display()))?;
+    let kernel = plumepilot::mission::wind::kernel_for(config, wind.as_ref())?;
+    let spec = match config.survey.policy_spec(&config.model, &config.belief, &kernel) {
         Ok(spec) => spec,
         Err(e) => {
             eprintln!("warning: {e}; the logged actions are checked against infotaxis instead");
@@ -259,7 +270,7 @@ pub fn replay(args: &ReplayArgs) -> Result<()> {
             .map(|(a, b)| (a, b, [estimate.north_m, estimate.east_m, 0.0])),
         _ => None,
     });
-    let e = survey.estimate(map, global);
+    let e = survey.estimate(&map, global);
     if args.json {
         println!("{}", serde_json::to_string_pretty(&e)?);
     } else {

@@ -36,6 +36,17 @@ pub struct DemoOptions {
     pub base: FileConfig,
     /// Faults the world injects, at simulated seconds since it started.
     pub faults: Vec<plumepilot_sitl::ScheduledFault>,
+    /// The world's true wind, where it blows from, degrees (default: the
+    /// survey's `wind_from_deg`, or 270 with `"auto"`). The mock autopilot
+    /// reports it in WIND / WIND_COV at `V * cell_m / sample_s` m/s.
+    pub true_wind_from_deg: Option<f64>,
+}
+
+impl DemoOptions {
+    /// The world's true wind direction.
+    pub fn wind_from_deg(&self) -> f64 {
+        self.true_wind_from_deg.or(self.survey.wind_from_deg.deg()).unwrap_or(270.0)
+    }
 }
 
 impl Default for DemoOptions {
@@ -48,6 +59,7 @@ impl Default for DemoOptions {
             log: PathBuf::from("plumepilot-demo.jsonl"),
             base: FileConfig::default(),
             faults: Vec::new(),
+            true_wind_from_deg: None,
         }
     }
 }
@@ -83,7 +95,8 @@ pub struct DemoResult {
 /// Draws the true source from the seed: uniform over cells and fluxes, and
 /// uniform within its cell (a real source sits anywhere, not at a cell's
 /// centre).
-pub fn draw_truth(base: &FileConfig, survey: &SurveySection, seed: u64) -> Truth {
+/// Cells are those of the grid downwind of `wind_from_deg`.
+pub fn draw_truth(base: &FileConfig, survey: &SurveySection, wind_from_deg: f64, seed: u64) -> Truth {
     let m = &base.model;
     let n = m.grid_size;
     let mut rng = episode_rng(seed, 0, 0xDE30);
@@ -95,7 +108,7 @@ pub fn draw_truth(base: &FileConfig, survey: &SurveySection, seed: u64) -> Truth
         start: Cell::new(start[0], start[1]),
         grid_size: n,
         cell_m: survey.cell_m,
-        wind_from_deg: survey.wind_from_deg,
+        wind_from_deg,
         altitude_m: survey.altitude_m,
     };
     let (du, dv) = (rng.random::<f64>() - 0.5, rng.random::<f64>() - 0.5);
@@ -109,7 +122,7 @@ pub async fn run(
     cancel: CancellationToken,
     on_step: impl FnMut(&StepReport),
 ) -> Result<DemoResult, MissionError> {
-    let truth = draw_truth(&opts.base, &opts.survey, opts.seed);
+    let truth = draw_truth(&opts.base, &opts.survey, opts.wind_from_deg(), opts.seed);
     let m = &opts.base.model;
     let sitl_cfg = SitlConfig {
         autopilot: opts.autopilot,
@@ -119,7 +132,7 @@ pub async fn run(
             source_north_m: truth.north_m,
             source_east_m: truth.east_m,
             flux: truth.flux,
-            wind_from_deg: opts.survey.wind_from_deg,
+            wind_from_deg: opts.wind_from_deg(),
             cell_m: opts.survey.cell_m,
             wind_speed: m.wind_speed,
             diffusivity: m.diffusivity,
@@ -133,6 +146,8 @@ pub async fn run(
             ..Default::default()
         },
         seed: opts.seed,
+        // The autopilot's wind estimate is the plume's wind, in m/s.
+        wind_speed_m_s: m.wind_speed * opts.survey.cell_m / opts.base.sensor.sample_s,
         faults: opts.faults.clone(),
         // The mock autopilot shares the daemon's signing key, if any.
         signing_key: opts.base.link.signing_key().map_err(MissionError::Config)?,

@@ -5,9 +5,9 @@
 //! A log cut short by a crash reads back up to its last complete line.
 
 use crate::belief::Hypothesis;
-use crate::config::FileConfig;
 use crate::grid::Action;
 use crate::link::Flavor;
+use crate::mission::config::FileConfig;
 use crate::mission::grid_map::GridMap;
 use serde::{Deserialize, Serialize};
 use std::fs::File;
@@ -86,6 +86,17 @@ pub enum LogRecord {
         #[serde(default)]
         compute_us: f64,
     },
+    /// `survey.wind_from_deg = "auto"`: the wind measured after the climb
+    /// and the grid turned downwind of it (this map replaces the start
+    /// record's for everything after).
+    Wind {
+        /// Vehicle seconds since the start record.
+        t_s: f64,
+        /// The measurement.
+        estimate: crate::mission::wind::WindEstimate,
+        /// The grid from now on.
+        map: GridMap,
+    },
     /// Something the operator should know (failsafe, mode change, retry).
     Event {
         /// Vehicle seconds since the start record.
@@ -104,6 +115,19 @@ pub enum LogRecord {
         /// The final estimate.
         estimate: Estimate,
     },
+}
+
+/// The grid a log's observations were taken on, and the wind measured for
+/// it: the last wind record's, else the start record's map.
+pub fn survey_grid(records: &[LogRecord]) -> Option<(GridMap, Option<crate::mission::wind::WindEstimate>)> {
+    let measured = records.iter().rev().find_map(|r| match r {
+        LogRecord::Wind { estimate, map, .. } => Some((*map, Some(*estimate))),
+        _ => None,
+    });
+    measured.or_else(|| match records.first() {
+        Some(LogRecord::Start { map, .. }) => Some((*map, None)),
+        _ => None,
+    })
 }
 
 /// The log cannot be written or read.

@@ -68,15 +68,18 @@ fn main() -> Result<()> {
 }
 
 fn run_eval(args: &EvalArgs) -> Result<()> {
-    let model = args.model.resolve()?;
+    let file = args.model.file()?;
+    let model = args.model.apply(file.model.clone())?;
+    let world = args.world.world(file.world)?;
+    let belief = args.belief(&file)?;
     if let Some(threads) = args.threads {
         rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build_global()
             .context("cannot set the thread count")?;
     }
-    let kernel = HitKernel::new(&model)?;
-    let spec = args.policy_spec(&model, &kernel)?;
+    let kernel = HitKernel::for_belief(&model, &belief, world.cell_m)?;
+    let spec = args.policy_spec(&model, &belief, &kernel)?;
     let bar = if std::io::stdout().is_terminal() && !args.quiet {
         let bar = ProgressBar::new(args.episodes as u64);
         bar.set_style(
@@ -88,7 +91,6 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
         ProgressBar::hidden()
     };
     let tick = || bar.inc(1);
-    let world = args.world.world()?;
     let (report, results) =
         evaluate_in(&world, &kernel, &model, &spec, args.episodes, args.seed, args.trace.is_some(), &tick)?;
     bar.finish_and_clear();
@@ -150,7 +152,17 @@ fn report_text(r: &EvalReport) -> String {
         "policy {}  episodes {}  seed {}  ({:.2} s, {:.0} episodes/s, {} threads)",
         r.policy, r.episodes, r.seed, r.wall_s, r.episodes_per_s, r.threads
     );
-    let _ = writeln!(s, "world {}", r.world_label);
+    let _ = writeln!(s, "world {}  belief {}", r.world_label, r.belief);
+    if r.atmospheres.len() > 1 {
+        let post: Vec<String> = r
+            .atmospheres
+            .iter()
+            .zip(&r.atmosphere_posterior_mean)
+            .filter(|(_, p)| **p >= 0.005)
+            .map(|(a, p)| format!("V x{} z {}: {:.0}%", a.wind_factor, a.zero_p, 100.0 * p))
+            .collect();
+        let _ = writeln!(s, "atmosphere posterior (mean)  {}", post.join("  "));
+    }
     let _ = writeln!(
         s,
         "success {:.1}%  (95% CI {:.1}-{:.1}%)  confidently wrong {:.1}%  truth eliminated {:.1}%",

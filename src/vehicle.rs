@@ -135,6 +135,9 @@ pub struct Telemetry {
     pub landed: Landed,
     /// The autopilot's pre-arm checks pass (SYS_STATUS); None if unreported.
     pub prearm_ok: Option<bool>,
+    /// The autopilot's latest wind estimate: where it blows from (degrees),
+    /// its speed (m/s), and when it came.
+    pub wind: Option<(f64, f64, Instant)>,
 }
 
 impl Telemetry {
@@ -165,6 +168,7 @@ impl Default for Telemetry {
             battery_v: None,
             landed: Landed::Undefined,
             prearm_ok: None,
+            wind: None,
         }
     }
 }
@@ -418,6 +422,7 @@ fn track(t: &mut Telemetry, msg: Inbound) {
             t.prearm_ok = prearm_ok;
         }
         Inbound::Landed(l) => t.landed = l,
+        Inbound::Wind { from_deg, speed_m_s } => t.wind = Some((from_deg, speed_m_s, now)),
         Inbound::CommandAck { .. } | Inbound::NamedValue { .. } | Inbound::StatusText { .. } => {}
     }
 }

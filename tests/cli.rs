@@ -123,3 +123,44 @@ fn overrides_and_bad_input_are_named() {
         assert!(!String::from_utf8_lossy(&out.stderr).contains("panicked"));
     }
 }
+
+#[test]
+fn eval_reads_the_world_and_belief_tables_and_flags_override_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("c.toml");
+    std::fs::write(
+        &cfg,
+        "[world]\nsource = \"continuous\"\nposition_sd_m = 0.5\n\n[belief]\nwind_factors = [1.0]\nzero_p = [0.0, 0.3]\n",
+    )
+    .unwrap();
+    let run = |extra: &[&str]| -> Value {
+        let out = bin()
+            .args(["eval", "--episodes", "20", "--quiet", "--json", "-", "--config"])
+            .arg(&cfg)
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let text = String::from_utf8_lossy(&out.stdout);
+        serde_json::from_str(&text[text.find('{').unwrap()..]).unwrap()
+    };
+    let r = run(&["--belief", "field"]);
+    assert_eq!(r["world_label"], "continuous source, position sd 0.5 m");
+    assert_eq!(r["belief"], "field");
+    assert_eq!(r["atmospheres"].as_array().unwrap().len(), 2);
+    let r = run(&["--world-position-sd-m", "0"]);
+    assert_eq!(r["world_label"], "continuous source");
+    assert_eq!(r["belief"], "paper", "eval's default belief is the paper's");
+    // A bad value in either table names its key and value.
+    for (text, key) in
+        [("[belief]\nfloor = 0.7\n", "belief.floor"), ("[world]\nzero_p = 1.5\n", "world.zero_p")]
+    {
+        std::fs::write(&cfg, text).unwrap();
+        let out = bin().args(["eval", "--episodes", "1", "--config"]).arg(&cfg).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && err.contains(key) && err.contains(&text[text.len() - 4..text.len() - 1]),
+            "{err}"
+        );
+    }
+}

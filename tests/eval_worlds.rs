@@ -54,3 +54,53 @@ fn a_source_anywhere_in_its_cell_breaks_the_papers_belief() {
         (r.success, r.confidently_wrong, r.location_error_m)
     );
 }
+
+#[test]
+fn the_field_belief_holds_where_the_papers_breaks() {
+    use plumepilot::config::BeliefConfig;
+    let cfg = ModelConfig::default();
+    let world = World { source: SourcePlacement::Continuous, position_sd_m: 0.5, ..World::default() };
+    let paper = HitKernel::new(&cfg).unwrap();
+    let field = HitKernel::for_belief(&cfg, &BeliefConfig::default(), world.cell_m).unwrap();
+    let (p, _) = evaluate_in(&world, &paper, &cfg, &infotaxis(), 400, 1, false, &|| {}).unwrap();
+    let (f, results) = evaluate_in(&world, &field, &cfg, &infotaxis(), 400, 1, false, &|| {}).unwrap();
+    assert_eq!((p.belief.as_str(), f.belief.as_str()), ("paper", "field"));
+    // No reading can rule the truth out, and the estimate is far better.
+    assert!(results.iter().all(|e| !e.truth_eliminated && e.impossible_readings == 0));
+    assert!(f.success > p.success + 0.1, "field {} against paper {}", f.success, p.success);
+    assert!(
+        f.confidently_wrong < p.confidently_wrong / 2.0,
+        "{} vs {}",
+        f.confidently_wrong,
+        p.confidently_wrong
+    );
+    // The atmosphere's posterior is reported, one value per hypothesis.
+    assert_eq!(f.atmospheres.len(), 15);
+    let total: f64 = f.atmosphere_posterior_mean.iter().sum();
+    assert!((total - 1.0).abs() < 1e-9, "{total}");
+    // In the paper's world the field belief reads the paper's law and still
+    // finds most sources; the paper's belief keeps its exact results.
+    let (fp, _) = evaluate_in(&World::default(), &field, &cfg, &infotaxis(), 400, 1, false, &|| {}).unwrap();
+    assert!(fp.success > 0.3, "field belief in the paper's world: {}", fp.success);
+}
+
+#[test]
+fn an_intermittent_world_moves_the_atmosphere_posterior_towards_intermittency() {
+    use plumepilot::config::BeliefConfig;
+    let cfg = ModelConfig::default();
+    let bc = BeliefConfig::default();
+    let field = HitKernel::for_belief(&cfg, &bc, 10.0).unwrap();
+    let gusty = World { source: SourcePlacement::Continuous, zero_p: 0.4, ..World::default() };
+    let (g, _) = evaluate_in(&gusty, &field, &cfg, &infotaxis(), 300, 2, false, &|| {}).unwrap();
+    let (c, _) = evaluate_in(&World::default(), &field, &cfg, &infotaxis(), 300, 2, false, &|| {}).unwrap();
+    // Posterior mass on the most intermittent level (every third atmosphere).
+    let most = |r: &plumepilot::eval::EvalReport| -> f64 {
+        r.atmospheres
+            .iter()
+            .zip(&r.atmosphere_posterior_mean)
+            .filter(|(a, _)| a.zero_p == 0.4)
+            .map(|(_, p)| p)
+            .sum()
+    };
+    assert!(most(&g) > most(&c) + 0.05, "gusty {} calm {}", most(&g), most(&c));
+}

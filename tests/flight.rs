@@ -6,9 +6,9 @@
 mod common;
 
 use plumepilot::Belief;
-use plumepilot::config::FileConfig;
 use plumepilot::demo::{DemoOptions, run};
 use plumepilot::flightlog::{LogRecord, read_log};
+use plumepilot::mission::config::FileConfig;
 use plumepilot::mission::survey::Survey;
 use plumepilot::policy::PolicySpec;
 use plumepilot::{Cell, HitKernel};
@@ -56,7 +56,7 @@ async fn survey(autopilot: Autopilot, seed: u64) {
     assert_eq!(obs.len(), 21);
     assert!(matches!(records.last(), Some(LogRecord::End { .. })));
     let cfg = FileConfig::default();
-    let kernel = HitKernel::new(&cfg.model).unwrap();
+    let kernel = HitKernel::for_belief(&cfg.model, &cfg.belief, cfg.survey.cell_m).unwrap();
     let (replayed, _, mismatches) =
         Survey::replay(kernel.clone(), &PolicySpec::default(), Cell::new(5, 5), 20, 1, &records).unwrap();
     assert!(mismatches.is_empty(), "{mismatches:?}");

@@ -70,7 +70,9 @@ fn real_arducopter_whole_survey_with_infotaxis() {
 #[test]
 fn real_arducopter_whole_survey_with_the_value_net() {
     let model = format!("policy = \"value-net\"\nmodel = \"{}/models/fc.onnx\"", env!("CARGO_MANIFEST_DIR"));
-    survey("real_arducopter_whole_survey_with_the_value_net", &[("policy = \"infotaxis\"", model.as_str())]);
+    // The shipped nets see the paper's belief.
+    let edits = [("policy = \"infotaxis\"", model.as_str()), ("kind = \"field\"", "kind = \"paper\"")];
+    survey("real_arducopter_whole_survey_with_the_value_net", &edits);
 }
 
 /// Starts SITL, sensor and daemon; returns them once `n` observations are logged.

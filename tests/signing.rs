@@ -3,9 +3,9 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use plumepilot::config::FileConfig;
 use plumepilot::demo::{DemoOptions, run};
 use plumepilot::link::Endpoint;
+use plumepilot::mission::config::FileConfig;
 use plumepilot::mission::{self, MissionError};
 use plumepilot_sitl::{Autopilot, EndpointSpec, SitlConfig};
 use std::time::Duration;

@@ -340,6 +340,11 @@ fn the_trainer_trains_exports_and_hands_over_a_model() {
     assert!(err.contains("does not hold this architecture's parameters"), "{err}");
 }
 
+/// The first record (the start) of a flight log.
+fn start_record(log: &Path) -> serde_json::Value {
+    serde_json::from_str(std::fs::read_to_string(log).unwrap().lines().next().unwrap()).unwrap()
+}
+
 #[test]
 fn the_command_line_flies_and_evaluates_a_value_net() {
     let bin = env!("CARGO_BIN_EXE_plumepilot");
@@ -363,6 +368,18 @@ fn the_command_line_flies_and_evaluates_a_value_net() {
         .unwrap_or_else(|e| panic!("{e}: {stdout}\n{}", String::from_utf8_lossy(&out.stderr)));
     assert_eq!(summary["completed"], serde_json::json!(true), "{summary}");
     assert_eq!(summary["steps"].as_u64(), Some(21), "{summary}");
+    assert_eq!(start_record(&log)["config"]["belief"]["kind"], serde_json::json!("paper"));
+    // The shipped nets saw the paper's belief: a field belief is refused at
+    // start-up, naming why.
+    let out = Command::new(bin)
+        .args(["demo", "--virtual-clock", "--policy", "value-net", "--belief", "field", "--model"])
+        .arg(&model)
+        .arg("--log")
+        .arg(dir.path().join("refused.jsonl"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("belief: model paper, running field"), "{err}");
     // The log records the policy and its model, so replay can check the actions.
     let text = run(Command::new(bin).arg("replay").arg(&log));
     assert!(!text.contains("warning"), "{text}");
@@ -372,8 +389,7 @@ fn the_command_line_flies_and_evaluates_a_value_net() {
     let mirrored = dir.path().join("mirror.jsonl");
     let out = demo(Some(&config), &mirrored);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let start: serde_json::Value =
-        serde_json::from_str(std::fs::read_to_string(&mirrored).unwrap().lines().next().unwrap()).unwrap();
+    let start = start_record(&mirrored);
     assert_eq!(start["config"]["survey"]["mirror"], serde_json::json!(true), "{start}");
     let out = Command::new(bin).arg("replay").arg(&mirrored).output().unwrap();
     assert!(out.status.success() && out.stderr.is_empty(), "{}", String::from_utf8_lossy(&out.stderr));

@@ -185,6 +185,11 @@ impl World {
         }
     }
 
+    /// The direction the world's wind really blows from, degrees.
+    fn true_wind_from_deg(&self) -> f64 {
+        self.cfg.plume.wind_from_deg + self.cfg.plume.wind_offset_deg
+    }
+
     pub(crate) fn build(&self, id: u32) -> Option<MavMessage> {
         let v = &self.vehicle;
         let position = self.position_valid();
@@ -250,13 +255,14 @@ impl World {
                 ..Default::default()
             }),
             WIND_ID if self.cfg.autopilot == Autopilot::Ardupilot => MavMessage::WIND(WIND_DATA {
-                // ArduPilot reports the direction the wind comes from.
-                direction: self.cfg.plume.wind_from_deg as f32,
+                // ArduPilot reports the direction the wind comes from: the
+                // wind the world really has (its mismatch included).
+                direction: self.true_wind_from_deg().rem_euclid(360.0) as f32,
                 speed: self.cfg.wind_speed_m_s as f32,
                 speed_z: 0.0,
             }),
             WIND_COV_ID if self.cfg.autopilot == Autopilot::Px4 => {
-                let to = (self.cfg.plume.wind_from_deg + 180.0).to_radians();
+                let to = (self.true_wind_from_deg() + 180.0).to_radians();
                 let (wn, we) = (self.cfg.wind_speed_m_s * to.cos(), self.cfg.wind_speed_m_s * to.sin());
                 MavMessage::WIND_COV(WIND_COV_DATA {
                     time_usec: (self.t_boot_s * 1e6) as u64,

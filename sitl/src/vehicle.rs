@@ -298,7 +298,8 @@ mod tests {
         let ev = run(&mut v, 15.0);
         assert!(ev.contains(&VehicleEvent::TakeoffComplete));
         assert_eq!(v.mode, Mode::Hold);
-        assert!((v.alt_m() - 10.0).abs() < 0.5, "alt {}", v.alt_m());
+        // Hold keeps where the climb ended, give or take the hover error.
+        assert!((v.alt_m() - 10.0).abs() < 1.0, "alt {}", v.alt_m());
         v.set_mode(Mode::Land);
         let ev = run(&mut v, 20.0);
         assert!(ev.contains(&VehicleEvent::Landed) && ev.contains(&VehicleEvent::AutoDisarmed));
@@ -307,7 +308,9 @@ mod tests {
 
     #[test]
     fn guided_target_is_reached_within_speed_limits() {
-        let mut v = Vehicle::new(VehicleParams::default(), Mode::Guided);
+        // The controller alone: no hover error.
+        let params = VehicleParams { hover_sd_m: 0.0, ..VehicleParams::default() };
+        let mut v = Vehicle::new(params, Mode::Guided);
         v.set_armed(true);
         v.target_m = Some([30.0, -40.0, -10.0]);
         let mut rng = rand_pcg::Pcg64::seed_from_u64(2);

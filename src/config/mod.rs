@@ -10,11 +10,10 @@
 //! absent key takes its default, and a present but invalid value gives a
 //! [`ConfigError::Invalid`] that names the key and the value.
 
-pub mod flight;
+pub mod belief;
 
-pub use flight::{Finish, LinkSection, LogSection, SensorKind, SensorSection, ShutdownAction, SurveySection};
+pub use belief::{BeliefConfig, BeliefKind, Objective};
 use serde::{Deserialize, Serialize};
-use std::path::Path;
 
 /// How the per-flux hit caps `hmax(phi)` are chosen.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -118,7 +117,7 @@ pub enum ConfigError {
     },
 }
 
-fn invalid(key: &str, value: impl std::fmt::Debug, reason: &str) -> ConfigError {
+pub(crate) fn invalid(key: &str, value: impl std::fmt::Debug, reason: &str) -> ConfigError {
     ConfigError::Invalid { key: key.to_string(), value: format!("{value:?}"), reason: reason.to_string() }
 }
 
@@ -195,43 +194,24 @@ impl ModelConfig {
     }
 }
 
-/// A config file: the model, and the flight daemon's sections. Every
-/// section is optional; `plumepilot eval` uses only `[model]`.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct FileConfig {
-    /// The model table.
-    pub model: ModelConfig,
-    /// The autopilot link.
-    pub link: LinkSection,
-    /// The gas sensor.
-    pub sensor: SensorSection,
-    /// The survey's geometry and policy.
-    pub survey: SurveySection,
-    /// The flight log.
-    pub log: LogSection,
+/// A file holding only the core's tables (`plumepilot eval`'s view of a
+/// config file is [`crate::mission::config::FileConfig`], which has these
+/// and the daemon's).
+#[cfg(test)]
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CoreFile {
+    #[serde(default)]
+    model: ModelConfig,
 }
 
-impl FileConfig {
-    /// Parses and validates TOML text; `origin` names it in errors.
-    pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let cfg: FileConfig = toml::from_str(text)
-            .map_err(|e| ConfigError::Parse { path: origin.to_string(), source: Box::new(e) })?;
-        cfg.validate()?;
+#[cfg(test)]
+impl CoreFile {
+    fn from_toml(text: &str, _origin: &str) -> Result<Self, ConfigError> {
+        let cfg: CoreFile =
+            toml::from_str(text).map_err(|e| ConfigError::Parse { path: "t".into(), source: Box::new(e) })?;
+        cfg.model.validate()?;
         Ok(cfg)
-    }
-
-    /// Validates every section.
-    pub fn validate(&self) -> Result<(), ConfigError> {
-        self.model.validate()?;
-        flight::validate(&self.link, &self.sensor, &self.survey)
-    }
-
-    /// Reads, parses and validates a TOML file.
-    pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| ConfigError::Read { path: path.display().to_string(), source: e })?;
-        Self::from_toml(&text, &path.display().to_string())
     }
 }
 
@@ -249,28 +229,28 @@ mod tests {
 
     #[test]
     fn unknown_key_is_named() {
-        let err = FileConfig::from_toml("[model]\ngrid_sise = 7\n", "t.toml").unwrap_err();
+        let err = CoreFile::from_toml("[model]\ngrid_sise = 7\n", "t.toml").unwrap_err();
         assert!(err.to_string().contains("grid_sise"), "{err}");
     }
 
     #[test]
     fn invalid_value_names_key_and_value() {
-        let err = FileConfig::from_toml("[model]\ndiffusivity = -1.5\n", "t.toml").unwrap_err();
+        let err = CoreFile::from_toml("[model]\ndiffusivity = -1.5\n", "t.toml").unwrap_err();
         let msg = err.to_string();
         assert!(msg.contains("model.diffusivity") && msg.contains("-1.5"), "{msg}");
-        let err = FileConfig::from_toml("[model]\nfluxes = []\n", "t.toml").unwrap_err();
+        let err = CoreFile::from_toml("[model]\nfluxes = []\n", "t.toml").unwrap_err();
         assert!(err.to_string().contains("model.fluxes"));
-        let err = FileConfig::from_toml("[model]\nstart_cell = [3, 11]\n", "t.toml").unwrap_err();
+        let err = CoreFile::from_toml("[model]\nstart_cell = [3, 11]\n", "t.toml").unwrap_err();
         assert!(err.to_string().contains("model.start_cell"));
     }
 
     #[test]
     fn caps_parse_both_forms() {
-        let c = FileConfig::from_toml("[model]\nhit_caps = \"auto\"\n", "t").unwrap();
+        let c = CoreFile::from_toml("[model]\nhit_caps = \"auto\"\n", "t").unwrap();
         assert_eq!(c.model.hit_caps, HitCaps::default());
-        let c = FileConfig::from_toml("[model]\nhit_caps = [3,4,6,7,8]\n", "t").unwrap();
+        let c = CoreFile::from_toml("[model]\nhit_caps = [3,4,6,7,8]\n", "t").unwrap();
         assert_eq!(c.model.hit_caps, HitCaps::Explicit(vec![3, 4, 6, 7, 8]));
-        let e = FileConfig::from_toml("[model]\nhit_caps = [3,4]\n", "t").unwrap_err();
+        let e = CoreFile::from_toml("[model]\nhit_caps = [3,4]\n", "t").unwrap_err();
         assert!(e.to_string().contains("model.hit_caps"));
     }
 }

@@ -57,6 +57,8 @@ pub struct EpisodeResult {
     /// Readings every hypothesis gave probability zero (left out of the
     /// belief; only in worlds that are not the model).
     pub impossible_readings: usize,
+    /// The final posterior over the kernel's atmospheres.
+    pub atmosphere_posterior: Vec<f64>,
 }
 
 /// The episode could not run to its end.
@@ -100,8 +102,10 @@ pub fn run_episode(
 
 /// [`run_episode`] in `world`: the true source is in hypothesis `truth`'s
 /// cell (where the world puts it) with its flux, and readings come from the
-/// world. The paper's world draws from the belief's own kernel, exactly as
-/// [`run_episode`] always has.
+/// world. The paper's world with the paper's belief draws from the belief's
+/// own kernel, exactly as [`run_episode`] always has; with a field belief it
+/// draws the paper's law. Readings saturate at the true flux's cap in the
+/// paper's kernel, as the paper's sensor does.
 #[allow(clippy::too_many_arguments)]
 pub fn run_episode_in(
     world: &World,
@@ -118,11 +122,11 @@ pub fn run_episode_in(
     let mut cell = Cell::new(si, sj);
     let mut belief = Belief::uniform(kernel);
     let truth_hyp = belief.hypothesis(truth);
-    let paper = world.is_paper();
+    let paper = world.is_paper() && kernel.is_paper();
     let source = world.truth(Cell::new(truth_hyp.i, truth_hyp.j), truth_hyp.flux_index, rng);
-    // The paper's kernel caps each flux at its own top value (the reading
-    // at the source); the world's readings saturate there too.
-    let max_hits = kernel.caps()[truth_hyp.flux_index] as usize;
+    // The paper's sensor saturates at the true flux's cap (where its kernel
+    // puts every reading at the source); so do the world's readings.
+    let max_hits = kernel.paper_caps()[truth_hyp.flux_index] as usize;
     let mut impossible = 0;
     let mut steps = Vec::new();
     let mut observe = |belief: &mut Belief, cell: Cell, step: usize, action: Option<Action>, rng: &mut _| {
@@ -169,7 +173,8 @@ pub fn run_episode_in(
         location_error_m,
         flux_error: (fluxes[map.flux_index] - fluxes[truth_hyp.flux_index]).abs(),
         confidently_wrong: map.p >= 0.5 && !right,
-        truth_eliminated: belief.probs()[truth] <= 0.0,
+        truth_eliminated: belief.hypothesis(truth).p <= 0.0,
+        atmosphere_posterior: belief.atmosphere_posterior(),
         impossible_readings: impossible,
         truth,
         truth_flux: truth_hyp.flux_index,

@@ -13,7 +13,7 @@ pub use world::{SourcePlacement, World};
 
 use crate::config::ModelConfig;
 use crate::grid::Cell;
-use crate::model::HitKernel;
+use crate::model::{Atmosphere, HitKernel};
 use crate::policy::PolicySpec;
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
@@ -110,6 +110,15 @@ pub struct EvalReport {
     /// Success rate per bin of the final MAP probability.
     #[serde(default)]
     pub calibration: Vec<CalibrationBin>,
+    /// The belief: `paper` or `field`.
+    #[serde(default)]
+    pub belief: String,
+    /// The belief's atmospheres (one, nominal, for the paper's).
+    #[serde(default)]
+    pub atmospheres: Vec<Atmosphere>,
+    /// The final posterior over the atmospheres, averaged over episodes.
+    #[serde(default)]
+    pub atmosphere_posterior_mean: Vec<f64>,
 }
 
 /// A median and a 90th percentile.
@@ -182,13 +191,14 @@ pub fn evaluate_in(
         })
         .collect::<Result<Vec<_>, _>>()?;
     let wall_s = start.elapsed().as_secs_f64();
-    let report = summarise(&spec.label(), cfg, world, seed, &results, wall_s);
+    let report = summarise(&spec.label(), kernel, cfg, world, seed, &results, wall_s);
     Ok((report, results))
 }
 
 /// Builds the report of a set of episode results.
 pub fn summarise(
     policy: &str,
+    kernel: &HitKernel,
     cfg: &ModelConfig,
     world: &World,
     seed: u64,
@@ -226,7 +236,17 @@ pub fn summarise(
             CalibrationBin { p_lo: e[0], p_hi: e[1], episodes: inside.len(), right }
         })
         .collect();
+    let atms = kernel.atmospheres();
+    let mut atm_mean = vec![0.0; atms.len()];
+    for r in results {
+        for (m, q) in atm_mean.iter_mut().zip(&r.atmosphere_posterior) {
+            *m += q / n.max(1) as f64;
+        }
+    }
     EvalReport {
+        belief: if kernel.is_paper() { "paper" } else { "field" }.into(),
+        atmospheres: atms.to_vec(),
+        atmosphere_posterior_mean: atm_mean,
         world_label: world.label(),
         world: *world,
         confidently_wrong: frac(|r| r.confidently_wrong),

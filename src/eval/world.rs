@@ -11,7 +11,7 @@
 //! paper's kernel (where that kernel puts every reading at the source), so
 //! the world and the belief differ only in the knobs set.
 
-use crate::config::ModelConfig;
+use crate::config::{ConfigError, ModelConfig, invalid};
 use crate::grid::Cell;
 use crate::model::Plume;
 use crate::model::kernel::capped_poisson;
@@ -123,8 +123,8 @@ impl World {
     }
 
     /// Checks every value; the error names the key and the value.
-    pub fn validate(&self) -> Result<(), String> {
-        let bad = |k: &str, v: f64, why: &str| Err(format!("invalid world.{k} = {v}: {why}"));
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |k: &str, v: f64, why: &str| Err(invalid(&format!("world.{k}"), v, why));
         if !(self.position_sd_m.is_finite() && self.position_sd_m >= 0.0) {
             return bad("position_sd_m", self.position_sd_m, "must be finite and >= 0");
         }
@@ -167,11 +167,12 @@ impl World {
         max_hits: usize,
         rng: &mut impl Rng,
     ) -> usize {
-        let plume = Plume {
+        // The world's own V and D, and so its own dispersion length lambda.
+        let plume = Plume::new(&ModelConfig {
             wind_speed: self.wind_speed.unwrap_or(cfg.wind_speed),
             diffusivity: self.diffusivity.unwrap_or(cfg.diffusivity),
-            ..Plume::new(cfg)
-        };
+            ..cfg.clone()
+        });
         let sd = self.position_sd_m / self.cell_m;
         let noise = |rng: &mut _| if sd > 0.0 { sd * gauss(rng) } else { 0.0 };
         let agent = [cell.i as f64 + noise(rng), cell.j as f64 + noise(rng)];
@@ -211,7 +212,8 @@ mod tests {
         assert!(!w.is_paper());
         assert_eq!(w.label(), "continuous source, position sd 0.5 m");
         let bad = World { zero_p: 1.0, ..World::default() };
-        assert_eq!(bad.validate().unwrap_err(), "invalid world.zero_p = 1: must be in [0, 1)");
+        let msg = bad.validate().unwrap_err().to_string();
+        assert!(msg.contains("world.zero_p") && msg.contains("1.0"), "{msg}");
     }
 
     #[test]

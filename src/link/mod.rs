@@ -205,6 +205,13 @@ pub enum Inbound {
     },
     /// EXTENDED_SYS_STATE.
     Landed(Landed),
+    /// The autopilot's wind estimate (ArduPilot WIND, PX4 WIND_COV).
+    Wind {
+        /// Where the wind blows from, degrees clockwise from north.
+        from_deg: f64,
+        /// Horizontal speed, m/s.
+        speed_m_s: f64,
+    },
     /// COMMAND_ACK addressed to us.
     CommandAck {
         /// Which command.

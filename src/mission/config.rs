@@ -1,14 +1,128 @@
-//! The flight daemon's sections of a config file: `[link]`, `[sensor]`,
-//! `[survey]` and `[log]`. Absent keys take the defaults below; present but
+//! A config file as the daemon reads it: the core's `[model]`, `[belief]`
+//! and `[world]` tables and the flight daemon's `[link]`, `[sensor]`,
+//! `[survey]` and `[log]`. The flight sections live here, beside the
+//! mission, so that the model, belief, policies and evaluator know nothing
+//! of links or missions. Absent keys take the defaults below; present but
 //! invalid values are errors that name the key and the value.
 
-use super::ConfigError;
+use crate::config::{BeliefConfig, ConfigError, ModelConfig};
+use crate::eval::World;
 use crate::link::Endpoint;
+use crate::model::HitKernel;
+use crate::policy::{PolicyKind, PolicySpec};
+use crate::valuenet::{ValueNet, ValueNetError};
 use serde::{Deserialize, Serialize};
+use std::path::Path;
 use std::path::PathBuf;
+use std::sync::Arc;
 
 fn invalid(key: &str, value: impl std::fmt::Debug, reason: &str) -> ConfigError {
     ConfigError::Invalid { key: key.to_string(), value: format!("{value:?}"), reason: reason.to_string() }
+}
+
+/// A config file: the model, and the flight daemon's sections. Every
+/// section is optional; `plumepilot eval` uses only `[model]`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FileConfig {
+    /// The model table.
+    pub model: ModelConfig,
+    /// The true world of `plumepilot eval` (the paper's by default; `fly`
+    /// and `demo` ignore it).
+    pub world: World,
+    /// The belief the planner keeps (`fly` and `demo`; `eval` takes
+    /// `--belief` and uses this table's field settings).
+    pub belief: BeliefConfig,
+    /// The autopilot link.
+    pub link: LinkSection,
+    /// The gas sensor.
+    pub sensor: SensorSection,
+    /// The survey's geometry and policy.
+    pub survey: SurveySection,
+    /// The flight log.
+    pub log: LogSection,
+}
+
+impl FileConfig {
+    /// Parses and validates TOML text; `origin` names it in errors.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let cfg: FileConfig = toml::from_str(text)
+            .map_err(|e| ConfigError::Parse { path: origin.to_string(), source: Box::new(e) })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Validates every section.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.model.validate()?;
+        self.belief.validate()?;
+        self.world.validate()?;
+        validate(&self.link, &self.sensor, &self.survey)
+    }
+
+    /// Reads, parses and validates a TOML file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ConfigError::Read { path: path.display().to_string(), source: e })?;
+        Self::from_toml(&text, &path.display().to_string())
+    }
+}
+
+impl SurveySection {
+    /// The policy of this survey section: its kind and depth, and for
+    /// `value-net` the model of `self.model`, loaded and checked against
+    /// the running configuration.
+    pub fn policy_spec(
+        &self,
+        model: &ModelConfig,
+        belief: &BeliefConfig,
+        kernel: &HitKernel,
+    ) -> Result<PolicySpec, ValueNetError> {
+        let kind = PolicyKind::parse(&self.policy).unwrap_or(PolicyKind::Infotaxis);
+        let net = match (kind, &self.model) {
+            (PolicyKind::ValueNet, Some(path)) => Some(Arc::new(ValueNet::load_for(path, model, kernel)?)),
+            _ => None,
+        };
+        Ok(PolicySpec {
+            kind,
+            depth: self.depth,
+            net,
+            success_steps: self.success_steps,
+            success_threshold: model.success_threshold,
+            skip_mass: self.skip_mass,
+            mirror: self.mirror,
+            objective: belief.objective,
+            ..PolicySpec::default()
+        })
+    }
+}
+
+/// `survey.wind_from_deg`: a direction, or `"auto"`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum WindFrom {
+    /// Degrees clockwise from north, where the wind blows from.
+    Deg(f64),
+    /// Measured from the autopilot (the single value `"auto"`).
+    Auto(AutoWind),
+}
+
+/// The single value `"auto"` of [`WindFrom::Auto`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AutoWind {
+    /// Measure the wind.
+    Auto,
+}
+
+impl WindFrom {
+    /// The configured direction; `None` for `"auto"`.
+    pub fn deg(self) -> Option<f64> {
+        match self {
+            WindFrom::Deg(d) => Some(d),
+            WindFrom::Auto(_) => None,
+        }
+    }
 }
 
 /// `[link]`: how to reach the autopilot.
@@ -173,8 +287,18 @@ pub struct SurveySection {
     pub cell_m: f64,
     /// Survey altitude above home, metres.
     pub altitude_m: f64,
-    /// Wind direction, degrees clockwise from north, the direction it blows FROM.
-    pub wind_from_deg: f64,
+    /// Wind direction, degrees clockwise from north, the direction it blows
+    /// FROM; or `"auto"`: measured from the autopilot's wind estimate after
+    /// the climb (see [`crate::mission::wind`]).
+    pub wind_from_deg: WindFrom,
+    /// With `wind_from_deg = "auto"`: how long to average the autopilot's
+    /// wind estimate while hovering at the start cell, seconds.
+    pub wind_sample_s: f64,
+    /// ... the weakest mean wind that defines a downwind axis, m/s.
+    pub wind_min_m_s: f64,
+    /// ... the largest circular spread of the wind direction over the
+    /// sample, degrees.
+    pub wind_max_spread_deg: f64,
     /// North/east of the start cell in local NED metres; absent: the take-off point.
     pub origin_ned_m: Option<[f64; 2]>,
     /// A step counts as arrived within this distance, metres.
@@ -237,7 +361,10 @@ impl Default for SurveySection {
         SurveySection {
             cell_m: 10.0,
             altitude_m: 10.0,
-            wind_from_deg: 270.0,
+            wind_from_deg: WindFrom::Deg(270.0),
+            wind_sample_s: 20.0,
+            wind_min_m_s: 1.0,
+            wind_max_spread_deg: 30.0,
             origin_ned_m: None,
             acceptance_radius_m: 1.0,
             settle_speed_m_s: 0.5,
@@ -310,8 +437,17 @@ pub fn validate(
     positive("survey.acceptance_radius_m", survey.acceptance_radius_m)?;
     positive("survey.settle_speed_m_s", survey.settle_speed_m_s)?;
     positive("survey.move_timeout_s", survey.move_timeout_s)?;
-    if !survey.wind_from_deg.is_finite() {
-        return Err(invalid("survey.wind_from_deg", survey.wind_from_deg, "must be finite"));
+    if let WindFrom::Deg(d) = survey.wind_from_deg
+        && !d.is_finite()
+    {
+        return Err(invalid("survey.wind_from_deg", d, "must be finite or \"auto\""));
+    }
+    positive("survey.wind_sample_s", survey.wind_sample_s)?;
+    if !(survey.wind_min_m_s.is_finite() && survey.wind_min_m_s >= 0.0) {
+        return Err(invalid("survey.wind_min_m_s", survey.wind_min_m_s, "must be finite and >= 0"));
+    }
+    if !(survey.wind_max_spread_deg > 0.0 && survey.wind_max_spread_deg <= 180.0) {
+        return Err(invalid("survey.wind_max_spread_deg", survey.wind_max_spread_deg, "must be in (0, 180]"));
     }
     if crate::policy::PolicyKind::parse(&survey.policy).is_none() {
         return Err(invalid(

@@ -2,8 +2,8 @@
 //! operator override, geofence, battery, and what the vehicle is left doing
 //! when the mission ends.
 
+use super::config::{Finish, ShutdownAction};
 use super::{End, Mission, Stop};
-use crate::config::{Finish, ShutdownAction};
 use crate::vehicle::FlightMode;
 use std::time::Duration;
 use tokio::time::Instant;

@@ -2,10 +2,10 @@
 //! step loop (fly to the cell, sample after arrival, update, decide, log),
 //! and command retries.
 
+use super::config::SensorKind;
 use super::grid_map::GridMap;
 use super::survey::{ObservationError, Survey};
 use super::{Mission, StepReport, Stop};
-use crate::config::SensorKind;
 use crate::flightlog::LogRecord;
 use crate::grid::Cell;
 use crate::link::Flavor;

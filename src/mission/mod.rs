@@ -7,12 +7,13 @@
 //! planner-health deadline of the setpoint stream, so a hung mission stops
 //! the stream and PX4's own offboard failsafe engages.
 
+pub mod config;
 mod failsafe;
 mod flight;
 pub mod grid_map;
 pub mod survey;
+pub mod wind;
 
-use crate::config::{FileConfig, SensorKind};
 use crate::flightlog::{Estimate, FlightLog, LogError, LogRecord};
 use crate::grid::{Action, Cell};
 use crate::link::{self, Flavor, LinkConfig, LinkError, Outbound};
@@ -20,6 +21,7 @@ use crate::model::HitKernel;
 use crate::policy::PolicySpec;
 use crate::sensor::{self, GasSensor, Reading, SensorError};
 use crate::vehicle::{Telemetry, Vehicle};
+use config::{FileConfig, SensorKind};
 use grid_map::GridMap;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -108,13 +110,13 @@ pub async fn fly(
     cancel: CancellationToken,
     mut on_step: impl FnMut(&StepReport),
 ) -> Result<MissionSummary, MissionError> {
-    let kernel = HitKernel::new(&cfg.model)?;
-    // The policy (and its model, if any) is ready before anything is opened.
-    let spec = crate::policy::PolicySpec::for_survey(&cfg.survey, &cfg.model, &kernel)?;
     let resume = match resume {
         Some(path) => Some(Resume::load(cfg, path)?),
         None => None,
     };
+    let kernel = wind::kernel_for(cfg, resume.as_ref().and_then(|r| r.wind.as_ref()))?;
+    // The policy (and its model, if any) is ready before anything is opened.
+    let spec = cfg.survey.policy_spec(&cfg.model, &cfg.belief, &kernel)?;
     let endpoint = cfg.link.endpoint();
     let signing = cfg.link.signing_key().map_err(MissionError::Config)?.map(|key| link::Signing {
         key,
@@ -221,6 +223,10 @@ pub async fn fly(
 /// The telemetry the mission asks for: (message id, Hz): LOCAL_POSITION_NED,
 /// GLOBAL_POSITION_INT, SYS_STATUS, EXTENDED_SYS_STATE.
 const STREAMS: &[(u32, f64)] = &[(32, 10.0), (33, 5.0), (1, 2.0), (245, 2.0)];
+/// ArduPilot's wind estimate, WIND.
+const WIND_ID: u32 = 168;
+/// PX4's wind estimate, WIND_COV.
+const WIND_COV_ID: u32 = 231;
 
 struct Mission<'a> {
     cfg: &'a FileConfig,
@@ -245,13 +251,18 @@ struct Resume {
     path: PathBuf,
     records: Vec<LogRecord>,
     map: GridMap,
+    /// The wind measured for the grid, if it was.
+    wind: Option<wind::WindEstimate>,
 }
 
 impl Resume {
     fn load(cfg: &FileConfig, path: &std::path::Path) -> Result<Self, MissionError> {
         let records = crate::flightlog::read_log(path)?;
-        let Some(LogRecord::Start { config, map, .. }) = records.first() else {
+        let Some(LogRecord::Start { config, .. }) = records.first() else {
             return Err(MissionError::Resume(format!("{} has no start record", path.display())));
+        };
+        let Some((map, wind)) = crate::flightlog::survey_grid(&records) else {
+            return Err(MissionError::Resume(format!("{} has no grid", path.display())));
         };
         if config.model != cfg.model {
             return Err(MissionError::Resume(format!("{} was flown with another [model]", path.display())));
@@ -262,7 +273,7 @@ impl Resume {
                 path.display()
             )));
         }
-        Ok(Resume { path: path.to_path_buf(), map: *map, records })
+        Ok(Resume { path: path.to_path_buf(), map, wind, records })
     }
 }
 
@@ -401,6 +412,10 @@ impl Mission<'_> {
         // SRn_* are zero), and forgets after a reboot: ask now, and again
         // whenever the position stops while the autopilot is still heard.
         self.vehicle.request_streams(STREAMS).await;
+        if cfg.survey.wind_from_deg.deg().is_none() {
+            let id = if flavor == Flavor::Px4 { WIND_COV_ID } else { WIND_ID };
+            self.vehicle.request_streams(&[(id, 2.0)]).await;
+        }
         self.keeper = Some(self.vehicle.keep_streams(STREAMS, self.cancel.child_token()));
         let start = cfg.model.start();
         let start = Cell::new(start[0], start[1]);
@@ -452,7 +467,7 @@ impl Mission<'_> {
             start,
             grid_size: cfg.model.grid_size,
             cell_m: cfg.survey.cell_m,
-            wind_from_deg: cfg.survey.wind_from_deg,
+            wind_from_deg: cfg.survey.wind_from_deg.deg().unwrap_or(0.0),
             altitude_m: cfg.survey.altitude_m,
         });
         let estimate = survey.estimate(&map, self.vehicle.telemetry().global_deg);
@@ -537,7 +552,9 @@ impl Mission<'_> {
             start,
             grid_size: cfg.model.grid_size,
             cell_m: cfg.survey.cell_m,
-            wind_from_deg: cfg.survey.wind_from_deg,
+            // "auto": provisional until the wind is measured (the start cell,
+            // where the vehicle climbs and hovers, is at the origin either way).
+            wind_from_deg: cfg.survey.wind_from_deg.deg().unwrap_or(0.0),
             altitude_m: cfg.survey.altitude_m,
         };
         self.map = Some(map);
@@ -556,6 +573,10 @@ impl Mission<'_> {
         .map_err(|e| Stop::Failed(e.to_string()))?;
         self.log = Some(log);
         self.takeoff(flavor, &map, start).await?;
+        let map = match cfg.survey.wind_from_deg.deg() {
+            Some(_) => map,
+            None => self.measure_wind(map, survey).await?,
+        };
         self.survey_loop(&map, first, survey, on_step).await
     }
 }

@@ -51,6 +51,17 @@ impl Survey {
         Survey { kernel, belief, policy, steps, taken: 0 }
     }
 
+    /// Restarts the belief on `kernel` (the wind measured before the first
+    /// observation); refused (false) once an observation has been taken.
+    pub fn rebase(&mut self, kernel: HitKernel) -> bool {
+        if self.taken > 0 || kernel.grid_size() != self.kernel.grid_size() {
+            return false;
+        }
+        self.belief = Belief::uniform(&kernel);
+        self.kernel = kernel;
+        true
+    }
+
     /// Observations taken so far.
     pub fn taken(&self) -> usize {
         self.taken

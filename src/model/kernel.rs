@@ -15,8 +15,9 @@
 //! four lanes), so one pass over the belief gives everything an
 //! infotaxis decision needs.
 
-use crate::config::{HitCaps, ModelConfig};
+use crate::config::{BeliefConfig, BeliefKind, HitCaps, ModelConfig};
 use crate::grid::Cell;
+use crate::model::field::{Atmosphere, FieldLaws};
 use crate::model::plume::Plume;
 use statrs::distribution::{Discrete, Poisson};
 use wide::f64x4;
@@ -42,13 +43,21 @@ pub enum KernelError {
     },
 }
 
-/// The capped-Poisson hit kernel of one model configuration.
+/// The hit kernel of one belief: the paper's capped-Poisson law, or the
+/// field belief's cell-averaged laws over a set of atmospheres.
+///
+/// The belief's hypotheses are `(plane, i, j)` with one plane per
+/// (atmosphere, flux) pair, plane `atmosphere * n_flux + flux`; the paper's
+/// kernel has a single atmosphere, so its planes are its fluxes.
 #[derive(Debug, Clone)]
 pub struct HitKernel {
     n: usize,
     m: usize,
     fluxes: Vec<f64>,
     caps: Vec<u32>,
+    paper_caps: Vec<u32>,
+    atmospheres: Vec<Atmosphere>,
+    paper: bool,
     nhits: usize,
     flux_base: Vec<usize>,
     flux_vecs: Vec<usize>,
@@ -81,33 +90,75 @@ pub fn capped_poisson(mu: f64, cap: usize, out: &mut [f64]) {
     out[cap] = (1.0 - below).max(0.0);
 }
 
+/// The paper's automatic caps, `ceil(mu1 + sqrt(mu1))` per flux.
+pub fn auto_caps(cfg: &ModelConfig) -> Result<Vec<u32>, KernelError> {
+    let plume = Plume::new(cfg);
+    match &cfg.hit_caps {
+        HitCaps::Explicit(c) => Ok(c.clone()),
+        HitCaps::Auto(_) => cfg
+            .fluxes
+            .iter()
+            .map(|&phi| {
+                let mu1 = plume.mean_hits(phi, 1.0, 1.0);
+                let cap = (mu1 + mu1.sqrt()).ceil().max(1.0);
+                if cap > f64::from(MAX_CAP) || cap.is_nan() {
+                    Err(KernelError::CapTooLarge { phi, cap })
+                } else {
+                    Ok(cap as u32)
+                }
+            })
+            .collect(),
+    }
+}
+
 impl HitKernel {
-    /// Builds the kernel for a validated configuration.
+    /// The paper's kernel for a validated configuration.
     pub fn new(cfg: &ModelConfig) -> Result<Self, KernelError> {
+        let plume = Plume::new(cfg);
+        let caps = auto_caps(cfg)?;
+        let law = |plane: usize, di: f64, dj: f64, cap: usize, col: &mut [f64]| {
+            capped_poisson(plume.mean_hits_at_offset(cfg.fluxes[plane], di, dj), cap, col);
+        };
+        Ok(Self::build(cfg, caps.clone(), caps, vec![Atmosphere::NOMINAL], true, law))
+    }
+
+    /// The kernel of `belief`: the paper's for [`BeliefKind::Paper`], else
+    /// the field belief's with the sensor's position error converted to
+    /// cells with `cell_m`, the cell size in metres.
+    pub fn for_belief(cfg: &ModelConfig, belief: &BeliefConfig, cell_m: f64) -> Result<Self, KernelError> {
+        match belief.kind {
+            BeliefKind::Paper => Self::new(cfg),
+            BeliefKind::Field => {
+                let caps = auto_caps(cfg)?;
+                let field = FieldLaws::new(cfg, belief, cell_m, &caps);
+                // Every plane holds every observable value (the floor's).
+                let top = caps.iter().copied().max().unwrap_or(1);
+                let atmospheres = field.atmospheres().to_vec();
+                let law = |p, di, dj, c, col: &mut [f64]| field.law(p, di, dj, c, col);
+                Ok(Self::build(cfg, vec![top; cfg.fluxes.len()], caps, atmospheres, false, law))
+            }
+        }
+    }
+
+    /// Lays out the kernel from `law(plane, di, dj, cap, out)`, which writes
+    /// `P(0..=cap)` for the offset `di = i_agent - i_source` (cells).
+    fn build(
+        cfg: &ModelConfig,
+        caps: Vec<u32>,
+        paper_caps: Vec<u32>,
+        atmospheres: Vec<Atmosphere>,
+        paper: bool,
+        law: impl Fn(usize, f64, f64, usize, &mut [f64]),
+    ) -> Self {
         let plume = Plume::new(cfg);
         let n = cfg.grid_size;
         let m = 2 * n - 1;
         let nf = cfg.fluxes.len();
-        let caps: Vec<u32> = match &cfg.hit_caps {
-            HitCaps::Explicit(c) => c.clone(),
-            HitCaps::Auto(_) => cfg
-                .fluxes
-                .iter()
-                .map(|&phi| {
-                    let mu1 = plume.mean_hits(phi, 1.0, 1.0);
-                    let cap = (mu1 + mu1.sqrt()).ceil().max(1.0);
-                    if cap > f64::from(MAX_CAP) || cap.is_nan() {
-                        Err(KernelError::CapTooLarge { phi, cap })
-                    } else {
-                        Ok(cap as u32)
-                    }
-                })
-                .collect::<Result<_, _>>()?,
-        };
+        let planes = nf * atmospheres.len();
         let nhits = caps.iter().copied().max().unwrap_or(1) as usize + 1;
-        // Flux f's entries hold its hit entropy and P(0..=cap_f): cap_f + 2
+        // Plane p's entries hold its hit entropy and P(0..=cap): cap + 2
         // lanes, rounded up to whole vectors of four.
-        let flux_vecs: Vec<usize> = caps.iter().map(|&c| (c as usize + 2).div_ceil(4)).collect();
+        let flux_vecs: Vec<usize> = (0..planes).map(|p| (caps[p % nf] as usize + 2).div_ceil(4)).collect();
         let flux_base: Vec<usize> = flux_vecs
             .iter()
             .scan(0, |acc, &v| {
@@ -116,29 +167,32 @@ impl HitKernel {
                 Some(base)
             })
             .collect();
-        let cells = nf * m * m;
-        let mut mu = vec![0.0; cells];
+        let cells = planes * m * m;
+        let mut mu = vec![0.0; nf * m * m];
         let mut prob = vec![0.0; nhits * cells];
         let mut ln_prob = vec![0.0; nhits * cells];
         let mut packed = vec![0.0; 4 * flux_vecs.iter().map(|v| v * m * m).sum::<usize>()];
         let mut col = vec![0.0; nhits];
         let half = (n - 1) as f64;
-        for (f, (&phi, &cap)) in cfg.fluxes.iter().zip(&caps).enumerate() {
+        for plane in 0..planes {
+            let (f, cap) = (plane % nf, caps[plane % nf] as usize);
             for ei in 0..m {
                 for ej in 0..m {
                     // e = source - agent + (N-1), so agent - source = (N-1) - e.
-                    let di = half - ei as f64;
-                    let dj = half - ej as f64;
-                    let idx = (f * m + ei) * m + ej;
-                    mu[idx] = plume.mean_hits_at_offset(phi, di, dj);
-                    capped_poisson(mu[idx], cap as usize, &mut col);
-                    let entry = 4 * (flux_base[f] + (ei * m + ej) * flux_vecs[f]);
+                    let (di, dj) = (half - ei as f64, half - ej as f64);
+                    let idx = (plane * m + ei) * m + ej;
+                    if plane < nf {
+                        mu[idx] = plume.mean_hits_at_offset(cfg.fluxes[f], di, dj);
+                    }
+                    col.fill(0.0);
+                    law(plane, di, dj, cap, &mut col);
+                    let entry = 4 * (flux_base[plane] + (ei * m + ej) * flux_vecs[plane]);
                     let mut hit_entropy = 0.0;
                     for (h, &p) in col.iter().enumerate() {
                         let lp = if p > 0.0 { p.ln() } else { LN_ZERO };
                         prob[h * cells + idx] = p;
                         ln_prob[h * cells + idx] = lp;
-                        if h <= cap as usize {
+                        if h <= cap {
                             packed[entry + 1 + h] = p;
                         }
                         if p > 0.0 {
@@ -150,11 +204,14 @@ impl HitKernel {
             }
         }
         let packed = packed.chunks_exact(4).map(|c| f64x4::from([c[0], c[1], c[2], c[3]])).collect();
-        Ok(HitKernel {
+        HitKernel {
             n,
             m,
             fluxes: cfg.fluxes.clone(),
             caps,
+            paper_caps,
+            atmospheres,
+            paper,
             nhits,
             flux_base,
             flux_vecs,
@@ -162,7 +219,7 @@ impl HitKernel {
             prob,
             ln_prob,
             packed,
-        })
+        }
     }
 
     /// Grid cells per side (`N`).
@@ -180,9 +237,19 @@ impl HitKernel {
         &self.fluxes
     }
 
-    /// Number of hypotheses (`N * N * Nflux`).
+    /// Number of source hypotheses (`N * N * Nflux`), atmospheres summed out.
     pub fn n_hypotheses(&self) -> usize {
         self.n * self.n * self.fluxes.len()
+    }
+
+    /// The atmospheres (one, nominal, for the paper's kernel).
+    pub fn atmospheres(&self) -> &[Atmosphere] {
+        &self.atmospheres
+    }
+
+    /// Planes of hypotheses: one per (atmosphere, flux).
+    pub fn n_planes(&self) -> usize {
+        self.fluxes.len() * self.atmospheres.len()
     }
 
     /// Number of observable hit values (`max cap + 1`).
@@ -190,20 +257,36 @@ impl HitKernel {
         self.nhits
     }
 
-    /// The per-flux caps `hmax(phi)`.
+    /// The per-flux caps `hmax(phi)` (the field belief's are all the
+    /// largest of the paper's).
     pub fn caps(&self) -> &[u32] {
         &self.caps
     }
 
+    /// The paper's per-flux caps, whichever belief this kernel is for (a
+    /// source-centred world's readings saturate there).
+    pub fn paper_caps(&self) -> &[u32] {
+        &self.paper_caps
+    }
+
+    /// Whether this is the paper's kernel (not a field belief's).
+    pub fn is_paper(&self) -> bool {
+        self.paper
+    }
+
     /// Mean hits in the spec's orientation (`di = i_agent - i_source`,
-    /// `-(N-1)..=N-1`); infinite on the source.
+    /// `-(N-1)..=N-1`) of the nominal plume, source at the cell's centre;
+    /// infinite on the source.
     pub fn mean_hits(&self, flux: usize, di: isize, dj: isize) -> f64 {
         self.mu[self.spec_index(flux, di, dj)]
     }
 
-    /// `P(h | flux, offset)` in the spec's orientation.
+    /// `P(h | flux, offset)` in the spec's orientation, averaged over the
+    /// atmospheres with their prior.
     pub fn prob(&self, h: usize, flux: usize, di: isize, dj: isize) -> f64 {
-        self.prob[h * self.window_len() + self.spec_index(flux, di, dj)]
+        let (plane_len, base) = (self.m * self.m, h * self.window_len() + self.spec_index(flux, di, dj));
+        let nf_len = self.fluxes.len() * plane_len;
+        self.atmospheres.iter().enumerate().map(|(a, atm)| atm.prior * self.prob[base + a * nf_len]).sum()
     }
 
     fn spec_index(&self, flux: usize, di: isize, dj: isize) -> usize {
@@ -214,7 +297,7 @@ impl HitKernel {
     }
 
     fn window_len(&self) -> usize {
-        self.fluxes.len() * self.m * self.m
+        self.n_planes() * self.m * self.m
     }
 
     /// Side of the offset window (`2N - 1`).
@@ -224,26 +307,26 @@ impl HitKernel {
 
     /// Window index of source `(0, 0)` for an agent in `cell`; source
     /// `(i, j)` is at `origin + i*M + j` with `M` = [`Self::window_side`]
-    /// (within one flux's plane).
+    /// (within one plane).
     pub fn origin(&self, cell: Cell) -> usize {
         (self.n - 1 - cell.i) * self.m + (self.n - 1 - cell.j)
     }
 
     /// For an agent in `cell`, calls `f(belief_row, window_row)` for every
-    /// grid row of every flux: `belief_row` is the flat hypothesis index of
+    /// grid row of every plane: `belief_row` is the flat hypothesis index of
     /// the row's first source, `window_row` the matching window index. Both
     /// rows are `N` long.
     #[inline]
     pub fn for_each_row(&self, cell: Cell, mut f: impl FnMut(usize, usize)) {
         let origin = self.origin(cell);
-        for flux in 0..self.fluxes.len() {
+        for plane in 0..self.n_planes() {
             for row in 0..self.n {
-                f((flux * self.n + row) * self.n, flux * self.m * self.m + origin + row * self.m);
+                f((plane * self.n + row) * self.n, plane * self.m * self.m + origin + row * self.m);
             }
         }
     }
 
-    /// Probabilities of `h` hits over the whole window, `[flux][ei][ej]`.
+    /// Probabilities of `h` hits over the whole window, `[plane][ei][ej]`.
     pub fn prob_plane(&self, h: usize) -> &[f64] {
         let len = self.window_len();
         &self.prob[h * len..(h + 1) * len]
@@ -261,30 +344,30 @@ impl HitKernel {
         4 * self.flux_vecs.iter().copied().max().unwrap_or(1)
     }
 
-    /// Vectors of four lanes per packed entry of flux `f`: its hit entropy
-    /// and `P(0..=cap_f)`, zero padded.
-    pub fn flux_vectors(&self, f: usize) -> usize {
-        self.flux_vecs[f]
+    /// Vectors of four lanes per packed entry of plane `p`: its hit entropy
+    /// and `P(0..=cap)`, zero padded.
+    pub fn flux_vectors(&self, p: usize) -> usize {
+        self.flux_vecs[p]
     }
 
-    /// Flux `f`'s packed `[ei][ej][vector]` window, [`Self::flux_vectors`]
+    /// Plane `p`'s packed `[ei][ej][vector]` window, [`Self::flux_vectors`]
     /// vectors per entry.
-    pub fn packed_flux(&self, f: usize) -> &[f64x4] {
-        let len = self.flux_vecs[f] * self.m * self.m;
-        &self.packed[self.flux_base[f]..self.flux_base[f] + len]
+    pub fn packed_flux(&self, p: usize) -> &[f64x4] {
+        let len = self.flux_vecs[p] * self.m * self.m;
+        &self.packed[self.flux_base[p]..self.flux_base[p] + len]
     }
 
     /// Hit distribution `P(0..=cap)` for hypothesis `hyp` (flat index
-    /// `flux*N*N + i*N + j`) seen from an agent in `cell`; counts above the
-    /// flux's cap have probability zero and are left out.
+    /// `plane*N*N + i*N + j`) seen from an agent in `cell`; counts above the
+    /// cap have probability zero and are left out.
     pub fn hit_distribution(&self, hyp: usize, cell: Cell) -> &[f64] {
         let n2 = self.n * self.n;
-        let (flux, rest) = (hyp / n2, hyp % n2);
+        let (plane, rest) = (hyp / n2, hyp % n2);
         let (i, j) = (rest / self.n, rest % self.n);
         let idx = self.origin(cell) + i * self.m + j;
-        let entry = 4 * (self.flux_base[flux] + idx * self.flux_vecs[flux]);
+        let entry = 4 * (self.flux_base[plane] + idx * self.flux_vecs[plane]);
         let flat: &[f64] = bytemuck::cast_slice(&self.packed);
-        &flat[entry + 1..entry + 2 + self.caps[flux] as usize]
+        &flat[entry + 1..entry + 2 + self.caps[plane % self.fluxes.len()] as usize]
     }
 }
 

@@ -3,8 +3,10 @@
 //!
 //! Pure code: no I/O. Conventions follow `shared/spec/model.md`.
 
+pub mod field;
 pub mod kernel;
 pub mod plume;
 
+pub use field::Atmosphere;
 pub use kernel::HitKernel;
 pub use plume::Plume;

@@ -1,13 +1,26 @@
 //! Infotaxis: the allowed action of least expected posterior entropy.
+//!
+//! With a field belief the entropy can be the whole belief's (the paper's
+//! objective, atmosphere included) or the (cell, flux) marginal's
+//! ([`Objective::Source`]).
 
 use super::{DecisionContext, Policy, PolicyError, argmin_allowed};
 use crate::belief::Belief;
+use crate::config::Objective;
 use crate::grid::{Action, Cell};
 use crate::model::HitKernel;
 
 /// One-step infotaxis (Vergassola et al. 2007, paper Eq. 8).
 #[derive(Debug, Clone, Copy, Default)]
-pub struct Infotaxis;
+pub struct Infotaxis {
+    /// Which entropy it minimises.
+    pub objective: Objective,
+    /// Over this many last actions, maximise the probability of success at
+    /// the next update instead (0 = the paper's infotaxis throughout).
+    pub success_steps: usize,
+    /// The success threshold those steps aim at.
+    pub success_threshold: f64,
+}
 
 /// Expected posterior entropy (nats) of each action in spec order; `None`
 /// for a move off the grid.
@@ -22,8 +35,17 @@ impl Policy for Infotaxis {
     }
 
     fn decide(&mut self, ctx: &DecisionContext<'_>) -> Result<Action, PolicyError> {
-        argmin_allowed(ctx.cell, ctx.kernel.grid_size(), |_, next| {
-            Ok(ctx.belief.expected_entropy(ctx.kernel, next))
+        let (kernel, belief) = (ctx.kernel, ctx.belief);
+        if ctx.steps_left <= self.success_steps {
+            return argmin_allowed(ctx.cell, kernel.grid_size(), |_, next| {
+                Ok(-belief.expected_source_success(kernel, next, self.success_threshold))
+            });
+        }
+        argmin_allowed(ctx.cell, kernel.grid_size(), |_, next| {
+            Ok(match self.objective {
+                Objective::Joint => belief.expected_entropy(kernel, next),
+                Objective::Source => belief.expected_source_entropy(kernel, next),
+            })
         })
     }
 }

@@ -17,6 +17,7 @@ pub use space_aware::SpaceAwareInfotaxis;
 pub use value_net::ValueNetPolicy;
 
 use crate::belief::Belief;
+use crate::config::Objective;
 use crate::grid::{Action, Cell, allowed_moves};
 use crate::model::HitKernel;
 use crate::valuenet::ValueNet;
@@ -141,6 +142,8 @@ pub struct PolicySpec {
     /// [`PolicyKind::ValueNet`]: average the net over each leaf and its
     /// crosswind mirror image (see [`ValueNetPolicy::with_mirror`]).
     pub mirror: bool,
+    /// [`PolicyKind::Infotaxis`] with a field belief: which entropy.
+    pub objective: Objective,
 }
 
 impl Default for PolicySpec {
@@ -155,6 +158,7 @@ impl Default for PolicySpec {
             success_threshold: 0.5,
             skip_mass: 0.0,
             mirror: false,
+            objective: Objective::Joint,
         }
     }
 }
@@ -164,7 +168,11 @@ impl PolicySpec {
     /// `seed` drives any randomness it has.
     pub fn build(&self, n: usize, start: Cell, seed: u64) -> Box<dyn Policy> {
         match self.kind {
-            PolicyKind::Infotaxis => Box::new(Infotaxis),
+            PolicyKind::Infotaxis => Box::new(Infotaxis {
+                objective: self.objective,
+                success_steps: self.success_steps,
+                success_threshold: self.success_threshold,
+            }),
             PolicyKind::NStep => Box::new(NStepInfotaxis::new(self.depth, self.prune_p)),
             PolicyKind::SpaceAware => Box::new(SpaceAwareInfotaxis),
             PolicyKind::Random => Box::new(RandomWalk::new(seed)),
@@ -180,31 +188,6 @@ impl PolicySpec {
                 None => Box::new(NoModel),
             },
         }
-    }
-
-    /// The policy of a survey section: its kind and depth, and for
-    /// `value-net` the model of `survey.model`, loaded and checked against
-    /// the running configuration.
-    pub fn for_survey(
-        survey: &crate::config::SurveySection,
-        model: &crate::config::ModelConfig,
-        kernel: &HitKernel,
-    ) -> Result<Self, crate::valuenet::ValueNetError> {
-        let kind = PolicyKind::parse(&survey.policy).unwrap_or(PolicyKind::Infotaxis);
-        let net = match (kind, &survey.model) {
-            (PolicyKind::ValueNet, Some(path)) => Some(Arc::new(ValueNet::load_for(path, model, kernel)?)),
-            _ => None,
-        };
-        Ok(PolicySpec {
-            kind,
-            depth: survey.depth,
-            net,
-            success_steps: survey.success_steps,
-            success_threshold: model.success_threshold,
-            skip_mass: survey.skip_mass,
-            mirror: survey.mirror,
-            ..PolicySpec::default()
-        })
     }
 
     /// The name in reports: the kind, and for a value net its file and depth.
@@ -226,6 +209,16 @@ impl PolicySpec {
                 label + "]"
             }
             (PolicyKind::NStep, _) => format!("n-step[depth {}]", self.depth),
+            (PolicyKind::Infotaxis, _) => {
+                let mut parts = Vec::new();
+                if self.objective == Objective::Source {
+                    parts.push("source entropy".to_string());
+                }
+                if self.success_steps > 0 {
+                    parts.push(format!("success steps {}", self.success_steps));
+                }
+                if parts.is_empty() { "infotaxis".into() } else { format!("infotaxis[{}]", parts.join(", ")) }
+            }
             (kind, _) => kind.name().to_string(),
         }
     }

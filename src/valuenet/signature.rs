@@ -37,6 +37,14 @@ pub struct Signature {
     pub steps: usize,
     /// SHA-256 (hex) of the kernel, see [`kernel_sha256`].
     pub kernel_sha256: String,
+    /// The belief whose (cell, flux) marginal the net sees: `paper` (every
+    /// net before the field belief) or `field`.
+    #[serde(default = "paper_belief")]
+    pub belief: String,
+}
+
+fn paper_belief() -> String {
+    "paper".into()
 }
 
 impl Signature {
@@ -52,6 +60,7 @@ impl Signature {
             caps: kernel.caps().to_vec(),
             steps: cfg.steps,
             kernel_sha256: kernel_sha256(kernel),
+            belief: if kernel.is_paper() { "paper" } else { "field" }.into(),
         }
     }
 
@@ -59,6 +68,14 @@ impl Signature {
     /// the two agree). Floats agree within 1e-9 relative.
     pub fn differences(&self, running: &Signature) -> Vec<String> {
         let mut out = Vec::new();
+        if self.belief != running.belief {
+            // Everything else follows from the belief (its caps, its kernel).
+            out.push(format!(
+                "belief: model {}, running {} (set belief.kind = \"{}\" or use a net trained for the {} belief)",
+                self.belief, running.belief, self.belief, running.belief
+            ));
+            return out;
+        }
         let mut check = |name: &str, same: bool, model: String, run: String| {
             if !same {
                 out.push(format!("{name}: model {model}, running {run}"));

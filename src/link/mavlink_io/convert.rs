@@ -122,6 +122,18 @@ pub(super) fn to_inbound(h: &MavHeader, msg: MavMessage, our_sys: u8, our_comp: 
                 },
             }
         }
+        // ArduPilot's WIND gives the direction the wind comes from.
+        MavMessage::WIND(w) => {
+            Inbound::Wind { from_deg: f64::from(w.direction), speed_m_s: f64::from(w.speed) }
+        }
+        // PX4's WIND_COV gives the wind's velocity, NED: where it blows to.
+        MavMessage::WIND_COV(w) => {
+            let (n, e) = (f64::from(w.wind_x), f64::from(w.wind_y));
+            if !(n.is_finite() && e.is_finite()) {
+                return None;
+            }
+            Inbound::Wind { from_deg: (-e).atan2(-n).to_degrees().rem_euclid(360.0), speed_m_s: n.hypot(e) }
+        }
         MavMessage::EXTENDED_SYS_STATE(e) => Inbound::Landed(match e.landed_state {
             MavLandedState::MAV_LANDED_STATE_ON_GROUND => Landed::OnGround,
             MavLandedState::MAV_LANDED_STATE_IN_AIR => Landed::InAir,

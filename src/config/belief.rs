@@ -1,0 +1,146 @@
+//! The `[belief]` table: which belief the planner keeps.
+//!
+//! `paper` is the paper's: the source at a cell's centre, the sensor
+//! exactly at its cell's centre, the model's own V and D, Poisson hits (a
+//! reading it calls impossible is left out). `field` is the belief built for
+//! flying: the source anywhere within its cell, the sensor's position
+//! error, a set of atmospheres (wind-speed factors and intermittency
+//! levels) as nuisance hypotheses, and a floor under every hit law so that
+//! no reading can eliminate the truth. See `docs/architecture.md`.
+
+use super::{ConfigError, invalid};
+use serde::{Deserialize, Serialize};
+
+/// Which belief.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum BeliefKind {
+    /// The paper's belief (its kernel, one atmosphere).
+    Paper,
+    /// The field belief.
+    #[default]
+    Field,
+}
+
+impl BeliefKind {
+    /// Parses `paper` or `field`.
+    pub fn parse(name: &str) -> Option<Self> {
+        match name {
+            "paper" => Some(BeliefKind::Paper),
+            "field" => Some(BeliefKind::Field),
+            _ => None,
+        }
+    }
+
+    /// The name in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            BeliefKind::Paper => "paper",
+            BeliefKind::Field => "field",
+        }
+    }
+}
+
+/// What the entropy-based planners minimise with a field belief.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Objective {
+    /// The entropy of the whole belief, atmosphere included.
+    #[default]
+    Joint,
+    /// The entropy of the (cell, flux) marginal: the atmosphere is learnt
+    /// only as far as it helps locate the source.
+    Source,
+}
+
+/// The `[belief]` table. Absent keys take the documented defaults (the
+/// field belief of a multicopter hovering within half a metre).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BeliefConfig {
+    /// `field` (default, what `fly` and `demo` use) or `paper`.
+    pub kind: BeliefKind,
+    /// Source positions per axis within a cell that each hit law averages
+    /// over (sub-cell midpoints; 1 = the centre only).
+    pub source_points: usize,
+    /// The sensor's position error about its cell's centre, per axis,
+    /// metres (one standard deviation).
+    pub position_sd_m: f64,
+    /// Wind-speed hypotheses as multiples of `model.wind_speed` (`D` fixed).
+    pub wind_factors: Vec<f64>,
+    /// Prior weights of the wind factors (empty = uniform).
+    pub wind_prior: Vec<f64>,
+    /// Intermittency hypotheses: the probability that a whole interval
+    /// reads zero.
+    pub zero_p: Vec<f64>,
+    /// Prior weights of the intermittency levels (empty = uniform).
+    pub zero_prior: Vec<f64>,
+    /// Probability mixed uniformly over every hit value, so that no reading
+    /// has likelihood zero.
+    pub floor: f64,
+    /// What infotaxis minimises: `joint` or `source`.
+    pub objective: Objective,
+}
+
+impl Default for BeliefConfig {
+    fn default() -> Self {
+        BeliefConfig {
+            kind: BeliefKind::Field,
+            source_points: 5,
+            position_sd_m: 0.5,
+            wind_factors: vec![0.5, 0.71, 1.0, 1.41, 2.0],
+            wind_prior: Vec::new(),
+            zero_p: vec![0.0, 0.2, 0.4],
+            zero_prior: Vec::new(),
+            floor: 1e-3,
+            objective: Objective::Joint,
+        }
+    }
+}
+
+impl BeliefConfig {
+    /// The paper's belief.
+    pub fn paper() -> Self {
+        BeliefConfig { kind: BeliefKind::Paper, ..BeliefConfig::default() }
+    }
+
+    /// Checks every value; the error names the key (`belief.*`) and value.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if self.source_points == 0 || self.source_points > 15 {
+            return Err(invalid("belief.source_points", self.source_points, "must be 1..=15"));
+        }
+        if !(self.position_sd_m.is_finite() && (0.0..=100.0).contains(&self.position_sd_m)) {
+            return Err(invalid("belief.position_sd_m", self.position_sd_m, "must be in [0, 100] m"));
+        }
+        if self.wind_factors.is_empty() || self.wind_factors.iter().any(|w| !(w.is_finite() && *w >= 0.0)) {
+            return Err(invalid(
+                "belief.wind_factors",
+                &self.wind_factors,
+                "needs values, each finite and >= 0",
+            ));
+        }
+        if self.zero_p.is_empty() || self.zero_p.iter().any(|z| !(0.0..1.0).contains(z)) {
+            return Err(invalid("belief.zero_p", &self.zero_p, "needs values, each in [0, 1)"));
+        }
+        for (key, prior, len) in [
+            ("belief.wind_prior", &self.wind_prior, self.wind_factors.len()),
+            ("belief.zero_prior", &self.zero_prior, self.zero_p.len()),
+        ] {
+            let bad_values = prior.iter().any(|p| !(p.is_finite() && *p > 0.0));
+            if !prior.is_empty() && (prior.len() != len || bad_values) {
+                return Err(invalid(key, prior, &format!("needs {len} weights, each finite and > 0")));
+            }
+        }
+        if !(0.0..0.5).contains(&self.floor) {
+            return Err(invalid("belief.floor", self.floor, "must be in [0, 0.5)"));
+        }
+        if self.wind_factors.len() * self.zero_p.len() > 64 {
+            return Err(invalid(
+                "belief.wind_factors",
+                &self.wind_factors,
+                "with belief.zero_p, at most 64 atmospheres",
+            ));
+        }
+        Ok(())
+    }
+}
