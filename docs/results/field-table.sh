@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# The field table of docs/results.md: every world row with every planner
+# column, 5,000 episodes a cell, seed 1 (the same episodes in every cell).
+# Writes docs/results/field/ROW--COLUMN.json; field_table.py prints the
+# markdown. Usage: bash docs/results/field-table.sh [EPISODES]
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+episodes="${1:-5000}"
+bin=target/debug/plumepilot
+cargo build --quiet
+out=docs/results/field
+mkdir -p "$out"
+c="--world-source continuous"
+cs="$c --world-position-sd-m 0.5"
+rows=(
+  "paper|"
+  "continuous|$c"
+  "continuous-sd05|$cs"
+  "continuous-sd05-V05|$cs --world-V 1"
+  "continuous-sd05-V15|$cs --world-V 3"
+  "continuous-sd05-V2|$cs --world-V 4"
+  "continuous-sd05-zero03|$cs --world-zero-p 0.3"
+  "continuous-sd05-wind15|$cs --world-wind-offset-deg 15"
+)
+columns=(
+  "paper-infotaxis|--belief paper"
+  "field-infotaxis|--belief field"
+  "field-source-infotaxis|--belief field --objective source"
+  "paper-fc-success|--belief paper --policy value-net --model models/fc-success.onnx"
+)
+for row in "${rows[@]}"; do
+  for col in "${columns[@]}"; do
+    name="${row%%|*}--${col%%|*}"
+    # shellcheck disable=SC2086
+    $bin eval -q --episodes "$episodes" --seed 1 ${row#*|} ${col#*|} --json "$out/$name.json" > /dev/null
+    echo "$name"
+  done
+done
