@@ -27,6 +27,9 @@ pub enum Command {
     Eval(EvalArgs),
     /// Fly a complete simulated survey against the built-in mock autopilot.
     Demo(DemoArgs),
+    /// Fly many simulated surveys (seeds FIRST..LAST) on the virtual clock
+    /// and report success, completion and estimate errors.
+    Flights(FlightsArgs),
     /// Fly a survey with a real autopilot (PX4 or ArduPilot) over MAVLink.
     Fly(FlyArgs),
     /// Rebuild the belief from a flight log and print the same final estimate.
@@ -90,6 +93,75 @@ pub struct LogArgs {
     pub log_json: bool,
 }
 
+/// Parses a cell written `i,j`.
+fn cell_pair(s: &str) -> Result<[usize; 2], String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    match parts.as_slice() {
+        [i, j] => match (i.parse(), j.parse()) {
+            (Ok(i), Ok(j)) => Ok([i, j]),
+            _ => Err(format!("{s:?} is not a cell: write it i,j with whole numbers, e.g. 2,5")),
+        },
+        _ => Err(format!("{s:?} is not a cell: write it i,j, e.g. 2,5")),
+    }
+}
+
+/// What a simulated flight flies (`demo`, `flights`).
+#[derive(Debug, Clone, Args)]
+pub struct SimArgs {
+    /// Policy: infotaxis, n-step, space-aware, random, lawnmower, stay, value-net.
+    #[arg(long, default_value = "infotaxis")]
+    pub policy: String,
+    /// The ONNX value net of `--policy value-net`.
+    #[arg(long, value_name = "FILE")]
+    pub model: Option<PathBuf>,
+    /// Lookahead depth of the n-step (default 2) and value-net (default 1) policies.
+    #[arg(long)]
+    pub depth: Option<usize>,
+    /// The belief: field or paper. Default: the config's `belief.kind`
+    /// (field), but paper with `--policy value-net`, as the shipped nets
+    /// were trained for the paper's belief.
+    #[arg(long, value_parser = ["paper", "field"])]
+    pub belief: Option<String>,
+    /// The world's plume: mean (Eq. 1, Poisson hits) or filament (puffs
+    /// that meander with the wind); default: the config's `world.plume`.
+    #[arg(long, value_parser = ["mean", "filament"])]
+    pub plume: Option<String>,
+    /// A config file whose [model], [belief], [world], [sensor] and [survey]
+    /// sections apply.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+}
+
+/// `plumepilot flights`.
+#[derive(Debug, Args)]
+pub struct FlightsArgs {
+    /// Seeds to fly, FIRST..LAST (inclusive): one survey each.
+    #[arg(long, default_value = "1..200")]
+    pub seeds: String,
+    /// Mock personality: px4 or ardupilot.
+    #[arg(long, default_value = "px4")]
+    pub autopilot: String,
+    /// Policy, belief, plume and config.
+    #[command(flatten)]
+    pub sim: SimArgs,
+    /// Write the report (and every flight) as JSON to FILE ("-" for stdout).
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    /// Worker threads (default: one per core).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Keep each flight's log in this directory (default: a temporary one,
+    /// removed at the end).
+    #[arg(long, value_name = "DIR")]
+    pub log_dir: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long, short)]
+    pub quiet: bool,
+    /// Logging.
+    #[command(flatten)]
+    pub logging: LogArgs,
+}
+
 /// `plumepilot demo`.
 #[derive(Debug, Args)]
 pub struct DemoArgs {
@@ -109,20 +181,9 @@ pub struct DemoArgs {
     /// would see time jump: watch on the real clock.
     #[arg(long)]
     pub virtual_clock: bool,
-    /// Policy: infotaxis, n-step, space-aware, random, lawnmower, stay, value-net.
-    #[arg(long, default_value = "infotaxis")]
-    pub policy: String,
-    /// The ONNX value net of `--policy value-net`.
-    #[arg(long, value_name = "FILE")]
-    pub model: Option<PathBuf>,
-    /// Lookahead depth of the n-step (default 2) and value-net (default 1) policies.
-    #[arg(long)]
-    pub depth: Option<usize>,
-    /// The belief: field or paper. Default: the config's `belief.kind`
-    /// (field), but paper with `--policy value-net`, as the shipped nets
-    /// were trained for the paper's belief.
-    #[arg(long, value_parser = ["paper", "field"])]
-    pub belief: Option<String>,
+    /// Policy, belief, plume and config.
+    #[command(flatten)]
+    pub sim: SimArgs,
     /// The simulated world's true wind, where it blows from, degrees
     /// (default: the config's `survey.wind_from_deg`, 270 with "auto"); the
     /// mock autopilot reports it as its wind estimate.
@@ -131,9 +192,6 @@ pub struct DemoArgs {
     /// Flight log path.
     #[arg(long, default_value = "plumepilot-demo.jsonl")]
     pub log: PathBuf,
-    /// A config file whose [model], [sensor] and [survey] sections apply.
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
     /// Print a JSON summary instead of the text report.
     #[arg(long)]
     pub json: bool,
@@ -196,6 +254,32 @@ pub enum PlotCommand {
     /// Fig. 2: one episode of an `eval --trace` file: path over the final
     /// posterior, and the entropy per step.
     Trace(TraceArgs),
+    /// One turbulent (filament) plume: puffs over the grid, and the hits per
+    /// interval at one cell beside the mean plume's.
+    Filament(FilamentArgs),
+}
+
+/// `plumepilot plot filament`.
+#[derive(Debug, Args)]
+pub struct FilamentArgs {
+    /// Output image, .png or .svg.
+    #[arg(long, default_value = "filament.png")]
+    pub out: PathBuf,
+    /// Source flux.
+    #[arg(long, default_value_t = 3.0)]
+    pub flux: f64,
+    /// Source cell "i,j".
+    #[arg(long, value_parser = cell_pair, default_value = "2,5")]
+    pub source: [usize; 2],
+    /// Cell of the time series "i,j".
+    #[arg(long, value_parser = cell_pair, default_value = "5,5")]
+    pub sensor: [usize; 2],
+    /// Sampling intervals in the time series.
+    #[arg(long, default_value_t = 100)]
+    pub intervals: usize,
+    /// Seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
 }
 
 /// Model constants; each flag overrides the config file, which overrides
@@ -227,8 +311,8 @@ pub struct ModelArgs {
     #[arg(long)]
     pub steps: Option<usize>,
     /// Start cell "i,j" (default: the centre).
-    #[arg(long, value_delimiter = ',', num_args = 2)]
-    pub start_cell: Option<Vec<usize>>,
+    #[arg(long, value_parser = cell_pair)]
+    pub start_cell: Option<[usize; 2]>,
     /// Hit caps: "auto" or one cap per flux, comma separated.
     #[arg(long)]
     pub hit_caps: Option<String>,
@@ -275,8 +359,8 @@ impl ModelArgs {
         if let Some(v) = self.steps {
             m.steps = v;
         }
-        if let Some(v) = &self.start_cell {
-            m.start_cell = Some([v[0], v[1]]);
+        if let Some(v) = self.start_cell {
+            m.start_cell = Some(v);
         }
         if let Some(v) = &self.hit_caps {
             m.hit_caps = if v == "auto" {
@@ -480,8 +564,8 @@ pub struct HitmapArgs {
     #[arg(long, default_value = "hitmap.png")]
     pub out: PathBuf,
     /// Source cell "i,j" (default: N/5, N/2).
-    #[arg(long, value_delimiter = ',', num_args = 2)]
-    pub source: Option<Vec<usize>>,
+    #[arg(long, value_parser = cell_pair)]
+    pub source: Option<[usize; 2]>,
     /// Source flux (default: the largest of the list).
     #[arg(long)]
     pub flux: Option<f64>,

@@ -1,22 +1,28 @@
 //! The flying subcommands of the binary: `demo`, `fly`, `replay`.
 
-use crate::cli::{DemoArgs, FlyArgs, LogArgs, ReplayArgs};
+use crate::cli::{DemoArgs, FlightsArgs, FlyArgs, LogArgs, ReplayArgs, SimArgs};
 use anyhow::{Context, Result, bail};
 use plumepilot::Cell;
 use plumepilot::config::BeliefKind;
 use plumepilot::demo::{DemoOptions, DemoResult};
+use plumepilot::eval::PlumeModel;
 use plumepilot::flightlog::{LogRecord, read_log};
 use plumepilot::mission::config::{FileConfig, SurveySection};
 use plumepilot::mission::survey::Survey;
 use plumepilot::mission::{self, StepReport};
 use plumepilot::policy::{PolicyKind, PolicySpec};
+use std::io::IsTerminal;
 use std::io::Write;
 use tokio_util::sync::CancellationToken;
 
 /// Sets up tracing: text to stderr, or JSON lines; level from RUST_LOG.
 pub fn init_logging(args: &LogArgs) {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| "warn,plumepilot=info".into());
+    init_logging_at(args, "warn,plumepilot=info");
+}
+
+/// Logging to stderr at `default` unless `RUST_LOG` says otherwise.
+pub fn init_logging_at(args: &LogArgs, default: &str) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| default.into());
     let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
     if args.log_json {
         builder.json().init();
@@ -87,18 +93,14 @@ fn named_fault(name: &str) -> Result<&'static str> {
     })
 }
 
-pub fn demo(args: &DemoArgs) -> Result<()> {
-    init_logging(&args.logging);
-    let autopilot = plumepilot_sitl::Autopilot::parse(&args.autopilot).with_context(|| {
-        format!("invalid value for `--autopilot`: {:?} (px4 or ardupilot)", args.autopilot)
-    })?;
+/// The configuration and survey of a simulated flight (`demo`, `flights`):
+/// the config file with the command line's policy, model, depth, belief and
+/// plume applied.
+fn simulated(args: &SimArgs) -> Result<(FileConfig, SurveySection)> {
     let mut base = match &args.config {
         Some(path) => FileConfig::load(path)?,
         None => FileConfig::default(),
     };
-    if let Some(gcs) = &args.gcs {
-        base.link.gcs = Some(gcs.parse().with_context(|| format!("invalid value for `--gcs`: {gcs:?}"))?);
-    }
     if PolicyKind::parse(&args.policy).is_none() {
         bail!(
             "unknown policy {:?}: use infotaxis, n-step, space-aware, random, lawnmower, stay or value-net",
@@ -113,8 +115,10 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
         None if args.policy == "value-net" => base.belief.kind = BeliefKind::Paper,
         None => {}
     }
-    if !(args.speedup > 0.0 && args.speedup <= 100.0) {
-        bail!("invalid value for `--speedup`: {} (must be in (0, 100])", args.speedup);
+    match args.plume.as_deref() {
+        Some("filament") => base.world.plume = PlumeModel::Filament,
+        Some(_) => base.world.plume = PlumeModel::Mean,
+        None => {}
     }
     let mut survey = SurveySection { policy: args.policy.clone(), ..base.survey.clone() };
     if let Some(model) = &args.model {
@@ -124,6 +128,104 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
         survey.depth = depth;
     } else if args.policy == "value-net" {
         survey.depth = 1;
+    }
+    Ok((base, survey))
+}
+
+/// `plumepilot flights`.
+pub fn flights(args: &FlightsArgs) -> Result<()> {
+    let autopilot = plumepilot_sitl::Autopilot::parse(&args.autopilot).with_context(|| {
+        format!("invalid value for `--autopilot`: {:?} (px4 or ardupilot)", args.autopilot)
+    })?;
+    let (first, last) = args
+        .seeds
+        .split_once("..")
+        .and_then(|(a, b)| Some((a.trim().parse::<u64>().ok()?, b.trim().parse::<u64>().ok()?)))
+        .filter(|(a, b)| a <= b)
+        .with_context(|| {
+            format!("invalid value for `--seeds`: {:?} (FIRST..LAST, e.g. 1..200)", args.seeds)
+        })?;
+    let (base, survey) = simulated(&args.sim)?;
+    if let Some(threads) = args.threads {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build_global()
+            .context("cannot set the thread count")?;
+    }
+    let log_dir = args.log_dir.clone().unwrap_or_else(plumepilot::flights::default_log_dir);
+    std::fs::create_dir_all(&log_dir).with_context(|| format!("cannot create {}", log_dir.display()))?;
+    let kernel = plumepilot::mission::wind::kernel_for(&base, None)?;
+    let policy = survey.policy_spec(&base.model, &base.belief, &kernel)?.label();
+    let labels = [
+        policy,
+        base.belief.kind.name().to_string(),
+        if base.world.plume == PlumeModel::Filament { "filament" } else { "mean" }.to_string(),
+        format!("{autopilot:?}").to_lowercase(),
+    ];
+    let template = DemoOptions { autopilot, speedup: 20.0, survey, base, ..DemoOptions::default() };
+    let bar = if std::io::stderr().is_terminal() && !args.quiet {
+        indicatif::ProgressBar::new(last - first + 1)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let report = plumepilot::flights::run(&template, first, last, &log_dir, labels, &|| bar.inc(1));
+    bar.finish_and_clear();
+    if args.log_dir.is_none() {
+        let _ = std::fs::remove_dir_all(&log_dir);
+    }
+    println!(
+        "{} flights ({} .. {}), {}, {} belief, {} plume, {}: success {:.1}% (95% CI {:.1}-{:.1}%)  completed {:.1}%  confidently wrong {:.1}%",
+        report.flights,
+        first,
+        last,
+        report.policy,
+        report.belief,
+        report.plume,
+        report.autopilot,
+        100.0 * report.success,
+        100.0 * report.success_ci95[0],
+        100.0 * report.success_ci95[1],
+        100.0 * report.completed,
+        100.0 * report.confidently_wrong
+    );
+    println!(
+        "mean steps {:.1}  location error {:.1} m median, {:.1} m p90  flux error {:.2} mean  ({:.1} s, {:.1} flights/s, {} threads)",
+        report.mean_steps,
+        report.location_error_m.median,
+        report.location_error_m.p90,
+        report.flux_error_mean,
+        report.wall_s,
+        report.flights_per_s,
+        report.threads
+    );
+    let other: Vec<String> =
+        report.reasons.iter().filter(|(r, _)| *r != "completed").map(|(r, n)| format!("{r}: {n}")).collect();
+    if !other.is_empty() {
+        println!("not completed: {}", other.join("; "));
+    }
+    if let Some(path) = &args.json {
+        let mut text = serde_json::to_string_pretty(&report)?;
+        text.push('\n');
+        if path.as_os_str() == "-" {
+            print!("{text}");
+        } else {
+            std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
+        }
+    }
+    Ok(())
+}
+
+pub fn demo(args: &DemoArgs) -> Result<()> {
+    init_logging(&args.logging);
+    let autopilot = plumepilot_sitl::Autopilot::parse(&args.autopilot).with_context(|| {
+        format!("invalid value for `--autopilot`: {:?} (px4 or ardupilot)", args.autopilot)
+    })?;
+    let (mut base, survey) = simulated(&args.sim)?;
+    if let Some(gcs) = &args.gcs {
+        base.link.gcs = Some(gcs.parse().with_context(|| format!("invalid value for `--gcs`: {gcs:?}"))?);
+    }
+    if !(args.speedup > 0.0 && args.speedup <= 100.0) {
+        bail!("invalid value for `--speedup`: {} (must be in (0, 100])", args.speedup);
     }
     let mut specs = Vec::new();
     for name in &args.named_faults {

@@ -12,6 +12,7 @@ use crate::link::Endpoint;
 use crate::mission::config::{FileConfig, LogSection, SurveySection};
 use crate::mission::grid_map::GridMap;
 use crate::mission::{self, MissionError, MissionSummary, StepReport};
+use plumepilot_sitl::filament::PlumeKind;
 use plumepilot_sitl::plume::PlumeConfig;
 use plumepilot_sitl::{Autopilot, EndpointSpec, SitlConfig, TrackPoint};
 use rand::RngExt;
@@ -124,6 +125,11 @@ pub async fn run(
 ) -> Result<DemoResult, MissionError> {
     let truth = draw_truth(&opts.base, &opts.survey, opts.wind_from_deg(), opts.seed);
     let m = &opts.base.model;
+    // The config's [world]: the plume, and the atmosphere where it is not
+    // the model's (the source is anywhere in its cell, the hover error is
+    // the mock vehicle's).
+    let w = &opts.base.world;
+    let wind_speed = w.wind_speed.unwrap_or(m.wind_speed);
     let sitl_cfg = SitlConfig {
         autopilot: opts.autopilot,
         endpoints: vec![EndpointSpec::UdpIn(std::net::SocketAddr::from(([127, 0, 0, 1], 0)))],
@@ -134,10 +140,16 @@ pub async fn run(
             flux: truth.flux,
             wind_from_deg: opts.wind_from_deg(),
             cell_m: opts.survey.cell_m,
-            wind_speed: m.wind_speed,
-            diffusivity: m.diffusivity,
+            wind_speed,
+            diffusivity: w.diffusivity.unwrap_or(m.diffusivity),
             lifetime: m.lifetime,
             agent_radius: m.agent_radius,
+            wind_offset_deg: w.wind_offset_deg,
+            zero_probability: w.zero_p,
+            kind: match w.plume {
+                crate::eval::PlumeModel::Mean => PlumeKind::Mean,
+                crate::eval::PlumeModel::Filament => PlumeKind::Filament,
+            },
             ..PlumeConfig::default()
         },
         sensor: plumepilot_sitl::SensorConfig {
@@ -147,7 +159,7 @@ pub async fn run(
         },
         seed: opts.seed,
         // The autopilot's wind estimate is the plume's wind, in m/s.
-        wind_speed_m_s: m.wind_speed * opts.survey.cell_m / opts.base.sensor.sample_s,
+        wind_speed_m_s: wind_speed * opts.survey.cell_m / opts.base.sensor.sample_s,
         faults: opts.faults.clone(),
         // The mock autopilot shares the daemon's signing key, if any.
         signing_key: opts.base.link.signing_key().map_err(MissionError::Config)?,

@@ -32,6 +32,7 @@ pub mod config;
 pub mod demo;
 pub mod eval;
 pub mod flightlog;
+pub mod flights;
 pub mod grid;
 pub mod link;
 pub mod mission;

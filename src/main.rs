@@ -18,6 +18,10 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match &cli.command {
         Command::Demo(a) => return commands::demo(a),
+        Command::Flights(a) => {
+            commands::init_logging_at(&a.logging, "warn");
+            return commands::flights(a);
+        }
         Command::Fly(a) => {
             commands::init_logging(&a.logging);
             return commands::fly(a);
@@ -31,7 +35,7 @@ fn main() -> Result<()> {
         .with_writer(std::io::stderr)
         .init();
     match cli.command {
-        Command::Demo(_) | Command::Fly(_) => Ok(()),
+        Command::Demo(_) | Command::Fly(_) | Command::Flights(_) => Ok(()),
         Command::Replay(a) => commands::replay(&a),
         Command::Eval(args) => run_eval(&args),
         Command::Kernel(args) => write_kernel(&args),
@@ -55,6 +59,19 @@ fn main() -> Result<()> {
             println!("wrote {}", args.out.display());
             Ok(())
         }
+        Command::Plot(PlotCommand::Filament(args)) => {
+            let spec = plumepilot::plot::FilamentSpec {
+                grid_size: 11,
+                source: Cell::new(args.source[0], args.source[1]),
+                sensor: Cell::new(args.sensor[0], args.sensor[1]),
+                plume: plumepilot_sitl::plume::PlumeConfig { flux: args.flux, ..Default::default() },
+                intervals: args.intervals,
+                seed: args.seed,
+            };
+            plumepilot::plot::filament_plot(&spec, &args.out)?;
+            println!("wrote {}", args.out.display());
+            Ok(())
+        }
         Command::Plot(PlotCommand::Trace(args)) => {
             let file = std::fs::File::open(&args.trace)
                 .with_context(|| format!("cannot open trace {}", args.trace.display()))?;
@@ -71,6 +88,11 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
     let file = args.model.file()?;
     let model = args.model.apply(file.model.clone())?;
     let world = args.world.world(file.world)?;
+    if world.plume == plumepilot::eval::PlumeModel::Filament {
+        anyhow::bail!(
+            "invalid value for `world.plume`: \"filament\" (eval's episodes draw from Eq. 1; fly the filament plume with `plumepilot flights --plume filament`)"
+        );
+    }
     let belief = args.belief(&file)?;
     if let Some(threads) = args.threads {
         rayon::ThreadPoolBuilder::new()

@@ -342,3 +342,145 @@ impl Figure for TraceFigure {
         Ok(())
     }
 }
+
+/// The turbulent-plume figure's inputs.
+#[derive(Debug, Clone)]
+pub struct FilamentSpec {
+    /// Grid cells per side.
+    pub grid_size: usize,
+    /// Source cell (the puffs leave its centre).
+    pub source: Cell,
+    /// The cell whose hits are drawn over time.
+    pub sensor: Cell,
+    /// The world's plume (flux, V, D, lifetime, radius, the filament's constants).
+    pub plume: plumepilot_sitl::plume::PlumeConfig,
+    /// Sampling intervals of the time series.
+    pub intervals: usize,
+    /// Seed of the puffs and the draws.
+    pub seed: u64,
+}
+
+/// Draws one turbulent plume: the puffs over the grid after a spin-up, and
+/// the hits per interval at `spec.sensor` in the filament plume beside the
+/// mean plume's Poisson hits at the same cell.
+pub fn filament_plot(spec: &FilamentSpec, out: &Path) -> Result<(), PlotError> {
+    use plumepilot_sitl::filament::FilamentPlume;
+    use plumepilot_sitl::plume::Plume;
+    let n = spec.grid_size;
+    if [spec.source.i, spec.source.j, spec.sensor.i, spec.sensor.j].iter().any(|&c| c >= n) {
+        return Err(PlotError::Argument(format!("source and sensor must lie inside the {n}×{n} grid")));
+    }
+    // Wind from the west: +i (downwind) is east, +j (right of downwind) south.
+    let cfg = plumepilot_sitl::plume::PlumeConfig {
+        wind_from_deg: 270.0,
+        wind_offset_deg: 0.0,
+        source_north_m: 0.0,
+        source_east_m: 0.0,
+        ..spec.plume.clone()
+    };
+    let mut plume = FilamentPlume::new(&cfg, cfg.filament, spec.seed);
+    let dt = 0.05;
+    for _ in 0..(60.0 / dt) as usize {
+        plume.step(dt);
+    }
+    // Grid coordinates of a point (north, east) cells from the source.
+    let (si, sj) = (spec.source.i as f64 + 0.5, spec.source.j as f64 + 0.5);
+    let puffs: Vec<((f64, f64), f64)> =
+        plume.puff_shapes().into_iter().map(|(x, sd)| ((sj - x[0], si + x[1]), sd)).collect();
+    let at = [-(spec.sensor.j as f64 - spec.source.j as f64), spec.sensor.i as f64 - spec.source.i as f64];
+    let draws = Plume::new(plumepilot_sitl::plume::PlumeConfig { cap: Some(1000), ..cfg.clone() });
+    let mean_mu = draws.mean_hits(at[0] * cfg.cell_m, at[1] * cfg.cell_m);
+    let mut rng = Pcg64::seed_from_u64(spec.seed ^ 0x5EED);
+    let (mut turbulent, mut mean) = (Vec::new(), Vec::new());
+    for t in 0..spec.intervals {
+        let mut mu = 0.0;
+        for _ in 0..(1.0 / dt) as usize {
+            plume.step(dt);
+            mu += plume.rate(at) * dt;
+        }
+        turbulent.push((t as f64, f64::from(draws.sample(mu, &mut rng))));
+        mean.push((t as f64, f64::from(draws.sample(mean_mu, &mut rng))));
+    }
+    let fig = FilamentFigure { n, puffs, source: (sj, si), sensor: spec.sensor, turbulent, mean, mean_mu };
+    render(out, (1200, 560), &fig)
+}
+
+struct FilamentFigure {
+    n: usize,
+    /// (j, i) grid coordinates and standard deviation (cells) of each puff.
+    puffs: Vec<((f64, f64), f64)>,
+    source: (f64, f64),
+    sensor: Cell,
+    turbulent: Vec<(f64, f64)>,
+    mean: Vec<(f64, f64)>,
+    mean_mu: f64,
+}
+
+impl Figure for FilamentFigure {
+    fn draw<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), PlotError> {
+        let n = self.n as f64;
+        let (left, right) = root.split_horizontally(560);
+        let mut chart = ChartBuilder::on(&left)
+            .caption(format!("Filament plume: {} puffs", self.puffs.len()), ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(40)
+            .build_cartesian_2d(0f64..n, n..0f64)
+            .map_err(draw_err)?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc("j (crosswind cells)")
+            .y_desc("i (downwind cells)")
+            .draw()
+            .map_err(draw_err)?;
+        let px_per_cell = f64::from(chart.plotting_area().dim_in_pixel().0) / n;
+        chart
+            .draw_series(
+                self.puffs.iter().filter(|((j, i), _)| (0.0..n).contains(j) && (0.0..n).contains(i)).map(
+                    |&(p, sd)| Circle::new(p, (sd * px_per_cell).max(1.5) as i32, BLUE.mix(0.25).filled()),
+                ),
+            )
+            .map_err(draw_err)?;
+        let s = self.sensor;
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(s.j as f64, s.i as f64), (s.j as f64 + 1.0, s.i as f64 + 1.0)],
+                RED.stroke_width(2),
+            )))
+            .map_err(draw_err)?;
+        chart
+            .draw_series(std::iter::once(Cross::new(self.source, 8, BLACK.stroke_width(3))))
+            .map_err(draw_err)?;
+        let top = self.turbulent.iter().chain(&self.mean).map(|p| p.1).fold(1.0, f64::max);
+        let last = self.turbulent.len() as f64;
+        let mut series = ChartBuilder::on(&right)
+            .caption(
+                format!("Hits per interval at cell ({}, {}) (Eq. 1 mean {:.2})", s.i, s.j, self.mean_mu),
+                ("sans-serif", 16),
+            )
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(40)
+            .build_cartesian_2d(0f64..last, 0f64..top * 1.1)
+            .map_err(draw_err)?;
+        series.configure_mesh().x_desc("sampling interval").y_desc("hits").draw().map_err(draw_err)?;
+        series
+            .draw_series(LineSeries::new(self.mean.clone(), GREEN.mix(0.8).stroke_width(2)))
+            .map_err(draw_err)?
+            .label("mean plume (Poisson)")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], GREEN.stroke_width(2)));
+        series
+            .draw_series(LineSeries::new(self.turbulent.clone(), BLUE.stroke_width(2)))
+            .map_err(draw_err)?
+            .label("filament plume")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], BLUE.stroke_width(2)));
+        series
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(draw_err)?;
+        Ok(())
+    }
+}

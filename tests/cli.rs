@@ -164,3 +164,15 @@ fn eval_reads_the_world_and_belief_tables_and_flags_override_them() {
         );
     }
 }
+
+#[test]
+fn plot_filament_draws_a_turbulent_plume() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("f.svg");
+    let run = bin().args(["plot", "filament", "--intervals", "10", "--out"]).arg(&out).output().unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let svg = std::fs::read_to_string(&out).unwrap();
+    assert!(svg.contains("<svg") && svg.contains("filament plume"), "{}", &svg[..svg.len().min(300)]);
+    let bad = bin().args(["plot", "filament", "--sensor", "11,0", "--out"]).arg(&out).output().unwrap();
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("inside the 11×11 grid"));
+}

@@ -1,7 +1,8 @@
 //! The fault matrix: actual simulated flights with a fault injected
 //! mid-survey. Each asserts a safe end state, zero lost (or doubled)
 //! observations in the log, and zero geofence violations in the world's
-//! ground-truth track.
+//! ground-truth track. Every fault is flown in the mean plume and in the
+//! filament (turbulent) plume.
 //!
 //! Each runs on tokio's paused clock (`start_paused`): the world and the
 //! daemon share one virtual time that only advances when both are idle, so
@@ -12,6 +13,7 @@
 mod common;
 
 use plumepilot::demo::{DemoOptions, DemoResult, run};
+use plumepilot::eval::PlumeModel;
 use plumepilot::flightlog::{LogRecord, read_log};
 use plumepilot_sitl::{Autopilot, Mode, ScheduledFault};
 use std::time::Duration;
@@ -30,10 +32,15 @@ enum SafeEnd {
     Held,
 }
 
-async fn fly(autopilot: Autopilot, fault: &str, seed: u64) -> (DemoResult, Vec<LogRecord>) {
+async fn fly(
+    autopilot: Autopilot,
+    fault: &str,
+    seed: u64,
+    plume: PlumeModel,
+) -> (DemoResult, Vec<LogRecord>) {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("flight.jsonl");
-    let opts = DemoOptions {
+    let mut opts = DemoOptions {
         autopilot,
         seed,
         speedup: 25.0,
@@ -41,6 +48,7 @@ async fn fly(autopilot: Autopilot, fault: &str, seed: u64) -> (DemoResult, Vec<L
         faults: vec![ScheduledFault::parse(fault).unwrap()],
         ..DemoOptions::default()
     };
+    opts.base.world.plume = plume;
     let result = tokio::time::timeout(Duration::from_secs(150), run(&opts, CancellationToken::new(), |_| {}))
         .await
         .expect("flight ends in time")
@@ -60,15 +68,17 @@ fn seeds() -> std::ops::RangeInclusive<u64> {
 
 async fn check(autopilot: Autopilot, fault: &str, want: SafeEnd) {
     for seed in seeds() {
-        check_seed(autopilot, fault, want, seed).await;
+        for plume in [PlumeModel::Mean, PlumeModel::Filament] {
+            check_seed(autopilot, fault, want, seed, plume).await;
+        }
     }
 }
 
-async fn check_seed(autopilot: Autopilot, fault: &str, want: SafeEnd, seed: u64) {
-    let (r, records) = fly(autopilot, fault, seed).await;
+async fn check_seed(autopilot: Autopilot, fault: &str, want: SafeEnd, seed: u64, plume: PlumeModel) {
+    let (r, records) = fly(autopilot, fault, seed, plume).await;
     let m = &r.mission;
     let ctx = format!(
-        "{autopilot:?} {fault} seed {seed}: {} after {} observations; events:\n{}",
+        "{autopilot:?} {fault} seed {seed} {plume:?} plume: {} after {} observations; events:\n{}",
         m.reason,
         m.steps,
         common::logged_events(&records)

@@ -27,6 +27,7 @@
 pub mod config;
 pub mod endpoint;
 pub mod faults;
+pub mod filament;
 pub mod flavor;
 mod messages;
 pub mod plume;

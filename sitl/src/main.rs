@@ -3,6 +3,7 @@
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use plumepilot_sitl::config::{BatteryConfig, Home, SensorConfig};
+use plumepilot_sitl::filament::PlumeKind;
 use plumepilot_sitl::plume::PlumeConfig;
 use plumepilot_sitl::vehicle::VehicleParams;
 use plumepilot_sitl::{Autopilot, EndpointSpec, Mode, ScheduledFault, SitlConfig};
@@ -62,6 +63,10 @@ struct PlumeArgs {
     /// Mismatch: probability that an interval reads zero (intermittency).
     #[arg(long, default_value_t = 0.0)]
     zero_probability: f64,
+    /// The plume: mean (Eq. 1's rate, Poisson hits) or filament (puffs
+    /// that meander with the wind; its long-run mean is Eq. 1).
+    #[arg(long, default_value = "mean", value_parser = ["mean", "filament"])]
+    plume: String,
     /// NAMED_VALUE_INT name of the sensor reading (at most 10 characters).
     #[arg(long, default_value = "GAS_HITS")]
     sensor_name: String,
@@ -94,6 +99,7 @@ impl PlumeArgs {
             diffusivity: self.plume_d,
             wind_offset_deg: self.wind_offset_deg,
             zero_probability: self.zero_probability,
+            kind: PlumeKind::parse(&self.plume).unwrap_or_default(),
             ..defaults
         }
     }

@@ -185,9 +185,15 @@ impl World {
         }
     }
 
-    /// The direction the world's wind really blows from, degrees.
+    /// The direction the world's wind really blows from, degrees (its
+    /// meander included).
     fn true_wind_from_deg(&self) -> f64 {
-        self.cfg.plume.wind_from_deg + self.cfg.plume.wind_offset_deg
+        self.plume.wind().0
+    }
+
+    /// The world's wind speed now, m/s.
+    fn true_wind_m_s(&self) -> f64 {
+        self.cfg.wind_speed_m_s * self.plume.wind().1
     }
 
     pub(crate) fn build(&self, id: u32) -> Option<MavMessage> {
@@ -258,12 +264,13 @@ impl World {
                 // ArduPilot reports the direction the wind comes from: the
                 // wind the world really has (its mismatch included).
                 direction: self.true_wind_from_deg().rem_euclid(360.0) as f32,
-                speed: self.cfg.wind_speed_m_s as f32,
+                speed: self.true_wind_m_s() as f32,
                 speed_z: 0.0,
             }),
             WIND_COV_ID if self.cfg.autopilot == Autopilot::Px4 => {
                 let to = (self.true_wind_from_deg() + 180.0).to_radians();
-                let (wn, we) = (self.cfg.wind_speed_m_s * to.cos(), self.cfg.wind_speed_m_s * to.sin());
+                let speed = self.true_wind_m_s();
+                let (wn, we) = (speed * to.cos(), speed * to.sin());
                 MavMessage::WIND_COV(WIND_COV_DATA {
                     time_usec: (self.t_boot_s * 1e6) as u64,
                     wind_x: wn as f32,

@@ -9,6 +9,7 @@
 //! true flux's `hmax` (the spec's convention), so the estimator and the world
 //! agree unless a mismatch knob says otherwise.
 
+use crate::filament::{FilamentConfig, FilamentPlume, PlumeKind};
 use rand::{Rng, RngExt};
 use serde::{Deserialize, Serialize};
 use statrs::distribution::{Discrete, Poisson};
@@ -41,6 +42,10 @@ pub struct PlumeConfig {
     pub wind_offset_deg: f64,
     /// Mismatch: probability that a whole interval reads zero (intermittency).
     pub zero_probability: f64,
+    /// `mean` (Eq. 1's rate, Poisson hits) or `filament` (puffs).
+    pub kind: PlumeKind,
+    /// The filament plume's constants.
+    pub filament: FilamentConfig,
 }
 
 impl Default for PlumeConfig {
@@ -58,6 +63,8 @@ impl Default for PlumeConfig {
             cap: None,
             wind_offset_deg: 0.0,
             zero_probability: 0.0,
+            kind: PlumeKind::Mean,
+            filament: FilamentConfig::default(),
         }
     }
 }
@@ -150,6 +157,81 @@ impl Plume {
             }
         }
         self.cap
+    }
+}
+
+/// The plume a world or sensor node runs: the mean field, or a filament
+/// field stepped in time, read at the sensor's true position.
+#[derive(Debug, Clone)]
+pub struct WorldPlume {
+    mean: Plume,
+    filament: Option<FilamentPlume>,
+    interval_s: f64,
+}
+
+impl WorldPlume {
+    /// The plume of `cfg` for a sensor sampling every `interval_s` seconds
+    /// (the model's time unit), seeded by `seed`.
+    pub fn new(cfg: PlumeConfig, interval_s: f64, seed: u64) -> Self {
+        let filament =
+            (cfg.kind == PlumeKind::Filament).then(|| FilamentPlume::new(&cfg, cfg.filament, seed));
+        let mean = Plume::new(cfg);
+        let mut p = WorldPlume { mean, filament, interval_s: interval_s.max(1e-6) };
+        // Start with a developed plume, not an empty sky.
+        if p.filament.is_some() {
+            for _ in 0..300 {
+                p.step(0.1 * p.interval_s);
+            }
+        }
+        p
+    }
+
+    /// Advances the plume by `dt_s` seconds (nothing to do for the mean).
+    pub fn step(&mut self, dt_s: f64) {
+        if let Some(f) = &mut self.filament {
+            f.step(dt_s / self.interval_s);
+        }
+    }
+
+    /// Hits per sampling interval at (`north_m`, `east_m`) now: Eq. 1's
+    /// mean, or the filament field's instantaneous rate.
+    pub fn rate(&self, north_m: f64, east_m: f64) -> f64 {
+        match &self.filament {
+            None => self.mean.mean_hits(north_m, east_m),
+            Some(f) => {
+                let c = &self.mean.cfg;
+                f.rate([(north_m - c.source_north_m) / c.cell_m, (east_m - c.source_east_m) / c.cell_m])
+            }
+        }
+    }
+
+    /// Draws an interval's hits from its mean rate (see [`Plume::sample`]).
+    pub fn sample(&self, mu: f64, rng: &mut impl Rng) -> u32 {
+        self.mean.sample(mu, rng)
+    }
+
+    /// The wind the world has now: where it blows from (degrees) and its
+    /// speed as a multiple of the mean (the filament's meander; steady
+    /// otherwise).
+    pub fn wind(&self) -> (f64, f64) {
+        let c = &self.mean.cfg;
+        match &self.filament {
+            None => (c.wind_from_deg + c.wind_offset_deg, 1.0),
+            Some(f) => {
+                let (from, v) = f.wind();
+                (from, if c.wind_speed > 0.0 { v / c.wind_speed } else { 1.0 })
+            }
+        }
+    }
+
+    /// The mean plume (its cap and configuration).
+    pub fn mean(&self) -> &Plume {
+        &self.mean
+    }
+
+    /// The filament field, when the world has one.
+    pub fn filament(&self) -> Option<&FilamentPlume> {
+        self.filament.as_ref()
     }
 }
 

@@ -17,7 +17,7 @@
 use crate::config::SensorConfig;
 use crate::endpoint::{self, EndpointCtx, EndpointSpec, Outgoing};
 use crate::faults::LinkFaults;
-use crate::plume::{Plume, PlumeConfig};
+use crate::plume::{PlumeConfig, WorldPlume};
 use crate::wire::{Frame, MavMessage, encode};
 use crate::{SitlError, messages};
 use mavlink::dialects::ardupilotmega::{HEARTBEAT_DATA, MavAutopilot, MavModeFlag, MavState, MavType};
@@ -135,7 +135,7 @@ pub async fn start(cfg: SensorNodeConfig) -> Result<SensorNode, SitlError> {
     let (count_tx, count_rx) = watch::channel(0u64);
     let stop = cancel.clone();
     let task = tokio::spawn(async move {
-        let plume = Plume::new(cfg.plume.clone());
+        let mut plume = WorldPlume::new(cfg.plume.clone(), cfg.sensor.interval_s, cfg.seed ^ 0x44);
         let mut rng = Pcg64::seed_from_u64(cfg.seed ^ 0x22);
         let start = Instant::now();
         let sim_now = || start.elapsed().as_secs_f64() * cfg.speedup;
@@ -214,10 +214,11 @@ pub async fn start(cfg: SensorNodeConfig) -> Result<SensorNode, SitlError> {
                         });
                         send(&hb, sys, &mut seq);
                     }
+                    plume.step(dt);
                     if let Some((ne, at)) = position
                         && t - at <= cfg.max_position_age_s
                     {
-                        let mu = plume.mean_hits(ne[0], ne[1]);
+                        let mu = plume.rate(ne[0], ne[1]);
                         mu_dt += if mu.is_finite() { mu * dt } else { f64::INFINITY };
                         covered += dt;
                     }

@@ -9,7 +9,7 @@ pub mod stats;
 pub mod world;
 
 pub use episode::{EpisodeError, EpisodeResult, StepRecord, run_episode, run_episode_in, sample_hits};
-pub use world::{SourcePlacement, World};
+pub use world::{PlumeModel, SourcePlacement, World};
 
 use crate::config::ModelConfig;
 use crate::grid::Cell;

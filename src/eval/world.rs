@@ -29,6 +29,18 @@ pub enum SourcePlacement {
     Continuous,
 }
 
+/// The plume of a simulated flight's world (`demo`, `flights`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum PlumeModel {
+    /// Eq. (1)'s mean rate with Poisson hits.
+    #[default]
+    Mean,
+    /// Puffs that meander with the wind (the sitl crate's filament plume;
+    /// its long-run mean is Eq. 1). Flights only: `eval` draws from Eq. 1.
+    Filament,
+}
+
 /// The true world of an evaluation.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -49,6 +61,9 @@ pub struct World {
     pub zero_p: f64,
     /// The true wind's direction off the grid's `+i` axis, degrees.
     pub wind_offset_deg: f64,
+    /// The plume of simulated flights (`demo`, `flights`); `eval` refuses
+    /// `filament`.
+    pub plume: PlumeModel,
 }
 
 impl Default for World {
@@ -61,6 +76,7 @@ impl Default for World {
             diffusivity: None,
             zero_p: 0.0,
             wind_offset_deg: 0.0,
+            plume: PlumeModel::Mean,
         }
     }
 }

@@ -7,7 +7,7 @@ mod commands;
 use crate::config::SitlConfig;
 use crate::faults::{FaultEvent, LinkFaults, ScheduledFault};
 use crate::flavor::{Autopilot, Mode};
-use crate::plume::Plume;
+use crate::plume::WorldPlume;
 use crate::vehicle::{Vehicle, VehicleEvent};
 use crate::wire::MavMessage;
 use mavlink::dialects::ardupilotmega::MavSeverity;
@@ -68,7 +68,7 @@ struct Stream {
 pub struct World {
     pub(crate) cfg: SitlConfig,
     pub(crate) vehicle: Vehicle,
-    pub(crate) plume: Plume,
+    pub(crate) plume: WorldPlume,
     /// Simulated seconds since the autopilot (re)booted.
     pub(crate) t_boot_s: f64,
     /// Simulated seconds since the world started.
@@ -115,7 +115,7 @@ impl World {
         let seed = cfg.seed;
         let mut w = World {
             vehicle: Vehicle::new(cfg.vehicle.clone(), cfg.autopilot.boot_mode()),
-            plume: Plume::new(cfg.plume.clone()),
+            plume: WorldPlume::new(cfg.plume.clone(), cfg.sensor.interval_s, seed ^ 0x44),
             t_boot_s: 0.0,
             t_s: 0.0,
             rng: Pcg64::seed_from_u64(seed ^ 0x11),
@@ -399,11 +399,12 @@ impl World {
     }
 
     fn sense(&mut self, dt_s: f64) {
+        self.plume.step(dt_s);
         if !self.cfg.sensor.enabled {
             return;
         }
         let p = self.vehicle.pos_m;
-        let mu = self.plume.mean_hits(p[0], p[1]);
+        let mu = self.plume.rate(p[0], p[1]);
         self.sensor_mu_dt += if mu.is_finite() { mu * dt_s } else { f64::INFINITY };
         self.sensor_window_s += dt_s;
         if self.sensor_window_s + 1e-9 >= self.cfg.sensor.interval_s {
@@ -449,3 +450,6 @@ impl World {
         }
     }
 }
+
+#[cfg(test)]
+mod tests;

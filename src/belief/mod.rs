@@ -19,8 +19,9 @@ use crate::grid::Cell;
 use crate::model::HitKernel;
 use crate::model::kernel::LN_ZERO;
 use serde::{Deserialize, Serialize};
-use std::borrow::Cow;
 use wide::f64x4;
+
+mod source;
 
 /// A Bayes update that cannot be applied.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -117,33 +118,6 @@ impl Belief {
     /// Joint probabilities, flat index `plane*N*N + i*N + j`.
     pub fn probs(&self) -> &[f64] {
         &self.p
-    }
-
-    /// Probabilities of the source hypotheses (the atmosphere summed out),
-    /// flat index `flux*N*N + i*N + j`.
-    pub fn source_probs(&self) -> Cow<'_, [f64]> {
-        let len = self.n * self.n * self.fluxes.len();
-        if self.planes == self.fluxes.len() {
-            return Cow::Borrowed(&self.p);
-        }
-        let mut out = vec![0.0; len];
-        for chunk in self.p.chunks_exact(len) {
-            for (o, q) in out.iter_mut().zip(chunk) {
-                *o += q;
-            }
-        }
-        Cow::Owned(out)
-    }
-
-    /// Posterior over the kernel's atmospheres, in its order.
-    pub fn atmosphere_posterior(&self) -> Vec<f64> {
-        let len = self.n * self.n * self.fluxes.len();
-        self.p.chunks_exact(len).map(|c| c.iter().sum()).collect()
-    }
-
-    /// Entropy of the (cell, flux) marginal, nats.
-    pub fn source_entropy(&self) -> f64 {
-        entropy_of(&self.source_probs())
     }
 
     /// Grid cells per side.
@@ -357,62 +331,6 @@ impl Belief {
         };
         let weighted_hit_entropy = self.predictive(kernel, cell, ph);
         (self.entropy - entropy_of(ph) + weighted_hit_entropy).max(0.0)
-    }
-
-    /// Expected entropy of the (cell, flux) marginal after sampling from
-    /// `cell`: `sum_h P(h) H(marginal | h)`. Equals
-    /// [`Self::expected_entropy`] for a belief of one atmosphere.
-    pub fn expected_source_entropy(&self, kernel: &HitKernel, cell: Cell) -> f64 {
-        if self.planes == self.fluxes.len() {
-            return self.expected_entropy(kernel, cell);
-        }
-        let mut total = 0.0;
-        self.for_each_outcome(kernel, cell, |m| {
-            // P(h) H(m / P(h)) = -sum m ln m + P(h) ln P(h).
-            let z: f64 = m.iter().sum();
-            if z > 0.0 {
-                total += entropy_of(m) + z * z.ln();
-            }
-        });
-        total.max(0.0)
-    }
-
-    /// The probability that sampling from `cell` ends in success at the
-    /// next update: `sum_h P(h) max_k P(k | h)` over the outcomes whose
-    /// largest source probability reaches `threshold`.
-    pub fn expected_source_success(&self, kernel: &HitKernel, cell: Cell, threshold: f64) -> f64 {
-        let mut total = 0.0;
-        self.for_each_outcome(kernel, cell, |m| {
-            let z: f64 = m.iter().sum();
-            let best = m.iter().copied().fold(0.0, f64::max);
-            if z > 0.0 && best >= threshold * z {
-                total += best;
-            }
-        });
-        total
-    }
-
-    /// Calls `f` with `P(k, h | cell)` over the source hypotheses `k`
-    /// (atmosphere summed out, unnormalised) for every hit value `h`.
-    fn for_each_outcome(&self, kernel: &HitKernel, cell: Cell, mut f: impl FnMut(&[f64])) {
-        let n = self.n;
-        let len = n * n * self.fluxes.len();
-        let mut m = vec![0.0; len];
-        for h in 0..kernel.n_hits() {
-            m.fill(0.0);
-            let plane = kernel.prob_plane(h);
-            kernel.for_each_row(cell, |b0, w0| {
-                if self.row_mass[b0 / n] < SKIP_MASS {
-                    return;
-                }
-                let t = b0 % len;
-                let (out, bs, ks) = (&mut m[t..t + n], &self.p[b0..b0 + n], &plane[w0..w0 + n]);
-                for ((o, b), k) in out.iter_mut().zip(bs).zip(ks) {
-                    *o = b.mul_add(*k, *o);
-                }
-            });
-            f(&m);
-        }
     }
 
     /// The probability that this belief meets the success criterion: its

@@ -1,0 +1,195 @@
+//! `plumepilot flights`: many simulated surveys on the virtual clock, the
+//! benchmark a user runs before trusting a configuration in the field.
+//!
+//! Each seed flies one complete [`crate::demo`] survey (the in-process mock
+//! autopilot and world, the true source drawn anywhere in the area, the
+//! real mission over UDP loopback) on its own single-threaded tokio runtime
+//! with a paused clock, so a flight takes a fraction of a second and gives
+//! the same result whatever the machine's load. Flights run in parallel
+//! (rayon), one per worker thread at a time.
+
+use crate::demo::{self, DemoOptions};
+use crate::eval::stats;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Instant;
+use tokio_util::sync::CancellationToken;
+
+/// One flight's outcome.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FlightResult {
+    /// The seed (true source, sensor, world).
+    pub seed: u64,
+    /// Every step flown.
+    pub completed: bool,
+    /// The estimate is the true cell and flux with at least the success
+    /// probability.
+    pub success: bool,
+    /// The estimate holds `p >= 0.5` and is wrong.
+    pub confidently_wrong: bool,
+    /// `completed`, or why the mission stopped (or could not run).
+    pub reason: String,
+    /// Observations taken.
+    pub steps: usize,
+    /// Distance from the estimated cell's centre to the true source, metres.
+    pub location_error_m: f64,
+    /// |estimated flux - true flux|.
+    pub flux_error: f64,
+    /// The estimate's probability.
+    pub p: f64,
+}
+
+/// What `plumepilot flights` prints and writes with `--json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FlightsReport {
+    /// The policy (and its model).
+    pub policy: String,
+    /// The belief: `paper` or `field`.
+    pub belief: String,
+    /// The world's plume: `mean` or `filament`.
+    pub plume: String,
+    /// The mock autopilot's personality.
+    pub autopilot: String,
+    /// First and last seed.
+    pub seeds: [u64; 2],
+    /// Flights flown.
+    pub flights: usize,
+    /// Success fraction.
+    pub success: f64,
+    /// Wilson 95% interval of the success fraction.
+    pub success_ci95: [f64; 2],
+    /// Fraction of flights that flew every step.
+    pub completed: f64,
+    /// Fraction ending confidently wrong (p >= 0.5 on a wrong estimate).
+    pub confidently_wrong: f64,
+    /// Mean observations per flight.
+    pub mean_steps: f64,
+    /// Median and 90th percentile of the location error, metres.
+    pub location_error_m: crate::eval::Quantiles,
+    /// Mean flux error.
+    pub flux_error_mean: f64,
+    /// How flights ended, with counts.
+    pub reasons: BTreeMap<String, usize>,
+    /// Wall time, seconds.
+    pub wall_s: f64,
+    /// Flights per second of wall time.
+    pub flights_per_s: f64,
+    /// Worker threads.
+    pub threads: usize,
+    /// Every flight.
+    pub results: Vec<FlightResult>,
+}
+
+/// Flies one survey of `template` with `seed`, its log in `log_dir`.
+pub fn fly_one(template: &DemoOptions, seed: u64, log_dir: &std::path::Path) -> FlightResult {
+    let mut opts = template.clone();
+    opts.seed = seed;
+    opts.log = log_dir.join(format!("flight-{seed}.jsonl"));
+    let failed = |reason: String| FlightResult {
+        seed,
+        completed: false,
+        success: false,
+        confidently_wrong: false,
+        reason,
+        steps: 0,
+        location_error_m: f64::NAN,
+        flux_error: f64::NAN,
+        p: 0.0,
+    };
+    let rt = match tokio::runtime::Builder::new_current_thread().enable_all().start_paused(true).build() {
+        Ok(rt) => rt,
+        Err(e) => return failed(format!("error: cannot start a runtime: {e}")),
+    };
+    let result = rt.block_on(demo::run(&opts, CancellationToken::new(), |_| {}));
+    match result {
+        Err(e) => failed(format!("error: {e}")),
+        Ok(r) => {
+            let (e, t) = (&r.mission.estimate, &r.truth);
+            let right = e.i == t.i && e.j == t.j && (e.flux - t.flux).abs() < 1e-12;
+            FlightResult {
+                seed,
+                completed: r.mission.completed,
+                success: r.success,
+                confidently_wrong: e.p >= 0.5 && !right,
+                reason: r.mission.reason.clone(),
+                steps: r.mission.steps,
+                location_error_m: (e.north_m - t.north_m).hypot(e.east_m - t.east_m),
+                flux_error: (e.flux - t.flux).abs(),
+                p: e.p,
+            }
+        }
+    }
+}
+
+/// Flies seeds `first..=last` of `template` in parallel; `on_flight` is
+/// called after each (from worker threads). Logs go to `log_dir`.
+pub fn run(
+    template: &DemoOptions,
+    first: u64,
+    last: u64,
+    log_dir: &std::path::Path,
+    labels: [String; 4],
+    on_flight: &(dyn Fn() + Sync),
+) -> FlightsReport {
+    let start = Instant::now();
+    let results: Vec<FlightResult> = (first..=last)
+        .into_par_iter()
+        .map(|seed| {
+            let r = fly_one(template, seed, log_dir);
+            on_flight();
+            r
+        })
+        .collect();
+    let wall_s = start.elapsed().as_secs_f64();
+    summarise(&results, [first, last], labels, wall_s)
+}
+
+/// The report of a set of flights; `labels` are the policy, belief, plume
+/// and autopilot names.
+pub fn summarise(
+    results: &[FlightResult],
+    seeds: [u64; 2],
+    labels: [String; 4],
+    wall_s: f64,
+) -> FlightsReport {
+    let n = results.len();
+    let count = |f: fn(&FlightResult) -> bool| results.iter().filter(|r| f(r)).count();
+    let successes = count(|r| r.success);
+    let mut loc: Vec<f64> = results.iter().map(|r| r.location_error_m).filter(|x| x.is_finite()).collect();
+    let flux: Vec<f64> = results.iter().map(|r| r.flux_error).filter(|x| x.is_finite()).collect();
+    let mut reasons = BTreeMap::new();
+    for r in results {
+        *reasons.entry(r.reason.clone()).or_insert(0) += 1;
+    }
+    let [policy, belief, plume, autopilot] = labels;
+    FlightsReport {
+        policy,
+        belief,
+        plume,
+        autopilot,
+        seeds,
+        flights: n,
+        success: successes as f64 / n.max(1) as f64,
+        success_ci95: stats::wilson95(successes, n),
+        completed: count(|r| r.completed) as f64 / n.max(1) as f64,
+        confidently_wrong: count(|r| r.confidently_wrong) as f64 / n.max(1) as f64,
+        mean_steps: results.iter().map(|r| r.steps as f64).sum::<f64>() / n.max(1) as f64,
+        location_error_m: crate::eval::Quantiles {
+            median: stats::quantile(&mut loc, 0.5),
+            p90: stats::quantile(&mut loc, 0.9),
+        },
+        flux_error_mean: stats::mean(&flux),
+        reasons,
+        wall_s,
+        flights_per_s: n as f64 / wall_s.max(1e-9),
+        threads: rayon::current_num_threads(),
+        results: results.to_vec(),
+    }
+}
+
+/// A fresh directory for the logs of one `flights` run.
+pub fn default_log_dir() -> PathBuf {
+    std::env::temp_dir().join(format!("plumepilot-flights-{}", std::process::id()))
+}
