@@ -182,3 +182,32 @@ fn real_arducopter_tcp_link_cut_and_back() {
     assert!(out.contains("link reopened"), "{}", tail(dir, "fly", 30));
     assert_complete(dir, "fly");
 }
+
+/// `survey.wind_from_deg = "auto"` on stock ArduCopter SITL: the daemon
+/// asks for WIND, and with no drag fusion configured (`EK3_DRAG_BCOEF_X/Y`
+/// are 0 in `copter.parm`) the EKF's wind is nil, so the survey must not
+/// start: an event says why, no observation is taken, the vehicle holds.
+#[test]
+fn real_arducopter_auto_wind_without_an_estimate_holds() {
+    let test = "real_arducopter_auto_wind_without_an_estimate_holds";
+    let Some(bench) = Bench::new(test, false, false) else { return };
+    let (ns, dir) = (&bench.ns, bench.dir());
+    let edits = [("wind_from_deg = 270.0", "wind_from_deg = \"auto\"\nwind_sample_s = 10.0")];
+    let cfg = ardupilot_config(dir, "tcpout:127.0.0.1:5760", &edits);
+    let mut fly = start_fly(ns, dir, &cfg, &[], "fly");
+    let _ap = start_arducopter(ns, dir);
+    let _sensor = start_sensor(ns, dir, "tcpout:127.0.0.1:5762", SOURCE_NE);
+    let status = wait_exit(&mut fly, FLIGHT, dir, "fly");
+    let records = records(&dir.join("flight.jsonl"));
+    let events = logged_events(&records);
+    assert!(!status.success(), "the survey must not complete:\n{events}");
+    let reason = end_reason(&records);
+    assert!(
+        reason.contains("wind too weak") && reason.contains("0.00 m/s"),
+        "{reason}\n{events}\n{}",
+        tail(dir, "fly", 20)
+    );
+    assert!(has_event(&records, "survey not started, holding"), "{events}");
+    assert!(has_event(&records, "Hold: Accepted"), "{events}");
+    assert!(logged_steps(&records).is_empty(), "{events}");
+}
