@@ -16,6 +16,7 @@ use crate::model::kernel::capped_poisson;
 use crate::model::{HitKernel, Plume};
 use crate::trace::Trace;
 use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::colors::colormaps::ViridisRGB;
 use rand::SeedableRng;
@@ -62,6 +63,30 @@ fn ensure_font() {
 /// A figure that can be drawn on any plotters backend.
 trait Figure {
     fn draw<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), PlotError>;
+}
+
+/// A chart of the `n` x `n` grid, `i` (downwind) down the page and `j`
+/// across, axes labelled, no mesh.
+fn grid_chart<'a, DB: DrawingBackend>(
+    area: &'a DrawingArea<DB, Shift>,
+    caption: &str,
+    n: f64,
+) -> Result<ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>, PlotError> {
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", 16))
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(40)
+        .build_cartesian_2d(0f64..n, n..0f64)
+        .map_err(draw_err)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc("j (crosswind cells)")
+        .y_desc("i (downwind cells)")
+        .draw()
+        .map_err(draw_err)?;
+    Ok(chart)
 }
 
 /// Renders `fig` into `out`, PNG or SVG by extension, `size` pixels.
@@ -161,20 +186,7 @@ impl Figure for HitmapFigure {
         let HitmapFigure { values, px, n, up, cap, split, title } = self;
         let (px, n, up, cap, split) = (*px, *n, *up, *cap, *split);
         let (main, bar) = root.split_horizontally(root.dim_in_pixel().0.saturating_sub(120));
-        let mut chart = ChartBuilder::on(&main)
-            .caption(title, ("sans-serif", 16))
-            .margin(10)
-            .x_label_area_size(35)
-            .y_label_area_size(40)
-            .build_cartesian_2d(0f64..n as f64, n as f64..0f64)
-            .map_err(draw_err)?;
-        chart
-            .configure_mesh()
-            .disable_mesh()
-            .x_desc("j (crosswind cells)")
-            .y_desc("i (downwind cells)")
-            .draw()
-            .map_err(draw_err)?;
+        let mut chart = grid_chart(&main, title, n as f64)?;
         let cell = 1.0 / up as f64;
         chart
             .draw_series(values.iter().enumerate().map(|(k, &v)| {
@@ -274,20 +286,8 @@ impl Figure for TraceFigure {
         let TraceFigure { episode, n, post, pmax, map, truth, path, entropy, hmax, last_step } = self;
         let (n, pmax, hmax, last_step) = (*n, *pmax, *hmax, *last_step);
         let (left, right) = root.split_horizontally(root.dim_in_pixel().0 / 2);
-        let mut chart = ChartBuilder::on(&left)
-            .caption(format!("Episode {episode}: path over final posterior"), ("sans-serif", 16))
-            .margin(10)
-            .x_label_area_size(35)
-            .y_label_area_size(40)
-            .build_cartesian_2d(0f64..n as f64, n as f64..0f64)
-            .map_err(draw_err)?;
-        chart
-            .configure_mesh()
-            .disable_mesh()
-            .x_desc("j (crosswind cells)")
-            .y_desc("i (downwind cells)")
-            .draw()
-            .map_err(draw_err)?;
+        let mut chart =
+            grid_chart(&left, &format!("Episode {episode}: path over final posterior"), n as f64)?;
         chart
             .draw_series(post.iter().enumerate().map(|(k, &q)| {
                 let (i, j) = ((k / n) as f64, (k % n) as f64);
@@ -420,20 +420,7 @@ impl Figure for FilamentFigure {
     fn draw<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), PlotError> {
         let n = self.n as f64;
         let (left, right) = root.split_horizontally(560);
-        let mut chart = ChartBuilder::on(&left)
-            .caption(format!("Filament plume: {} puffs", self.puffs.len()), ("sans-serif", 16))
-            .margin(10)
-            .x_label_area_size(35)
-            .y_label_area_size(40)
-            .build_cartesian_2d(0f64..n, n..0f64)
-            .map_err(draw_err)?;
-        chart
-            .configure_mesh()
-            .disable_mesh()
-            .x_desc("j (crosswind cells)")
-            .y_desc("i (downwind cells)")
-            .draw()
-            .map_err(draw_err)?;
+        let mut chart = grid_chart(&left, &format!("Filament plume: {} puffs", self.puffs.len()), n)?;
         let px_per_cell = f64::from(chart.plotting_area().dim_in_pixel().0) / n;
         chart
             .draw_series(
