@@ -5,12 +5,9 @@
 
 mod common;
 
-use plumepilot::Cell;
 use plumepilot::demo::{DemoOptions, run};
 use plumepilot::eval::PlumeModel;
 use plumepilot::flightlog::{LogRecord, read_log};
-use plumepilot::mission::survey::Survey;
-use plumepilot::mission::wind::kernel_for;
 use plumepilot_sitl::Autopilot;
 use std::process::Command;
 use std::time::Duration;
@@ -34,10 +31,7 @@ async fn turbulent_survey(autopilot: Autopilot, seed: u64) {
     assert!(matches!(records.last(), Some(LogRecord::End { .. })));
     let Some(LogRecord::Start { config, .. }) = records.first() else { panic!("no start record") };
     assert_eq!(config.world.plume, PlumeModel::Filament);
-    let kernel = kernel_for(config, None).unwrap();
-    let spec = config.survey.policy_spec(&config.model, &config.belief, &kernel).unwrap();
-    let (_, _, mismatches) =
-        Survey::replay(kernel, &spec, Cell::new(5, 5), 20, config.survey.seed, &records).unwrap();
+    let mismatches = common::replay_mismatches(&records);
     assert!(mismatches.is_empty(), "{mismatches:?}");
 }
 

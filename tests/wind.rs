@@ -8,11 +8,9 @@
 
 mod common;
 
-use plumepilot::Cell;
 use plumepilot::demo::{DemoOptions, DemoResult, run};
 use plumepilot::flightlog::{LogRecord, read_log, survey_grid};
 use plumepilot::mission::config::{AutoWind, WindFrom};
-use plumepilot::mission::survey::Survey;
 use plumepilot::mission::wind::kernel_for;
 use plumepilot_sitl::{Autopilot, Mode};
 use std::time::Duration;
@@ -60,12 +58,14 @@ async fn px4_auto_wind_turns_the_grid_to_the_measured_wind() {
     let first_obs = records.iter().position(|r| matches!(r, LogRecord::Observation { .. })).unwrap();
     assert!(wind_at < first_obs);
     // The log replays with the measured wind's belief to the same decisions.
-    let Some(LogRecord::Start { config, .. }) = records.first() else { panic!() };
-    let kernel = kernel_for(config, Some(&wind)).unwrap();
-    let spec = config.survey.policy_spec(&config.model, &config.belief, &kernel).unwrap();
-    let (_, _, mismatches) =
-        Survey::replay(kernel, &spec, Cell::new(5, 5), 20, config.survey.seed, &records).unwrap();
+    let mismatches = common::replay_mismatches(&records);
     assert!(mismatches.is_empty(), "{mismatches:?}");
+    // ... which a belief built for the config's wind would not be.
+    let Some(LogRecord::Start { config, .. }) = records.first() else { panic!() };
+    assert!(
+        kernel_for(config, None).unwrap().prob(2, 0, 1, 0)
+            != kernel_for(config, Some(&wind)).unwrap().prob(2, 0, 1, 0)
+    );
 }
 
 #[tokio::test(start_paused = true)]

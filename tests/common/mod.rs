@@ -26,3 +26,24 @@ pub fn logged_events(records: &[LogRecord]) -> String {
         .collect::<Vec<_>>()
         .join("\n")
 }
+
+/// Replays a flight log as `replay` does (the grid and belief of its wind
+/// record, if any) and returns the steps whose logged action differs.
+pub fn replay_mismatches(records: &[LogRecord]) -> Vec<String> {
+    let Some(LogRecord::Start { config, .. }) = records.first() else { panic!("no start record") };
+    let (_, wind) = plumepilot::flightlog::survey_grid(records).expect("a grid");
+    let kernel = plumepilot::mission::wind::kernel_for(config, wind.as_ref()).expect("kernel");
+    let spec = config.survey.policy_spec(&config.model, &config.belief, &kernel).expect("policy");
+    let start = config.model.start();
+    let start = plumepilot::Cell::new(start[0], start[1]);
+    let (_, _, mismatches) = plumepilot::mission::survey::Survey::replay(
+        kernel,
+        &spec,
+        start,
+        config.model.steps,
+        config.survey.seed,
+        records,
+    )
+    .expect("replay");
+    mismatches
+}
