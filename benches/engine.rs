@@ -72,6 +72,15 @@ fn field(c: &mut Criterion) {
         let mut policy = Infotaxis { objective, ..Infotaxis::default() };
         c.bench_function(name, |b| b.iter(|| policy.decide(black_box(&ctx)).unwrap()));
     }
+    // 3 x 3 sub-cell source hypotheses: 9 times the hypotheses.
+    let sub = BeliefConfig { source_hypotheses: 3, ..BeliefConfig::default() };
+    let k = HitKernel::for_belief(&cfg, &sub, 10.0).unwrap();
+    let belief = mid_episode(&k);
+    let ctx = DecisionContext { kernel: &k, belief: &belief, cell: Cell::new(4, 6), steps_left: 15 };
+    let mut policy = Infotaxis::default();
+    c.bench_function("field_subcell3_infotaxis_decision", |b| {
+        b.iter(|| policy.decide(black_box(&ctx)).unwrap())
+    });
 }
 
 criterion_group!(benches, engine, field);

@@ -176,12 +176,18 @@ fn report_text(r: &EvalReport) -> String {
     );
     let _ = writeln!(s, "world {}  belief {}", r.world_label, r.belief);
     if r.atmospheres.len() > 1 {
-        let post: Vec<String> = r
-            .atmospheres
+        // Summed over sub-cell source hypotheses, if any.
+        let mut by_air: Vec<((f64, f64), f64)> = Vec::new();
+        for (a, p) in r.atmospheres.iter().zip(&r.atmosphere_posterior_mean) {
+            match by_air.iter_mut().find(|(k, _)| *k == (a.wind_factor, a.zero_p)) {
+                Some((_, q)) => *q += p,
+                None => by_air.push(((a.wind_factor, a.zero_p), *p)),
+            }
+        }
+        let post: Vec<String> = by_air
             .iter()
-            .zip(&r.atmosphere_posterior_mean)
-            .filter(|(_, p)| **p >= 0.005)
-            .map(|(a, p)| format!("V x{} z {}: {:.0}%", a.wind_factor, a.zero_p, 100.0 * p))
+            .filter(|(_, p)| *p >= 0.005)
+            .map(|((v, z), p)| format!("V x{v} z {z}: {:.0}%", 100.0 * p))
             .collect();
         let _ = writeln!(s, "atmosphere posterior (mean)  {}", post.join("  "));
     }

@@ -2,7 +2,7 @@
 # The field table of docs/results.md: every world row with every planner
 # column, 5,000 episodes a cell, seed 1 (the same episodes in every cell).
 # Writes docs/results/field/ROW--COLUMN.json; field_table.py prints the
-# markdown. Usage: bash docs/results/field-table.sh [EPISODES]
+# markdown. Usage: bash docs/results/field-table.sh [EPISODES [COLUMN]]
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 episodes="${1:-5000}"
@@ -27,9 +27,12 @@ columns=(
   "field-infotaxis|--belief field"
   "field-source-infotaxis|--belief field --objective source"
   "paper-fc-success|--belief paper --policy value-net --model models/fc-success.onnx"
+  "field-subcell3-infotaxis|--belief field --config docs/results/field-subcell3.toml"
 )
+only="${2:-}"   # a column name: run only that column
 for row in "${rows[@]}"; do
   for col in "${columns[@]}"; do
+    [ -n "$only" ] && [ "${col%%|*}" != "$only" ] && continue
     name="${row%%|*}--${col%%|*}"
     # shellcheck disable=SC2086
     $bin eval -q --episodes "$episodes" --seed 1 ${row#*|} ${col#*|} --json "$out/$name.json" > /dev/null

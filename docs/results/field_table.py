@@ -14,7 +14,13 @@ rows = [
     ("continuous-sd05-zero03", "... with intermittency 0.3"),
     ("continuous-sd05-wind15", "... with a 15-degree wind offset"),
 ]
-cols = ["paper-infotaxis", "field-infotaxis", "field-source-infotaxis", "paper-fc-success"]
+cols = [
+    "paper-infotaxis",
+    "field-infotaxis",
+    "field-source-infotaxis",
+    "paper-fc-success",
+    "field-subcell3-infotaxis",
+]
 print("| world | " + " | ".join(cols) + " |")
 print("|---" * (len(cols) + 1) + "|")
 for key, label in rows:

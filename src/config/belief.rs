@@ -63,6 +63,10 @@ pub struct BeliefConfig {
     /// Source positions per axis within a cell that each hit law averages
     /// over (sub-cell midpoints; 1 = the centre only).
     pub source_points: usize,
+    /// Sub-cell source positions per axis kept as hypotheses (marginalised
+    /// to the cell): 1 (default) averages each law over the whole cell
+    /// instead. K > 1 is better calibrated and costs K² times as much.
+    pub source_hypotheses: usize,
     /// The sensor's position error about its cell's centre, per axis,
     /// metres (one standard deviation).
     pub position_sd_m: f64,
@@ -87,6 +91,7 @@ impl Default for BeliefConfig {
         BeliefConfig {
             kind: BeliefKind::Field,
             source_points: 5,
+            source_hypotheses: 1,
             position_sd_m: 0.5,
             wind_factors: vec![0.5, 0.71, 1.0, 1.41, 2.0],
             wind_prior: Vec::new(),
@@ -133,6 +138,9 @@ impl BeliefConfig {
         }
         if !(0.0..0.5).contains(&self.floor) {
             return Err(invalid("belief.floor", self.floor, "must be in [0, 0.5)"));
+        }
+        if self.source_hypotheses == 0 || self.source_hypotheses > 5 {
+            return Err(invalid("belief.source_hypotheses", self.source_hypotheses, "must be 1..=5"));
         }
         if self.wind_factors.len() * self.zero_p.len() > 64 {
             return Err(invalid(

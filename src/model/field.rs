@@ -17,7 +17,10 @@
 //! too), that keeps every reading possible under every hypothesis. The sub-cell
 //! position is averaged per reading (a cell-averaged law), which the
 //! measurement in the field-belief issue found as good as sub-cell
-//! hypotheses at a ninth of the cost.
+//! hypotheses at a ninth of the cost. `source_hypotheses = K` keeps `K x K`
+//! sub-cell source positions as hypotheses instead (each law then averages
+//! only within its sub-cell), which is better calibrated (the position is
+//! the same for every reading) at `K²` times the cost; docs/results.md.
 
 use crate::config::{BeliefConfig, ModelConfig};
 use crate::model::plume::Plume;
@@ -33,16 +36,22 @@ pub struct Atmosphere {
     pub zero_p: f64,
     /// Prior probability.
     pub prior: f64,
+    /// With sub-cell source hypotheses: the source's offset from its cell's
+    /// centre (cells, `i`, `j`) that this hypothesis fixes; zero otherwise.
+    #[serde(default)]
+    pub source_offset_cells: [f64; 2],
 }
 
 impl Atmosphere {
     /// The model's own atmosphere, certain (the paper's belief).
-    pub const NOMINAL: Atmosphere = Atmosphere { wind_factor: 1.0, zero_p: 0.0, prior: 1.0 };
+    pub const NOMINAL: Atmosphere =
+        Atmosphere { wind_factor: 1.0, zero_p: 0.0, prior: 1.0, source_offset_cells: [0.0, 0.0] };
 }
 
-/// The atmospheres of a field belief: every wind factor with every
-/// intermittency level, `atmosphere = wind * n_zero + zero`, prior the
-/// product of the two priors (uniform where none is given).
+/// The nuisance hypotheses of a field belief: every wind factor with every
+/// intermittency level and, with `source_hypotheses = K > 1`, every one of
+/// the `K x K` sub-cell source positions, `(wind * n_zero + zero) * K² +
+/// sub`; prior the product of the priors (uniform where none is given).
 pub fn atmospheres(belief: &BeliefConfig) -> Vec<Atmosphere> {
     let norm = |prior: &[f64], len: usize| -> Vec<f64> {
         if prior.is_empty() {
@@ -53,19 +62,34 @@ pub fn atmospheres(belief: &BeliefConfig) -> Vec<Atmosphere> {
     };
     let wp = norm(&belief.wind_prior, belief.wind_factors.len());
     let zp = norm(&belief.zero_prior, belief.zero_p.len());
+    let k = belief.source_hypotheses.max(1);
+    let mid = |a: usize| (a as f64 + 0.5) / k as f64 - 0.5;
     let mut out = Vec::new();
     for (&w, &pw) in belief.wind_factors.iter().zip(&wp) {
         for (&z, &pz) in belief.zero_p.iter().zip(&zp) {
-            out.push(Atmosphere { wind_factor: w, zero_p: z, prior: pw * pz });
+            for sub in 0..k * k {
+                out.push(Atmosphere {
+                    wind_factor: w,
+                    zero_p: z,
+                    prior: pw * pz / (k * k) as f64,
+                    source_offset_cells: [mid(sub / k), mid(sub % k)],
+                });
+            }
         }
     }
     out
 }
 
-/// The quadrature of the effective offset `e - u`, cells, with weights.
-fn offset_points(source_points: usize, sd_cells: f64) -> Vec<([f64; 2], f64)> {
+/// The quadrature of the effective offset `e - u` for a source within the
+/// square of side `size` (cells) about `centre`, with weights.
+fn offset_points_in(
+    centre: [f64; 2],
+    size: f64,
+    source_points: usize,
+    sd_cells: f64,
+) -> Vec<([f64; 2], f64)> {
     let k = source_points.max(1);
-    let sub: Vec<f64> = (0..k).map(|a| (a as f64 + 0.5) / k as f64 - 0.5).collect();
+    let sub: Vec<f64> = (0..k).map(|a| ((a as f64 + 0.5) / k as f64 - 0.5) * size).collect();
     let gh: Vec<(f64, f64)> = if sd_cells > 0.0 {
         let s = 3f64.sqrt() * sd_cells;
         vec![(-s, 1.0 / 6.0), (0.0, 2.0 / 3.0), (s, 1.0 / 6.0)]
@@ -74,8 +98,9 @@ fn offset_points(source_points: usize, sd_cells: f64) -> Vec<([f64; 2], f64)> {
     };
     let w_sub = 1.0 / (k * k) as f64;
     let mut pts = Vec::with_capacity(k * k * gh.len() * gh.len());
-    for &ui in &sub {
-        for &uj in &sub {
+    for &ui0 in &sub {
+        for &uj0 in &sub {
+            let (ui, uj) = (ui0 + centre[0], uj0 + centre[1]);
             for &(ei, wi) in &gh {
                 for &(ej, wj) in &gh {
                     pts.push(([ei - ui, ej - uj], w_sub * wi * wj));
@@ -108,6 +133,7 @@ fn add_capped_poisson(mu: f64, cap: usize, w: f64, out: &mut [f64]) {
 /// flux and offset, and how to finish them per atmosphere.
 pub(crate) struct FieldLaws {
     atmospheres: Vec<Atmosphere>,
+    n_sub: usize,
     n_flux: usize,
     n_zero: usize,
     half: f64,
@@ -128,32 +154,43 @@ impl FieldLaws {
         let n = cfg.grid_size;
         let side = 2 * n - 1;
         let half = (n - 1) as f64;
-        let pts = offset_points(belief.source_points, belief.position_sd_m / cell_m);
+        let nsub_axis = belief.source_hypotheses.max(1);
+        let n_sub = nsub_axis * nsub_axis;
         let nf = cfg.fluxes.len();
-        let mut base = vec![0.0; belief.wind_factors.len() * nf * side * side * stride];
-        let mut shape = vec![0.0; pts.len()];
-        for (w, &factor) in belief.wind_factors.iter().enumerate() {
-            let model = ModelConfig { wind_speed: cfg.wind_speed * factor, ..cfg.clone() };
-            let plume = Plume::new(&model);
-            for ei in 0..side {
-                for ej in 0..side {
-                    let (di, dj) = (half - ei as f64, half - ej as f64);
-                    // Mean hits are linear in the flux: one plume shape per point.
-                    for (s, (d, _)) in shape.iter_mut().zip(&pts) {
-                        *s = plume.mean_hits_at_offset(1.0, di + d[0], dj + d[1]);
-                    }
-                    for (f, (&phi, &cap)) in cfg.fluxes.iter().zip(caps).enumerate() {
-                        let cap = cap as usize;
-                        let at = (((w * nf + f) * side + ei) * side + ej) * stride;
-                        let out = &mut base[at..at + cap + 1];
-                        for (s, (_, wq)) in shape.iter().zip(&pts) {
-                            add_capped_poisson(phi * s, cap, *wq, out);
+        let nw = belief.wind_factors.len();
+        let mut base = vec![0.0; nw * n_sub * nf * side * side * stride];
+        for sub in 0..n_sub {
+            let centre = [
+                ((sub / nsub_axis) as f64 + 0.5) / nsub_axis as f64 - 0.5,
+                ((sub % nsub_axis) as f64 + 0.5) / nsub_axis as f64 - 0.5,
+            ];
+            let k = (belief.source_points as f64 / nsub_axis as f64).round().max(1.0) as usize;
+            let pts = offset_points_in(centre, 1.0 / nsub_axis as f64, k, belief.position_sd_m / cell_m);
+            let mut shape = vec![0.0; pts.len()];
+            for (w, &factor) in belief.wind_factors.iter().enumerate() {
+                let model = ModelConfig { wind_speed: cfg.wind_speed * factor, ..cfg.clone() };
+                let plume = Plume::new(&model);
+                for ei in 0..side {
+                    for ej in 0..side {
+                        let (di, dj) = (half - ei as f64, half - ej as f64);
+                        // Mean hits are linear in the flux: one plume shape per point.
+                        for (s, (d, _)) in shape.iter_mut().zip(&pts) {
+                            *s = plume.mean_hits_at_offset(1.0, di + d[0], dj + d[1]);
+                        }
+                        for (f, (&phi, &cap)) in cfg.fluxes.iter().zip(caps).enumerate() {
+                            let cap = cap as usize;
+                            let at = ((((w * n_sub + sub) * nf + f) * side + ei) * side + ej) * stride;
+                            let out = &mut base[at..at + cap + 1];
+                            for (s, (_, wq)) in shape.iter().zip(&pts) {
+                                add_capped_poisson(phi * s, cap, *wq, out);
+                            }
                         }
                     }
                 }
             }
         }
         FieldLaws {
+            n_sub,
             atmospheres: atmospheres(belief),
             n_flux: nf,
             n_zero: belief.zero_p.len(),
@@ -175,10 +212,11 @@ impl FieldLaws {
     /// (`top` = `Nhits - 1`).
     pub(crate) fn law(&self, plane: usize, di: f64, dj: f64, top: usize, out: &mut [f64]) {
         let (a, f) = (plane / self.n_flux, plane % self.n_flux);
-        let w = a / self.n_zero;
+        let (sub, w) = (a % self.n_sub, a / self.n_sub / self.n_zero);
         let z = self.atmospheres[a].zero_p;
         let (ei, ej) = ((self.half - di) as usize, (self.half - dj) as usize);
-        let at = (((w * self.n_flux + f) * self.side + ei) * self.side + ej) * self.stride;
+        let at =
+            ((((w * self.n_sub + sub) * self.n_flux + f) * self.side + ei) * self.side + ej) * self.stride;
         let eps = self.floor;
         let cap = self.caps[f] as usize;
         for (h, o) in out.iter_mut().enumerate().take(top + 1) {
@@ -215,6 +253,37 @@ mod tests {
         let paper = HitKernel::new(&cfg).unwrap();
         assert_eq!(paper.prob(3, 0, 0, 0), 1.0);
         assert!(k.prob(3, 0, 0, 0) < 0.99 && k.prob(0, 0, 0, 0) > 0.01);
+    }
+
+    #[test]
+    fn sub_cell_hypotheses_average_back_to_the_cell_averaged_law() {
+        let cfg = ModelConfig::default();
+        let one = BeliefConfig {
+            source_points: 3,
+            wind_factors: vec![1.0],
+            zero_p: vec![0.0],
+            floor: 0.0,
+            ..BeliefConfig::default()
+        };
+        let subs = BeliefConfig { source_hypotheses: 3, ..one.clone() };
+        let averaged = HitKernel::for_belief(&cfg, &one, 10.0).unwrap();
+        let split = HitKernel::for_belief(&cfg, &subs, 10.0).unwrap();
+        assert_eq!(split.atmospheres().len(), 9);
+        assert_eq!(split.n_planes(), 9 * cfg.fluxes.len());
+        let offsets: Vec<[f64; 2]> = split.atmospheres().iter().map(|a| a.source_offset_cells).collect();
+        let has =
+            |o: [f64; 2]| offsets.iter().any(|p| (p[0] - o[0]).abs() < 1e-12 && (p[1] - o[1]).abs() < 1e-12);
+        assert!(has([-1.0 / 3.0, 1.0 / 3.0]) && has([0.0, 0.0]), "{offsets:?}");
+        // The 9 sub-cell midpoints are the 3 x 3 points the averaged law uses:
+        // the prior-weighted mixture of the sub-cell laws is that law.
+        for f in 0..cfg.fluxes.len() {
+            for (di, dj) in [(0, 0), (1, 0), (-2, 1), (3, -3)] {
+                for h in 0..averaged.n_hits() {
+                    let (a, b) = (averaged.prob(h, f, di, dj), split.prob(h, f, di, dj));
+                    assert!((a - b).abs() < 1e-12, "{h} at ({di}, {dj}): {a} vs {b}");
+                }
+            }
+        }
     }
 
     #[test]
