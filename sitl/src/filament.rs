@@ -33,6 +33,7 @@
 //! Seeded and deterministic; a puff is dropped once its mass is below 1e-4
 //! or it is more than [`MAX_RANGE_CELLS`] from the source.
 
+use crate::vehicle::gauss;
 use rand::{Rng, RngExt, SeedableRng};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
@@ -117,11 +118,9 @@ pub struct FilamentPlume {
     rng: Pcg64,
 }
 
-/// A standard normal draw (Box-Muller).
-fn gauss(rng: &mut impl Rng) -> f64 {
-    let u1: f64 = rng.random::<f64>().max(1e-300);
-    let u2: f64 = rng.random();
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+/// The wait to the next event of a Poisson process of `rate` per interval.
+fn exponential(rng: &mut impl Rng, rate: f64) -> f64 {
+    if rate > 0.0 { -rng.random::<f64>().max(1e-300).ln() / rate } else { f64::MAX }
 }
 
 impl FilamentPlume {
@@ -130,8 +129,7 @@ impl FilamentPlume {
         let (v, d, tau) = (cfg.wind_speed, cfg.diffusivity, cfg.lifetime);
         let lambda = (d * tau / (1.0 + v * v * tau / (4.0 * d))).sqrt();
         let mut rng = Pcg64::seed_from_u64(seed ^ 0xF11A_3E47);
-        let next_release =
-            if cfg.flux > 0.0 { -rng.random::<f64>().max(1e-300).ln() / cfg.flux } else { f64::MAX };
+        let next_release = exponential(&mut rng, cfg.flux);
         FilamentPlume {
             fc,
             flux: cfg.flux,
@@ -171,7 +169,7 @@ impl FilamentPlume {
         self.next_release -= dt;
         while self.next_release <= 0.0 {
             self.puffs.push(Puff { x: [0.0, 0.0], age: 0.0 });
-            self.next_release += -self.rng.random::<f64>().max(1e-300).ln() / self.flux;
+            self.next_release += exponential(&mut self.rng, self.flux);
         }
     }
 
@@ -180,11 +178,6 @@ impl FilamentPlume {
     pub fn wind(&self) -> (f64, f64) {
         let from = (self.to_rad + self.theta_rad).to_degrees() - 180.0;
         (from.rem_euclid(360.0), self.v * (1.0 + self.speed_dev).max(0.0))
-    }
-
-    /// Puffs alive.
-    pub fn puffs(&self) -> usize {
-        self.puffs.len()
     }
 
     /// Puff centres relative to the source, cells (north, east), with their

@@ -223,16 +223,6 @@ impl WorldPlume {
             }
         }
     }
-
-    /// The mean plume (its cap and configuration).
-    pub fn mean(&self) -> &Plume {
-        &self.mean
-    }
-
-    /// The filament field, when the world has one.
-    pub fn filament(&self) -> Option<&FilamentPlume> {
-        self.filament.as_ref()
-    }
 }
 
 #[cfg(test)]

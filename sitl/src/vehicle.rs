@@ -269,8 +269,8 @@ impl Vehicle {
     }
 }
 
-/// A standard normal draw (Box-Muller).
-fn gauss(rng: &mut impl Rng) -> f64 {
+/// A standard normal draw (Box-Muller), for the world's noises.
+pub(crate) fn gauss(rng: &mut impl Rng) -> f64 {
     let u1: f64 = rng.random::<f64>().max(1e-300);
     let u2: f64 = rng.random();
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
