@@ -31,11 +31,6 @@ impl Belief {
         self.p.chunks_exact(len).map(|c| c.iter().sum()).collect()
     }
 
-    /// Entropy of the (cell, flux) marginal, nats.
-    pub fn source_entropy(&self) -> f64 {
-        entropy_of(&self.source_probs())
-    }
-
     /// Expected entropy of the (cell, flux) marginal after sampling from
     /// `cell`: `sum_h P(h) H(marginal | h)`. Equals
     /// [`Self::expected_entropy`] for a belief of one atmosphere.

@@ -127,13 +127,14 @@ pub fn run_episode_in(
     // The paper's sensor saturates at the true flux's cap (where its kernel
     // puts every reading at the source); so do the world's readings.
     let max_hits = kernel.paper_caps()[truth_hyp.flux_index] as usize;
+    let plume = world.plume(cfg);
     let mut impossible = 0;
     let mut steps = Vec::new();
     let mut observe = |belief: &mut Belief, cell: Cell, step: usize, action: Option<Action>, rng: &mut _| {
         let hits = if paper {
             sample_hits(kernel.hit_distribution(truth, cell), rng)
         } else {
-            world.reading(cfg, &source, cell, max_hits, rng)
+            world.reading(&plume, cfg, &source, cell, max_hits, rng)
         };
         match belief.update(kernel, cell, hits) {
             Ok(_) => {}

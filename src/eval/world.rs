@@ -172,23 +172,29 @@ impl World {
         Truth { cell, offset, flux_index }
     }
 
-    /// One reading at `cell`: the sensor's true position drawn about the
-    /// cell's centre, Eq. 1 at the continuous offset in the true wind's
-    /// frame, intermittency, a Poisson draw clipped to `max_hits`.
+    /// The world's plume for the model `cfg`: its own V and D, and so its
+    /// own dispersion length lambda.
+    pub fn plume(&self, cfg: &ModelConfig) -> Plume {
+        Plume::new(&ModelConfig {
+            wind_speed: self.wind_speed.unwrap_or(cfg.wind_speed),
+            diffusivity: self.diffusivity.unwrap_or(cfg.diffusivity),
+            ..cfg.clone()
+        })
+    }
+
+    /// One reading at `cell` in `plume` (see [`Self::plume`]): the sensor's
+    /// true position drawn about the cell's centre, Eq. 1 at the continuous
+    /// offset in the true wind's frame, intermittency, a Poisson draw
+    /// clipped to `max_hits`.
     pub fn reading(
         &self,
+        plume: &Plume,
         cfg: &ModelConfig,
         truth: &Truth,
         cell: Cell,
         max_hits: usize,
         rng: &mut impl Rng,
     ) -> usize {
-        // The world's own V and D, and so its own dispersion length lambda.
-        let plume = Plume::new(&ModelConfig {
-            wind_speed: self.wind_speed.unwrap_or(cfg.wind_speed),
-            diffusivity: self.diffusivity.unwrap_or(cfg.diffusivity),
-            ..cfg.clone()
-        });
         let sd = self.position_sd_m / self.cell_m;
         let noise = |rng: &mut _| if sd > 0.0 { sd * gauss(rng) } else { 0.0 };
         let agent = [cell.i as f64 + noise(rng), cell.j as f64 + noise(rng)];
@@ -241,19 +247,23 @@ mod tests {
         // A source a quarter cell off centre, the sensor two cells downwind.
         let truth = Truth { cell: Cell::new(3, 4), offset: [0.25, 0.0], flux_index: 2 };
         let n = 20_000;
-        let sum: usize = (0..n).map(|_| w.reading(&cfg, &truth, Cell::new(5, 4), 1000, &mut rng)).sum();
+        let sum: usize =
+            (0..n).map(|_| w.reading(&w.plume(&cfg), &cfg, &truth, Cell::new(5, 4), 1000, &mut rng)).sum();
         let want = plume.mean_hits_at_offset(cfg.fluxes[2], 1.75, 0.0);
         let got = sum as f64 / f64::from(n);
         assert!((got / want - 1.0).abs() < 0.03, "mean {got} against Eq. 1's {want}");
         // A 90-degree wind offset makes the same sensor crosswind.
         let turned = World { wind_offset_deg: 90.0, ..w };
-        let sum: usize = (0..n).map(|_| turned.reading(&cfg, &truth, Cell::new(5, 4), 1000, &mut rng)).sum();
+        let sum: usize = (0..n)
+            .map(|_| turned.reading(&turned.plume(&cfg), &cfg, &truth, Cell::new(5, 4), 1000, &mut rng))
+            .sum();
         let cross = plume.mean_hits_at_offset(cfg.fluxes[2], 0.0, 1.75);
         assert!((sum as f64 / f64::from(n) / cross - 1.0).abs() < 0.03);
         // Intermittency removes its share of intervals.
         let gusty = World { zero_p: 0.5, ..w };
-        let zeros =
-            (0..n).filter(|_| gusty.reading(&cfg, &truth, Cell::new(3, 4), 1000, &mut rng) == 0).count();
+        let zeros = (0..n)
+            .filter(|_| gusty.reading(&gusty.plume(&cfg), &cfg, &truth, Cell::new(3, 4), 1000, &mut rng) == 0)
+            .count();
         assert!((zeros as f64 / f64::from(n) - 0.5).abs() < 0.02, "{zeros}");
     }
 }
