@@ -83,6 +83,9 @@ pub struct KernelArgs {
     /// Output folder (created if absent).
     #[arg(long, default_value = "kernel")]
     pub out: PathBuf,
+    /// The belief whose kernel to write (field: the config's `[belief]`).
+    #[arg(long, default_value = "paper", value_parser = ["paper", "field"])]
+    pub belief: String,
 }
 
 /// Logging options shared by the flying commands.
@@ -404,6 +407,10 @@ pub struct EvalArgs {
     /// Write every step of every episode as JSON lines to FILE.
     #[arg(long, value_name = "FILE")]
     pub trace: Option<PathBuf>,
+    /// Write value-net training samples of every episode into this folder
+    /// (`.npy` arrays and `samples.json`; see `models/README.md`).
+    #[arg(long, value_name = "DIR")]
+    pub samples: Option<PathBuf>,
     /// Worker threads (default: one per core).
     #[arg(long)]
     pub threads: Option<usize>,

@@ -113,9 +113,13 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
         ProgressBar::hidden()
     };
     let tick = || bar.inc(1);
+    let traced = args.trace.is_some() || args.samples.is_some();
     let (report, results) =
-        evaluate_in(&world, &kernel, &model, &spec, args.episodes, args.seed, args.trace.is_some(), &tick)?;
+        evaluate_in(&world, &kernel, &model, &spec, args.episodes, args.seed, traced, &tick)?;
     bar.finish_and_clear();
+    if let Some(dir) = &args.samples {
+        write_samples(dir, &kernel, &model, &report, &results)?;
+    }
     if let Some(path) = &args.trace {
         let file =
             std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
@@ -135,10 +139,48 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
     Ok(())
 }
 
+/// `eval --samples DIR`: the episodes' value-net training samples.
+fn write_samples(
+    dir: &std::path::Path,
+    kernel: &HitKernel,
+    model: &plumepilot::ModelConfig,
+    report: &EvalReport,
+    results: &[plumepilot::eval::EpisodeResult],
+) -> Result<()> {
+    use plumepilot::eval::samples;
+    let samples = samples::collect(kernel, model.steps, results)?;
+    let [si, sj] = model.start();
+    let walks = samples::check_walks(model.grid_size, Cell::new(si, sj), model.steps);
+    let check = samples::check_inputs(kernel, &walks)?;
+    let meta = serde_json::json!({
+        "signature": plumepilot::valuenet::Signature::of(model, kernel),
+        "policy": report.policy,
+        "world": report.world,
+        "world_label": report.world_label,
+        "episodes": report.episodes,
+        "seed": report.seed,
+        "success": report.success,
+        "command": std::env::args().collect::<Vec<_>>().join(" "),
+    });
+    samples::write(dir, &samples, &check, &walks, meta)?;
+    eprintln!("wrote {} samples to {}", samples.steps_left.len(), dir.display());
+    Ok(())
+}
+
 /// `plumepilot kernel`: the kernel as `.npy` and the signature as JSON.
 fn write_kernel(args: &KernelArgs) -> Result<()> {
-    let model = args.model.resolve()?;
-    let kernel = HitKernel::new(&model)?;
+    let file = args.model.file()?;
+    let model = args.model.apply(file.model.clone())?;
+    let mut belief = file.belief.clone();
+    belief.kind = plumepilot::config::BeliefKind::parse(&args.belief).unwrap_or_default();
+    belief.validate()?;
+    let kernel = HitKernel::for_belief(&model, &belief, file.world.cell_m)?;
+    if kernel.n_planes() != kernel.n_flux() {
+        anyhow::bail!(
+            "the trainer takes one atmosphere: set belief.wind_factors = [1.0] and belief.zero_p = [0.0] ({} atmospheres)",
+            kernel.atmospheres().len()
+        );
+    }
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     let npy = args.out.join("kernel.npy");
     ndarray_npy::write_npy(&npy, &plumepilot::valuenet::kernel_array(&kernel))

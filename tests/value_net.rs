@@ -10,6 +10,9 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+
+use common::{run, train_python};
 use plumepilot::config::ModelConfig;
 use plumepilot::eval::evaluate;
 use plumepilot::grid::{Action, Cell};
@@ -171,22 +174,6 @@ fn files_that_are_not_value_nets_are_refused() {
     assert!(matches!(err, ValueNetError::Load { .. }), "{err}");
     let missing = dir.path().join("absent.onnx");
     assert!(ValueNet::load_for(&missing, &cfg, &kernel).unwrap_err().to_string().contains("absent.onnx"));
-}
-
-fn train_python() -> Option<std::ffi::OsString> {
-    let python = std::env::var_os("PLUMEPILOT_PYTHON");
-    if python.is_none() {
-        assert!(std::env::var_os("CI").is_none(), "CI must run the training test: run tests/run-all.sh");
-        eprintln!("skipped: PLUMEPILOT_PYTHON is not set (tests/run-all.sh sets it)");
-    }
-    python
-}
-
-fn run(cmd: &mut Command) -> String {
-    let out = cmd.output().expect("cannot start");
-    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    assert!(out.status.success(), "{cmd:?} failed:\n{text}");
-    text
 }
 
 #[test]

@@ -57,7 +57,18 @@ def main(argv: list[str] | None = None) -> int:
     par.add_argument("--trajectory", type=Path, required=True)
     par.add_argument("--tol", type=float, default=1e-8)
 
+    rt = sub.add_parser("retarget", help="copy a one-atmosphere field net to the belief of an `eval --samples` folder")
+    rt.add_argument("model", type=Path)
+    rt.add_argument("--samples", type=Path, required=True, help="a folder written by `plumepilot eval --samples`")
+    rt.add_argument("--out", type=Path, required=True)
+
     args = ap.parse_args(argv)
+    if args.cmd == "retarget":
+        from .retarget import retarget
+
+        command = "python -m plumetrain " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+        retarget(args.model, args.samples, args.out, command)
+        return 0
     if args.cmd == "train":
         phys = Physics.load(args.kernel)
         overrides = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if getattr(args, f.name) is not None}

@@ -5,6 +5,7 @@
 //! `(seed, episode)`, so results are identical whatever the thread count.
 
 pub mod episode;
+pub mod samples;
 pub mod stats;
 pub mod world;
 

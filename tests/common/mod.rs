@@ -47,3 +47,22 @@ pub fn replay_mismatches(records: &[LogRecord]) -> Vec<String> {
     .expect("replay");
     mismatches
 }
+
+/// The trainer's Python (`PLUMEPILOT_PYTHON`, set by tests/run-all.sh), or
+/// `None` with a note when it is unset outside CI; CI must have it.
+pub fn train_python() -> Option<std::ffi::OsString> {
+    let python = std::env::var_os("PLUMEPILOT_PYTHON");
+    if python.is_none() {
+        assert!(std::env::var_os("CI").is_none(), "CI must run the training test: run tests/run-all.sh");
+        eprintln!("skipped: PLUMEPILOT_PYTHON is not set (tests/run-all.sh sets it)");
+    }
+    python
+}
+
+/// Runs `cmd` and returns its stdout and stderr; panics with both if it fails.
+pub fn run(cmd: &mut std::process::Command) -> String {
+    let out = cmd.output().expect("cannot start");
+    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{cmd:?} failed:\n{text}");
+    text
+}

@@ -1,0 +1,140 @@
+//! A value net for the field belief, end to end on a tiny grid: the
+//! trainer's kernel of the one-atmosphere field belief, a few training
+//! iterations, training samples from `eval --samples` in a world that is not
+//! the model, and the net retargeted to the belief with the atmosphere as
+//! nuisance hypotheses, which loads under tract, reproduces its check
+//! values and flies `eval`.
+//!
+//! Needs `PLUMEPILOT_PYTHON` (set by tests/run-all.sh); skipped with a
+//! message without it, except in CI, where it fails.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use common::{run, train_python};
+use plumepilot::config::{BeliefConfig, ModelConfig};
+use plumepilot::valuenet::ValueNet;
+use plumepilot::{Belief, Cell, HitKernel};
+use std::path::Path;
+use std::process::Command;
+
+const TINY: [&str; 6] = ["--grid-size", "5", "--steps", "4", "--fluxes", "1,3"];
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_plumepilot"))
+}
+
+#[test]
+fn the_trainer_takes_one_atmosphere_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = bin().args(["kernel", "--belief", "field", "--out"]).arg(dir.path()).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("belief.wind_factors = [1.0]") && err.contains("15 atmospheres"), "{err}");
+}
+
+#[test]
+fn a_field_net_is_trained_sampled_retargeted_and_flown() {
+    let Some(python) = train_python() else { return };
+    let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
+    let dir = tempfile::tempdir().unwrap();
+    let one = dir.path().join("one-atmosphere.toml");
+    std::fs::write(&one, "[belief]\nwind_factors = [1.0]\nzero_p = [0.0]\n").unwrap();
+    let kernel_dir = dir.path().join("kernel");
+    run(bin()
+        .args(["kernel", "--belief", "field", "--config"])
+        .arg(&one)
+        .args(TINY)
+        .arg("--out")
+        .arg(&kernel_dir));
+    let trained = dir.path().join("one.onnx");
+    run(Command::new(&python)
+        .current_dir(&models)
+        .args(["-m", "plumetrain", "train", "--no-progress", "--kernel"])
+        .arg(&kernel_dir)
+        .arg("--run")
+        .arg(dir.path().join("run"))
+        .args(["--width", "8", "--iterations", "3", "--episodes-per-iteration", "8", "--memory", "400"])
+        .args(["--batch", "32", "--grad-steps", "2", "--eval-every", "3", "--eval-episodes", "20"])
+        .args(["--entropy-input", "false", "--terminal-success", "5", "--export"])
+        .arg(&trained));
+
+    // Samples in a world that is not the model, with the default field belief.
+    let samples = dir.path().join("samples");
+    let world = ["--belief", "field", "--world-source", "continuous", "--world-position-sd-m", "0.5"];
+    let text = run(bin()
+        .args(["eval", "-q", "--episodes", "30", "--seed", "4"])
+        .args(TINY)
+        .args(world)
+        .arg("--samples")
+        .arg(&samples));
+    assert!(text.contains("wrote 90 samples"), "{text}");
+    let steps: ndarray::Array1<f32> = ndarray_npy::read_npy(samples.join("steps_left.npy")).unwrap();
+    assert_eq!(steps.len(), 90);
+    assert!(steps.iter().all(|&t| (1.0..=3.0).contains(&t)));
+    let marginal: ndarray::Array4<f32> = ndarray_npy::read_npy(samples.join("marginal.npy")).unwrap();
+    assert_eq!(marginal.shape(), &[90, 2, 5, 5]);
+
+    // The running belief: the default field belief on the tiny grid.
+    let cfg = ModelConfig { grid_size: 5, steps: 4, fluxes: vec![1.0, 3.0], ..ModelConfig::default() };
+    let kernel = HitKernel::for_belief(&cfg, &BeliefConfig::default(), 10.0).unwrap();
+    let err = ValueNet::load_for(&trained, &cfg, &kernel).unwrap_err().to_string();
+    assert!(err.contains("kernel_sha256"), "{err}");
+
+    let retargeted = dir.path().join("retargeted.onnx");
+    run(Command::new(&python)
+        .current_dir(&models)
+        .args(["-m", "plumetrain", "retarget"])
+        .arg(&trained)
+        .arg("--samples")
+        .arg(&samples)
+        .arg("--out")
+        .arg(&retargeted));
+    let model = &retargeted;
+    let net = ValueNet::load_for(model, &cfg, &kernel).unwrap_or_else(|e| panic!("{}: {e}", model.display()));
+    assert!(net.self_check(&kernel).unwrap() < 1e-4);
+    let mut belief = Belief::uniform(&kernel);
+    belief.update(&kernel, Cell::new(2, 2), 1).unwrap();
+    let x: Vec<f32> = belief.centred_tensor(Cell::new(2, 2)).iter().map(|&p| p as f32).collect();
+    let mut v = Vec::new();
+    net.values(&x, &[2.0], &mut v).unwrap();
+    assert!(v[0].is_finite());
+    // The same weights: the trained net under its own (one-atmosphere)
+    // belief gives the same value on the same input.
+    let one_belief = BeliefConfig { wind_factors: vec![1.0], zero_p: vec![0.0], ..BeliefConfig::default() };
+    let one_kernel = HitKernel::for_belief(&cfg, &one_belief, 10.0).unwrap();
+    let original = ValueNet::load_for(&trained, &cfg, &one_kernel).unwrap();
+    let mut w = Vec::new();
+    original.values(&x, &[2.0], &mut w).unwrap();
+    assert!((v[0] - w[0]).abs() <= 1e-5 * v[0].abs().max(1.0), "{v:?} != {w:?}");
+    let text = run(bin()
+        .args(["eval", "-q", "--episodes", "6", "--policy", "value-net", "--model"])
+        .arg(model)
+        .args(TINY)
+        .args(world));
+    assert!(text.contains("episodes 6"), "{text}");
+    let meta = ValueNet::load_for(&retargeted, &cfg, &kernel).unwrap().meta().clone();
+    assert_eq!(meta.objective.terminal_success_nats, 5.0);
+    assert!(meta.training["retargeted"]["trained_for"]["kernel_sha256"].is_string());
+}
+
+#[test]
+fn a_paper_net_is_not_retargeted() {
+    let Some(python) = train_python() else { return };
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = tempfile::tempdir().unwrap();
+    let samples = dir.path().join("samples");
+    run(bin().args(["eval", "-q", "--episodes", "2", "--belief", "field", "--samples"]).arg(&samples));
+    let out = Command::new(&python)
+        .current_dir(root.join("models"))
+        .args(["-m", "plumetrain", "retarget", "fc-success.onnx", "--samples"])
+        .arg(&samples)
+        .arg("--out")
+        .arg(dir.path().join("x.onnx"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("belief: model paper, samples field"), "{err}");
+}
