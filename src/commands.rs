@@ -112,7 +112,12 @@ fn simulated(args: &SimArgs) -> Result<(FileConfig, SurveySection)> {
     }
     match args.belief.as_deref() {
         Some(kind) => base.belief.kind = BeliefKind::parse(kind).unwrap_or_default(),
-        None if args.policy == "value-net" => base.belief.kind = BeliefKind::Paper,
+        None if args.policy == "value-net" => {
+            // The belief the net was trained for (the shipped nets name theirs).
+            let model = args.model.as_ref().or(base.survey.model.as_ref()).context("no model")?;
+            let meta = plumepilot::valuenet::read_meta(model)?;
+            base.belief.kind = BeliefKind::parse(&meta.signature.belief).unwrap_or(BeliefKind::Paper);
+        }
         None => {}
     }
     match args.plume.as_deref() {

@@ -13,11 +13,11 @@
 mod common;
 
 use common::{run, train_python};
-use plumepilot::config::ModelConfig;
+use plumepilot::config::{BeliefConfig, ModelConfig};
 use plumepilot::eval::evaluate;
 use plumepilot::grid::{Action, Cell};
 use plumepilot::policy::{DecisionContext, Policy, PolicyKind, PolicySpec, ValueNetPolicy};
-use plumepilot::valuenet::{Batching, Signature, ValueNet, ValueNetError};
+use plumepilot::valuenet::{Batching, Signature, ValueNet, ValueNetError, read_meta};
 use plumepilot::{Belief, HitKernel};
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -38,15 +38,21 @@ fn shipped_models() -> Vec<PathBuf> {
 #[test]
 fn shipped_models_load_match_the_trainer_and_play() {
     let cfg = ModelConfig::default();
-    let kernel = HitKernel::new(&cfg).unwrap();
+    let paper = HitKernel::new(&cfg).unwrap();
+    let field = HitKernel::for_belief(&cfg, &BeliefConfig::default(), 10.0).unwrap();
     for path in shipped_models() {
-        let net = ValueNet::load_for(&path, &cfg, &kernel).unwrap_or_else(|e| panic!("{e}"));
+        // Each net plans on the belief it names (`fc-field.onnx`: the field belief).
+        let kernel = match read_meta(&path).unwrap().signature.belief.as_str() {
+            "field" => &field,
+            _ => &paper,
+        };
+        let net = ValueNet::load_for(&path, &cfg, kernel).unwrap_or_else(|e| panic!("{e}"));
         assert!(!net.meta().check.is_empty(), "{} has no check values", path.display());
-        let err = net.self_check(&kernel).unwrap();
+        let err = net.self_check(kernel).unwrap();
         assert!(err < 1e-4, "{}: tract differs from the trainer by {err}", path.display());
         assert!(net.meta().arch() == "fc" || net.meta().arch() == "cnn");
         // Batch plans give the same values whatever the cut of the batch.
-        let belief = Belief::uniform(&kernel);
+        let belief = Belief::uniform(kernel);
         let x: Vec<f32> = belief.centred_tensor(Cell::new(5, 5)).iter().map(|&p| p as f32).collect();
         let batch: Vec<f32> = x.iter().copied().cycle().take(x.len() * 7).collect();
         let steps = [19.0f32; 7];
@@ -62,12 +68,12 @@ fn shipped_models_load_match_the_trainer_and_play() {
         let (mut xs, mut ts) = (Vec::new(), Vec::new());
         for k in 0..11usize {
             let cell = Cell::new(k % 11, (3 * k) % 11);
-            let mut b = Belief::uniform(&kernel);
-            b.update(&kernel, cell, k % 3).unwrap();
+            let mut b = Belief::uniform(kernel);
+            b.update(kernel, cell, k % 3).unwrap();
             xs.extend(b.centred_tensor(cell).iter().map(|&p| p as f32));
             ts.push((k % 19) as f32 + 1.0);
         }
-        let signature = Signature::of(&cfg, &kernel);
+        let signature = Signature::of(&cfg, kernel);
         let mut want = Vec::new();
         ValueNet::load_with(&path, &signature, Batching::PowersOfTwo(1), &[])
             .unwrap()
@@ -94,11 +100,11 @@ fn shipped_models_load_match_the_trainer_and_play() {
         // by far less than the bound `mass * (steps_left * ln K + L)` (about
         // a tenth of it here; a fifth is asserted).
         let net = Arc::new(net);
-        let mut b = Belief::uniform(&kernel);
+        let mut b = Belief::uniform(kernel);
         for (i, j, h) in [(5, 5, 0), (4, 5, 0), (3, 5, 1), (3, 6, 0), (4, 6, 2)] {
-            b.update(&kernel, Cell::new(i, j), h).unwrap();
+            b.update(kernel, Cell::new(i, j), h).unwrap();
         }
-        let ctx = DecisionContext { kernel: &kernel, belief: &b, cell: Cell::new(4, 6), steps_left: 15 };
+        let ctx = DecisionContext { kernel, belief: &b, cell: Cell::new(4, 6), steps_left: 15 };
         let mut exact = ValueNetPolicy::new(net.clone(), 1, 1e-9);
         let mut skipping = ValueNetPolicy::new(net.clone(), 1, 1e-9).with_skip_mass(0.01);
         let (qe, qs) = (exact.action_values(&ctx).unwrap(), skipping.action_values(&ctx).unwrap());
@@ -116,11 +122,11 @@ fn shipped_models_load_match_the_trainer_and_play() {
         // The model is symmetric under the crosswind mirror j -> N-1-j; with
         // `with_mirror` each leaf averages the net over both images, so the
         // mirrored belief's action values are this one's with j-moves swapped.
-        let mut m = Belief::uniform(&kernel);
+        let mut m = Belief::uniform(kernel);
         for (i, j, h) in [(5, 5, 0), (4, 5, 0), (3, 5, 1), (3, 4, 0), (4, 4, 2)] {
-            m.update(&kernel, Cell::new(i, j), h).unwrap();
+            m.update(kernel, Cell::new(i, j), h).unwrap();
         }
-        let mctx = DecisionContext { kernel: &kernel, belief: &m, cell: Cell::new(4, 4), steps_left: 15 };
+        let mctx = DecisionContext { kernel, belief: &m, cell: Cell::new(4, 4), steps_left: 15 };
         let swap = |a: Action| match a {
             Action::JMinus => Action::JPlus,
             Action::JPlus => Action::JMinus,
@@ -138,11 +144,16 @@ fn shipped_models_load_match_the_trainer_and_play() {
         // A short evaluation runs, deterministically.
         let spec =
             PolicySpec { kind: PolicyKind::ValueNet, depth: 1, net: Some(net), ..PolicySpec::default() };
-        let (a, _) = evaluate(&kernel, &cfg, &spec, 24, 5, false, &|| {}).unwrap();
-        let (b, _) = evaluate(&kernel, &cfg, &spec, 24, 5, false, &|| {}).unwrap();
+        let (a, _) = evaluate(kernel, &cfg, &spec, 24, 5, false, &|| {}).unwrap();
+        let (b, _) = evaluate(kernel, &cfg, &spec, 24, 5, false, &|| {}).unwrap();
         assert_eq!(a.success, b.success);
         assert_eq!(a.cumulative_entropy_mean, b.cumulative_entropy_mean);
-        assert!(a.cumulative_entropy_mean < 90.0, "{}: {}", path.display(), a.cumulative_entropy_mean);
+        // Well below 20 steps at the uniform prior's entropy (90 nats of
+        // 128 for the paper's belief; 80% of it for the field's 9,075
+        // hypotheses).
+        let prior = Belief::uniform(kernel).entropy();
+        let cap = if kernel.is_paper() { 90.0 } else { 0.8 * 20.0 * prior };
+        assert!(a.cumulative_entropy_mean < cap, "{}: {}", path.display(), a.cumulative_entropy_mean);
     }
 }
 
@@ -369,6 +380,18 @@ fn the_command_line_flies_and_evaluates_a_value_net() {
     assert!(!out.status.success() && err.contains("belief: model paper, running field"), "{err}");
     // The log records the policy and its model, so replay can check the actions.
     let text = run(Command::new(bin).arg("replay").arg(&log));
+    assert!(!text.contains("warning"), "{text}");
+    // Without --belief the demo takes the belief the net names: the field
+    // belief's net flies on the field belief.
+    let field_log = dir.path().join("field.jsonl");
+    let field_net = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/fc-field.onnx");
+    run(Command::new(bin)
+        .args(["demo", "--json", "--virtual-clock", "--policy", "value-net", "--model"])
+        .arg(&field_net)
+        .arg("--log")
+        .arg(&field_log));
+    assert_eq!(start_record(&field_log)["config"]["belief"]["kind"], serde_json::json!("field"));
+    let text = run(Command::new(bin).arg("replay").arg(&field_log));
     assert!(!text.contains("warning"), "{text}");
     // `survey.mirror` from a config file reaches the policy, the log and replay.
     let config = dir.path().join("mirror.toml");

@@ -169,13 +169,7 @@ impl ValueNet {
         let meta_err = |m: String| ValueNetError::Metadata { path: path.into(), message: m };
         let onnx = tract_onnx::onnx();
         let proto = onnx.proto_model_for_path(path).map_err(|e| load_err(&e))?;
-        let raw = proto
-            .metadata_props
-            .iter()
-            .find(|p| p.key == META_KEY)
-            .ok_or_else(|| meta_err(format!("no `{META_KEY}` metadata (not exported by plumetrain?)")))?;
-        let meta: ModelMeta =
-            serde_json::from_str(&raw.value).map_err(|e| meta_err(format!("unreadable metadata: {e}")))?;
+        let meta = meta_of(path, &proto)?;
         if meta.format != META_FORMAT {
             return Err(meta_err(format!("metadata format {}, this build reads {META_FORMAT}", meta.format)));
         }
@@ -298,6 +292,25 @@ impl ValueNet {
     pub fn session(&self) -> Session {
         Session::new(&self.plans)
     }
+}
+
+/// The metadata of the model at `path`, without building the net (for
+/// example to pick the belief it was trained for before loading it).
+pub fn read_meta(path: &Path) -> Result<ModelMeta, ValueNetError> {
+    let proto = tract_onnx::onnx()
+        .proto_model_for_path(path)
+        .map_err(|e| ValueNetError::Load { path: path.into(), message: e.to_string() })?;
+    meta_of(path, &proto)
+}
+
+fn meta_of(path: &Path, proto: &tract_onnx::pb::ModelProto) -> Result<ModelMeta, ValueNetError> {
+    let meta_err = |m: String| ValueNetError::Metadata { path: path.into(), message: m };
+    let raw = proto
+        .metadata_props
+        .iter()
+        .find(|p| p.key == META_KEY)
+        .ok_or_else(|| meta_err(format!("no `{META_KEY}` metadata (not exported by plumetrain?)")))?;
+    serde_json::from_str(&raw.value).map_err(|e| meta_err(format!("unreadable metadata: {e}")))
 }
 
 /// The dimensions of an ONNX graph input; `None` for a symbolic one.
