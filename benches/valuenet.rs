@@ -1,7 +1,8 @@
 //! Criterion benchmarks of the value-net policy under tract: one decision of
 //! each shipped model (45 successors from a mid-episode belief), at depth 1
 //! (the paper's policy), at depth 1 skipping the net on each move's least
-//! likely outcomes up to 1% of its probability, and, for the FC net, depth 2.
+//! likely outcomes up to 1% of its probability, and, for the FC net, depth 2;
+//! and `fc-field.onnx` at depth 1 on the default field belief.
 //!
 //! Run in the dev profile, which optimises dependencies fully, so tract is
 //! not built a second time: `cargo bench --profile dev --bench valuenet`.
@@ -9,6 +10,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use plumepilot::config::BeliefConfig;
 use plumepilot::policy::{DecisionContext, Policy, ValueNetPolicy};
 use plumepilot::valuenet::ValueNet;
 use plumepilot::{Belief, Cell, HitKernel, ModelConfig};
@@ -42,6 +44,16 @@ fn valuenet(c: &mut Criterion) {
             });
         }
     }
+    // The field belief's net on the default field belief (9,075 hypotheses).
+    let field = HitKernel::for_belief(&cfg, &BeliefConfig::default(), 10.0).unwrap();
+    let mut belief = Belief::uniform(&field);
+    for (i, j, h) in [(5, 5, 0), (4, 5, 0), (3, 5, 1), (3, 6, 0), (4, 6, 2)] {
+        belief.update(&field, Cell::new(i, j), h).unwrap();
+    }
+    let ctx = DecisionContext { kernel: &field, belief: &belief, cell: Cell::new(4, 6), steps_left: 15 };
+    let net = Arc::new(ValueNet::load_for(&models.join("fc-field.onnx"), &cfg, &field).unwrap());
+    let mut one = ValueNetPolicy::new(net, 1, 1e-9);
+    c.bench_function("valuenet_fc_field_decision", |b| b.iter(|| one.decide(black_box(&ctx)).unwrap()));
 }
 
 criterion_group! {

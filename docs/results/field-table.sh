@@ -28,6 +28,7 @@ columns=(
   "field-source-infotaxis|--belief field --objective source"
   "paper-fc-success|--belief paper --policy value-net --model models/fc-success.onnx"
   "field-subcell3-infotaxis|--belief field --config docs/results/field-subcell3.toml"
+  "field-fc-field|--belief field --policy value-net --model models/fc-field.onnx"
 )
 only="${2:-}"   # a column name: run only that column
 for row in "${rows[@]}"; do

@@ -20,6 +20,7 @@ cols = [
     "field-source-infotaxis",
     "paper-fc-success",
     "field-subcell3-infotaxis",
+    "field-fc-field",
 ]
 print("| world | " + " | ".join(cols) + " |")
 print("|---" * (len(cols) + 1) + "|")
