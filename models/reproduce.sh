@@ -4,7 +4,7 @@
 # continues from the last checkpoint (saved every two minutes).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-py=${PLUMEPILOT_PYTHON:-target/pyenv/bin/python}
+py=${PLUMEPILOT_PYTHON:-$PWD/target/pyenv/bin/python}
 cargo build
 ./target/debug/plumepilot kernel --out target/kernel
 cd models

@@ -10,7 +10,7 @@
 # Resumable like models/reproduce.sh. About 15 min on 2 cores.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-py=${PLUMEPILOT_PYTHON:-target/pyenv/bin/python}
+py=${PLUMEPILOT_PYTHON:-$PWD/target/pyenv/bin/python}
 cargo build
 ./target/debug/plumepilot kernel --belief field --config models/field/one-atmosphere.toml --out target/fieldnet/kernel1
 ./target/debug/plumepilot eval -q --belief field --episodes 10 --samples target/field-belief > /dev/null
