@@ -86,6 +86,9 @@ pub struct KernelArgs {
     /// The belief whose kernel to write (field: the config's `[belief]`).
     #[arg(long, default_value = "paper", value_parser = ["paper", "field"])]
     pub belief: String,
+    /// Write every atmosphere's law instead (`world.npy`, `world.json`).
+    #[arg(long)]
+    pub world: bool,
 }
 
 /// Logging options shared by the flying commands.
@@ -407,8 +410,7 @@ pub struct EvalArgs {
     /// Write every step of every episode as JSON lines to FILE.
     #[arg(long, value_name = "FILE")]
     pub trace: Option<PathBuf>,
-    /// Write value-net training samples of every episode into this folder
-    /// (`.npy` arrays and `samples.json`; see `models/README.md`).
+    /// Write value-net samples of every episode into DIR (models/README.md).
     #[arg(long, value_name = "DIR")]
     pub samples: Option<PathBuf>,
     /// Worker threads (default: one per core).

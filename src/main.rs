@@ -175,6 +175,9 @@ fn write_kernel(args: &KernelArgs) -> Result<()> {
     belief.kind = plumepilot::config::BeliefKind::parse(&args.belief).unwrap_or_default();
     belief.validate()?;
     let kernel = HitKernel::for_belief(&model, &belief, file.world.cell_m)?;
+    if args.world {
+        return write_world(&args.out, &model, &kernel);
+    }
     if kernel.n_planes() != kernel.n_flux() {
         anyhow::bail!(
             "the trainer takes one atmosphere: set belief.wind_factors = [1.0] and belief.zero_p = [0.0] ({} atmospheres)",
@@ -194,6 +197,25 @@ fn write_kernel(args: &KernelArgs) -> Result<()> {
         "plumepilot_version": env!("CARGO_PKG_VERSION"),
     });
     let json = args.out.join("signature.json");
+    std::fs::write(&json, format!("{}\n", serde_json::to_string_pretty(&doc)?))
+        .with_context(|| format!("cannot write {}", json.display()))?;
+    println!("wrote {} and {}", npy.display(), json.display());
+    Ok(())
+}
+
+/// `plumepilot kernel --world`: every atmosphere's law and the atmospheres.
+fn write_world(out: &std::path::Path, model: &plumepilot::ModelConfig, kernel: &HitKernel) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let npy = out.join("world.npy");
+    ndarray_npy::write_npy(&npy, &plumepilot::valuenet::world_array(kernel))
+        .with_context(|| format!("cannot write {}", npy.display()))?;
+    let doc = serde_json::json!({
+        "signature": plumepilot::valuenet::Signature::of(model, kernel),
+        "atmospheres": kernel.atmospheres(),
+        "n_hits": kernel.n_hits(),
+        "world_layout": "[h][atmosphere][flux][di + N-1][dj + N-1], di = i_agent - i_source, dj = j_agent - j_source",
+    });
+    let json = out.join("world.json");
     std::fs::write(&json, format!("{}\n", serde_json::to_string_pretty(&doc)?))
         .with_context(|| format!("cannot write {}", json.display()))?;
     println!("wrote {} and {}", npy.display(), json.display());

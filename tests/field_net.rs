@@ -1,6 +1,6 @@
 //! A value net for the field belief, end to end on a tiny grid: the
 //! trainer's kernel of the one-atmosphere field belief, a few training
-//! iterations, training samples from `eval --samples` in a world that is not
+//! iterations in a world of every atmosphere and sub-cell source position, training samples from `eval --samples` in a world that is not
 //! the model, and the net retargeted to the belief with the atmosphere as
 //! nuisance hypotheses, which loads under tract, reproduces its check
 //! values and flies `eval`.
@@ -48,17 +48,47 @@ fn a_field_net_is_trained_sampled_retargeted_and_flown() {
         .args(TINY)
         .arg("--out")
         .arg(&kernel_dir));
+    // The rollouts' world: every atmosphere of the default field belief
+    // with 2 x 2 sub-cell source positions (60 laws).
+    let world_dir = dir.path().join("world");
+    std::fs::write(dir.path().join("sub2.toml"), "[belief]\nsource_hypotheses = 2\n").unwrap();
+    run(bin()
+        .args(["kernel", "--belief", "field", "--world", "--config"])
+        .arg(dir.path().join("sub2.toml"))
+        .args(TINY)
+        .arg("--out")
+        .arg(&world_dir));
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(world_dir.join("world.json")).unwrap()).unwrap();
+    assert_eq!(doc["atmospheres"].as_array().unwrap().len(), 60);
+    let world: ndarray::ArrayD<f64> = ndarray_npy::read_npy(world_dir.join("world.npy")).unwrap();
+    assert_eq!(world.shape(), &[doc["n_hits"].as_u64().unwrap() as usize, 60, 2, 9, 9]);
     let trained = dir.path().join("one.onnx");
-    run(Command::new(&python)
-        .current_dir(&models)
-        .args(["-m", "plumetrain", "train", "--no-progress", "--kernel"])
-        .arg(&kernel_dir)
-        .arg("--run")
-        .arg(dir.path().join("run"))
-        .args(["--width", "8", "--iterations", "3", "--episodes-per-iteration", "8", "--memory", "400"])
-        .args(["--batch", "32", "--grad-steps", "2", "--eval-every", "3", "--eval-episodes", "20"])
-        .args(["--entropy-input", "false", "--terminal-success", "5", "--export"])
-        .arg(&trained));
+    let train = |world: &Path, run_dir: &str| {
+        Command::new(&python)
+            .current_dir(&models)
+            .args(["-m", "plumetrain", "train", "--no-progress", "--kernel"])
+            .arg(&kernel_dir)
+            .arg("--run")
+            .arg(dir.path().join(run_dir))
+            .args(["--width", "8", "--iterations", "3", "--episodes-per-iteration", "8", "--memory", "400"])
+            .args(["--batch", "32", "--grad-steps", "2", "--eval-every", "3", "--eval-episodes", "20"])
+            .args(["--entropy-input", "false", "--terminal-success", "5", "--world-kernel"])
+            .arg(world)
+            .arg("--export")
+            .arg(&trained)
+            .output()
+            .unwrap()
+    };
+    let out = train(&world_dir, "run");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // A world for another grid is refused by name.
+    let paper_world = dir.path().join("paper-world");
+    run(bin().args(["kernel", "--belief", "field", "--world", "--out"]).arg(&paper_world));
+    let out = train(&paper_world, "run-wrong");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("a world for another configuration (grid_size"), "{err}");
 
     // Samples in a world that is not the model, with the default field belief.
     let samples = dir.path().join("samples");

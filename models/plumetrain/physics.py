@@ -203,3 +203,50 @@ class Physics:
         """The spec's success criterion per episode."""
         pmax, arg = belief.max(-1)
         return (pmax >= threshold) & (arg == truth)
+
+
+@dataclass
+class World:
+    """A world the rollouts draw their readings from that is not the
+    belief's model: every atmosphere's own law, as ``plumepilot kernel
+    --world`` writes it (for the field belief with sub-cell source
+    hypotheses: each (V/D, intermittency, source offset within the cell)),
+    one atmosphere drawn per episode with its prior and kept for the whole
+    episode, so the source stays put within its cell and the atmosphere
+    does not change between readings."""
+
+    law: torch.Tensor  # [Natm, Nflux, M, M, Nhits]
+    prior: torch.Tensor  # [Natm]
+    n: int
+
+    @staticmethod
+    def load(folder: str | Path, phys: Physics) -> "World":
+        """Reads ``world.npy`` and ``world.json``; refuses a world for
+        another grid, flux list, episode length or hit range."""
+        folder = Path(folder)
+        doc = json.loads((folder / "world.json").read_text())
+        sig = doc["signature"]
+        wrong = [k for k in ("grid_size", "fluxes", "steps") if sig[k] != phys.signature[k]]
+        if doc["n_hits"] != phys.n_hits:
+            wrong.append(f"n_hits ({doc['n_hits']} against {phys.n_hits})")
+        if wrong:
+            raise ValueError(f"{folder}: a world for another configuration ({', '.join(wrong)})")
+        law = np.load(folder / "world.npy")  # [h, a, f, M, M]
+        prior = torch.tensor([a["prior"] for a in doc["atmospheres"]], dtype=torch.float64)
+        return World(torch.from_numpy(law).float().permute(1, 2, 3, 4, 0).contiguous(), prior / prior.sum(),
+                     phys.n)
+
+    def draw(self, batch: int, gen: torch.Generator) -> torch.Tensor:
+        """One atmosphere per episode, ``[batch]``."""
+        return torch.multinomial(self.prior.float(), batch, replacement=True, generator=gen)
+
+    def sample_hits(self, atm: torch.Tensor, truth: torch.Tensor, pos: torch.Tensor,
+                    gen: torch.Generator) -> torch.Tensor:
+        """One hit count per episode at ``pos`` from its atmosphere ``atm``
+        and true hypothesis ``truth`` (flat ``flux*N*N + i*N + j``)."""
+        n = self.n
+        flux, src = truth // (n * n), truth % (n * n)
+        di = pos // n - src // n + n - 1
+        dj = pos % n - src % n + n - 1
+        probs = self.law[atm, flux, di, dj]  # [B, Nhits]
+        return torch.multinomial(probs.clamp_min(0), 1, generator=gen)[:, 0]

@@ -7,7 +7,7 @@ from typing import Callable, Optional
 import torch
 
 from .nets import CnnNet, FcNet, ValueNet
-from .physics import Physics
+from .physics import Physics, World
 
 ValueFn = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
 
@@ -84,18 +84,29 @@ def run_episodes(
     threshold: float = 0.5,
     store: Optional[Callable[[torch.Tensor, torch.Tensor, int], None]] = None,
     terminal: float = 0.0,
+    world: Optional[World] = None,
 ):
     """Runs ``n_episodes`` episodes in lockstep (start observation, then
     ``T`` actions), epsilon-greedy on the value. ``store(belief, pos, t)``
-    sees every decision state; ``terminal`` as in :func:`q_values`.
+    sees every decision state; ``terminal`` as in :func:`q_values`;
+    readings come from ``world`` when given (one of its atmospheres per
+    episode), else from the belief's own kernel.
     Returns (success [E] bool, cumulative entropy
     [E], true flux index [E])."""
     k = phys.k
     dev = phys.device
     truth = torch.randint(k, (n_episodes,), generator=gen, device=dev)
+    if world is None:
+        def reading(pos):
+            return phys.sample_hits(truth, pos, gen)
+    else:
+        atm = world.draw(n_episodes, gen)
+
+        def reading(pos):
+            return world.sample_hits(atm, truth, pos, gen)
     belief = phys.uniform(n_episodes)
     pos = torch.full((n_episodes,), phys.start, dtype=torch.long, device=dev)
-    belief, _ = phys.update(belief, pos, phys.sample_hits(truth, pos, gen))
+    belief, _ = phys.update(belief, pos, reading(pos))
     cum = torch.zeros(n_episodes, dtype=torch.float64, device=dev)
     for t in range(phys.steps, 0, -1):
         if store is not None:
@@ -109,7 +120,7 @@ def run_episodes(
             explore = torch.rand(n_episodes, generator=gen, device=dev) < eps
             action = torch.where(explore, random_a, action)
         pos = phys.next_pos[pos, action]
-        belief, _ = phys.update(belief, pos, phys.sample_hits(truth, pos, gen))
+        belief, _ = phys.update(belief, pos, reading(pos))
         cum += phys.entropy(belief).double()
     flux = truth // (phys.n * phys.n)
     return phys.success(belief, truth, threshold), cum, flux

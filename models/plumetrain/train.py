@@ -16,7 +16,7 @@ import torch
 from tqdm import tqdm
 
 from . import nets
-from .physics import Physics
+from .physics import Physics, World
 from .planning import q_values, run_episodes, summary, value_fn
 
 
@@ -51,6 +51,12 @@ class TrainConfig:
     # architecture), for example to continue a shipped net under another
     # objective; "" starts from random weights.
     init_from: str = ""
+    # The rollouts' (and the evaluation's) readings come from this world
+    # (a folder of `plumepilot kernel --world`): one of its atmospheres per
+    # episode, for example a source anywhere in its cell and an atmosphere
+    # that is not the belief's; "" draws them from the belief's own kernel.
+    # The Bellman targets stay the belief's.
+    world_kernel: str = ""
     seed: int = 1
     eval_every: int = 250
     eval_episodes: int = 2000
@@ -132,6 +138,14 @@ class Run:
     wall_s: float = 0.0
     history: list = field(default_factory=list)
     baseline: dict | None = None
+    _world: World | None = None
+
+    @property
+    def world(self) -> World | None:
+        """The rollouts' world (``cfg.world_kernel``), loaded on first use."""
+        if self.cfg.world_kernel and self._world is None:
+            self._world = World.load(self.cfg.world_kernel, self.phys)
+        return self._world
 
     @property
     def checkpoint(self) -> Path:
@@ -213,7 +227,7 @@ class Run:
         cfg = self.cfg
         terminal = cfg.terminal_success if net is not None else 0.0
         ok, cum, flux = run_episodes(self.phys, v, cfg.eval_episodes, gen, prune_p=cfg.prune_p,
-                                     threshold=cfg.success_threshold, terminal=terminal)
+                                     threshold=cfg.success_threshold, terminal=terminal, world=self.world)
         return summary(ok, cum, flux, self.phys.n_flux)
 
     def targets(self, idx: torch.Tensor, v) -> torch.Tensor:
@@ -240,7 +254,7 @@ class Run:
         # every iteration), so one folded copy serves the rollouts and the targets.
         v = value_fn(self.net, phys)
         run_episodes(phys, v, cfg.episodes_per_iteration, self.gen, eps=eps, prune_p=cfg.prune_p, store=store,
-                     threshold=cfg.success_threshold, terminal=cfg.terminal_success)
+                     threshold=cfg.success_threshold, terminal=cfg.terminal_success, world=self.world)
         n = cfg.grad_steps * cfg.batch
         idx = torch.randint(self.memory.filled, (n,), generator=self.gen, device=phys.device)
         y = self.targets(idx, v).float()

@@ -289,6 +289,13 @@ impl HitKernel {
         self.atmospheres.iter().enumerate().map(|(a, atm)| atm.prior * self.prob[base + a * nf_len]).sum()
     }
 
+    /// `P(h | flux, offset)` under the atmosphere `atm` alone (an index into
+    /// [`Self::atmospheres`]), in the orientation of [`Self::prob`].
+    pub fn prob_in(&self, h: usize, atm: usize, flux: usize, di: isize, dj: isize) -> f64 {
+        let base = h * self.window_len() + self.spec_index(flux, di, dj);
+        self.prob[base + atm * self.fluxes.len() * self.m * self.m]
+    }
+
     fn spec_index(&self, flux: usize, di: isize, dj: isize) -> usize {
         let half = (self.n - 1) as isize;
         let ei = (half - di) as usize;

@@ -133,6 +133,18 @@ pub fn kernel_array(kernel: &HitKernel) -> ndarray::Array4<f64> {
     })
 }
 
+/// Every atmosphere's own law, for a trainer that draws its world from
+/// them: `[Nhits][Natm][Nflux][2N-1][2N-1]`, entry `(h, a, f, di + N-1,
+/// dj + N-1)` as in [`kernel_array`] under atmosphere `a` alone.
+pub fn world_array(kernel: &HitKernel) -> ndarray::Array5<f64> {
+    let n = kernel.grid_size() as isize;
+    let m = (2 * n - 1) as usize;
+    let shape = (kernel.n_hits(), kernel.atmospheres().len(), kernel.n_flux(), m, m);
+    ndarray::Array5::from_shape_fn(shape, |(h, a, f, i, j)| {
+        kernel.prob_in(h, a, f, i as isize - (n - 1), j as isize - (n - 1))
+    })
+}
+
 /// SHA-256 (lower-case hex) of [`kernel_array`] in C order, each value
 /// rounded half-to-even to a multiple of `1 /` [`FINGERPRINT_QUANTUM`] and
 /// written as a little-endian `i64` (numpy:
@@ -161,6 +173,20 @@ mod tests {
         let d = a.differences(&b);
         assert!(d.iter().any(|s| s.starts_with("wind_speed: model 2, running 1")), "{d:?}");
         assert_ne!(a.kernel_sha256, b.kernel_sha256);
+    }
+
+    #[test]
+    fn world_array_mixes_back_to_the_kernel() {
+        let cfg = ModelConfig::default();
+        let belief = crate::config::BeliefConfig::default();
+        let k = HitKernel::for_belief(&cfg, &belief, 10.0).unwrap();
+        let (world, mixed) = (world_array(&k), kernel_array(&k));
+        assert_eq!(world.shape()[1], k.atmospheres().len());
+        for &(h, f, i, j) in &[(0, 0, 11, 10), (2, 3, 10, 10), (1, 4, 14, 9)] {
+            let mix: f64 =
+                k.atmospheres().iter().enumerate().map(|(a, atm)| atm.prior * world[[h, a, f, i, j]]).sum();
+            assert!((mix - mixed[[h, f, i, j]]).abs() < 1e-12, "{mix} vs {}", mixed[[h, f, i, j]]);
+        }
     }
 
     #[test]
