@@ -121,8 +121,7 @@ fn a_field_net_is_trained_sampled_retargeted_and_flown() {
         .arg(&samples)
         .arg("--out")
         .arg(&retargeted));
-    let model = &retargeted;
-    let net = ValueNet::load_for(model, &cfg, &kernel).unwrap_or_else(|e| panic!("{}: {e}", model.display()));
+    let net = ValueNet::load_for(&retargeted, &cfg, &kernel).unwrap_or_else(|e| panic!("{e}"));
     assert!(net.self_check(&kernel).unwrap() < 1e-4);
     let mut belief = Belief::uniform(&kernel);
     belief.update(&kernel, Cell::new(2, 2), 1).unwrap();
@@ -140,11 +139,11 @@ fn a_field_net_is_trained_sampled_retargeted_and_flown() {
     assert!((v[0] - w[0]).abs() <= 1e-5 * v[0].abs().max(1.0), "{v:?} != {w:?}");
     let text = run(bin()
         .args(["eval", "-q", "--episodes", "6", "--policy", "value-net", "--model"])
-        .arg(model)
+        .arg(&retargeted)
         .args(TINY)
         .args(world));
     assert!(text.contains("episodes 6"), "{text}");
-    let meta = ValueNet::load_for(&retargeted, &cfg, &kernel).unwrap().meta().clone();
+    let meta = net.meta();
     assert_eq!(meta.objective.terminal_success_nats, 5.0);
     assert!(meta.training["retargeted"]["trained_for"]["kernel_sha256"].is_string());
 }

@@ -26,10 +26,6 @@ def retarget(model: Path, samples: Path, out: Path, command: str) -> dict:
     src = onnx.load(str(model))
     meta = json.loads(next(p.value for p in src.metadata_props if p.key == onnx_export.META_KEY))
     doc = json.loads((samples / "samples.json").read_text())
-    walks, inputs = doc["check"], np.load(samples / "check_inputs.npy")
-    sess = ort.InferenceSession(str(model), providers=["CPUExecutionProvider"])
-    steps = np.array([[float(w["steps_left"])] for w in walks], dtype=np.float32)
-    values = sess.run(None, {"belief": inputs.astype(np.float32), "steps_left": steps})[0].tolist()
     trained_for, target = meta["signature"], doc["meta"]["signature"]
     same = ("grid_size", "fluxes", "wind_speed", "diffusivity", "lifetime", "agent_radius", "steps", "belief")
     # Nets from before the field belief carry no `belief`: theirs is the paper's.
@@ -37,6 +33,10 @@ def retarget(model: Path, samples: Path, out: Path, command: str) -> dict:
     wrong = [f"{k}: model {trained.get(k)}, samples {target.get(k)}" for k in same if trained.get(k) != target.get(k)]
     if wrong:
         raise ValueError(f"{model} cannot plan for the belief of {samples}: " + "; ".join(wrong))
+    walks, inputs = doc["check"], np.load(samples / "check_inputs.npy")
+    sess = ort.InferenceSession(str(model), providers=["CPUExecutionProvider"])
+    steps = np.array([[float(w["steps_left"])] for w in walks], dtype=np.float32)
+    values = sess.run(None, {"belief": inputs.astype(np.float32), "steps_left": steps})[0].tolist()
     meta["signature"] = target
     meta["check"] = [{"observations": w["observations"], "steps_left": w["steps_left"], "value": v}
                      for w, v in zip(walks, values)]

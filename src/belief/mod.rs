@@ -130,6 +130,18 @@ impl Belief {
         self.entropy
     }
 
+    /// The uniform prior updated with each `[i, j, hits]` observation in
+    /// turn, and the cell of the last (`(0, 0)` when there is none).
+    pub fn replayed(kernel: &HitKernel, observations: &[[usize; 3]]) -> Result<(Self, Cell), BeliefError> {
+        let mut belief = Belief::uniform(kernel);
+        let mut cell = Cell::new(0, 0);
+        for &[i, j, h] in observations {
+            cell = Cell::new(i, j);
+            belief.update(kernel, cell, h)?;
+        }
+        Ok((belief, cell))
+    }
+
     /// Bayes update with `hits` observed from `cell`; returns the predictive
     /// probability `P(hits | belief, cell)` that normalised it.
     pub fn update(&mut self, kernel: &HitKernel, cell: Cell, hits: usize) -> Result<f64, BeliefError> {

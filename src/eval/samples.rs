@@ -93,27 +93,22 @@ pub fn collect(kernel: &HitKernel, steps: usize, results: &[EpisodeResult]) -> R
             return Err(SamplesError::Untraced(k));
         }
         let mut belief = Belief::uniform(kernel);
-        let mut entropies = Vec::with_capacity(steps + 1);
-        let mut beliefs = Vec::with_capacity(per);
         for s in &r.steps {
             let c = Cell::new(s.cell[0], s.cell[1]);
             match belief.update(kernel, c, s.hits) {
                 // The episode left an impossible reading out; so does its replay.
                 Ok(_) | Err(BeliefError::Impossible { .. }) => {}
-                Err(source) => return Err(SamplesError::Replay { episode: r.steps[0].episode, source }),
+                Err(source) => return Err(SamplesError::Replay { episode: s.episode, source }),
             }
-            entropies.push(belief.entropy());
             if s.step >= 1 && s.step < steps {
-                beliefs.push((belief.source_probs().into_owned(), c, s.step));
+                marginal.extend(belief.source_probs().iter().map(|&p| p as f32));
+                cell.extend([c.i as i64, c.j as i64]);
+                left.push((steps - s.step) as f32);
+                // The trace holds each posterior's entropy.
+                to_go.push(r.steps[s.step + 1..].iter().map(|t| t.entropy).sum::<f64>() as f32);
+                success.push(if r.success { 1.0 } else { 0.0 });
+                episode.push(s.episode as i64);
             }
-        }
-        for (probs, c, step) in beliefs {
-            marginal.extend(probs.iter().map(|&p| p as f32));
-            cell.extend([c.i as i64, c.j as i64]);
-            left.push((steps - step) as f32);
-            to_go.push(entropies[step + 1..].iter().sum::<f64>() as f32);
-            success.push(if r.success { 1.0 } else { 0.0 });
-            episode.push(r.steps[0].episode as i64);
         }
     }
     let s = left.len();
@@ -153,12 +148,8 @@ pub fn check_inputs(kernel: &HitKernel, walks: &[CheckWalk]) -> Result<Array4<f3
     let m = 2 * n - 1;
     let mut out = Vec::new();
     for (w, walk) in walks.iter().enumerate() {
-        let mut belief = Belief::uniform(kernel);
-        let mut cell = Cell::new(0, 0);
-        for &[i, j, h] in &walk.observations {
-            cell = Cell::new(i, j);
-            belief.update(kernel, cell, h).map_err(|source| SamplesError::Replay { episode: w, source })?;
-        }
+        let (belief, cell) = Belief::replayed(kernel, &walk.observations)
+            .map_err(|source| SamplesError::Replay { episode: w, source })?;
         belief.centred_into(cell, &mut out, |p| p as f32);
     }
     Array4::from_shape_vec((walks.len(), kernel.n_flux(), m, m), out)

@@ -284,9 +284,7 @@ impl HitKernel {
     /// `P(h | flux, offset)` in the spec's orientation, averaged over the
     /// atmospheres with their prior.
     pub fn prob(&self, h: usize, flux: usize, di: isize, dj: isize) -> f64 {
-        let (plane_len, base) = (self.m * self.m, h * self.window_len() + self.spec_index(flux, di, dj));
-        let nf_len = self.fluxes.len() * plane_len;
-        self.atmospheres.iter().enumerate().map(|(a, atm)| atm.prior * self.prob[base + a * nf_len]).sum()
+        self.atmospheres.iter().enumerate().map(|(a, atm)| atm.prior * self.prob_in(h, a, flux, di, dj)).sum()
     }
 
     /// `P(h | flux, offset)` under the atmosphere `atm` alone (an index into

@@ -6,7 +6,6 @@ use super::plans::{Batching, Plans, Session};
 use super::signature::Signature;
 use crate::belief::Belief;
 use crate::config::ModelConfig;
-use crate::grid::Cell;
 use crate::model::HitKernel;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -245,14 +244,8 @@ impl ValueNet {
         let mut worst = 0.0f64;
         let mut out = Vec::new();
         for c in &self.meta.check {
-            let mut belief = Belief::uniform(kernel);
-            let mut cell = Cell::new(0, 0);
-            for &[i, j, h] in &c.observations {
-                cell = Cell::new(i, j);
-                belief
-                    .update(kernel, cell, h)
-                    .map_err(|e| ValueNetError::Run(format!("check point: {e}")))?;
-            }
+            let (belief, cell) = Belief::replayed(kernel, &c.observations)
+                .map_err(|e| ValueNetError::Run(format!("check point: {e}")))?;
             let x: Vec<f32> = belief.centred_tensor(cell).iter().map(|&p| p as f32).collect();
             self.values(&x, &[c.steps_left as f32], &mut out)?;
             let got = f64::from(out[0]);
