@@ -126,6 +126,7 @@ fn simulated(args: &SimArgs) -> Result<(FileConfig, SurveySection)> {
         None => {}
     }
     let mut survey = SurveySection { policy: args.policy.clone(), ..base.survey.clone() };
+    survey.stop = args.stop.apply(survey.stop, survey.stop.enabled)?;
     if let Some(model) = &args.model {
         survey.model = Some(model.clone());
     }
@@ -203,11 +204,11 @@ pub fn flights(args: &FlightsArgs) -> Result<()> {
         report.flights_per_s,
         report.threads
     );
-    let other: Vec<String> =
-        report.reasons.iter().filter(|(r, _)| *r != "completed").map(|(r, n)| format!("{r}: {n}")).collect();
-    if !other.is_empty() {
-        println!("not completed: {}", other.join("; "));
+    for line in report.answers.lines() {
+        println!("{line}");
     }
+    let ends: Vec<String> = report.reasons.iter().map(|(r, n)| format!("{r}: {n}")).collect();
+    println!("ends: {}", ends.join("; "));
     if let Some(path) = &args.json {
         let mut text = serde_json::to_string_pretty(&report)?;
         text.push('\n');
@@ -280,6 +281,7 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
     })?;
     let e = &result.mission.estimate;
     let t = &result.truth;
+    let right_location = e.cell == [t.i, t.j];
     if json {
         let summary = serde_json::json!({
             "success": result.success,
@@ -287,12 +289,28 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
             "reason": result.mission.reason,
             "estimate": {"i": e.i, "j": e.j, "flux": e.flux, "p": e.p, "entropy": e.entropy,
                           "north_m": e.north_m, "east_m": e.east_m, "lat_deg": e.lat_deg, "lon_deg": e.lon_deg},
+            "answer": {"cell": e.cell, "p": e.cell_p, "region_50": e.region_50, "region_90": e.region_90},
+            "right_location": right_location,
+            "flight_s": result.mission.flight_s,
             "truth": {"i": t.i, "j": t.j, "flux": t.flux, "north_m": t.north_m, "east_m": t.east_m},
             "steps": result.mission.steps,
             "log": result.mission.log,
         });
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
+        let cells =
+            |r: &[[usize; 2]]| r.iter().map(|c| format!("({},{})", c[0], c[1])).collect::<Vec<_>>().join(" ");
+        let ne = result.mission.map.cell_ne_m(Cell::new(e.cell[0], e.cell[1]));
+        println!(
+            "answer:   cell ({}, {}) p={:.3} at N {:.1} m E {:.1} m",
+            e.cell[0], e.cell[1], e.cell_p, ne[0], ne[1]
+        );
+        println!(
+            "regions:  50% {}   90% {} ({} cells)",
+            cells(&e.region_50),
+            cells(&e.region_90),
+            e.region_90.len()
+        );
         println!(
             "estimate: cell ({}, {}) flux {} p={:.3} at N {:.1} m E {:.1} m{}",
             e.i,
@@ -307,12 +325,19 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
             "truth:    cell ({}, {}) flux {}          at N {:.1} m E {:.1} m",
             t.i, t.j, t.flux, t.north_m, t.east_m
         );
+        let m = &result.mission;
+        let how = match m.reason.as_str() {
+            "sure" => "SURE".to_string(),
+            r if r.starts_with("budget") => format!("NOT SURE, the budget ran out ({r})"),
+            r => format!("STOPPED ({r})"),
+        };
         println!(
-            "{}  ({}; {} observations; log {})",
+            "{how} after {} steps and {:.0} s of flight: the answer's cell is {}; cell and flux: {} (log {})",
+            m.steps.saturating_sub(1),
+            m.flight_s,
+            if right_location { "RIGHT" } else { "WRONG" },
             if result.success { "SUCCESS" } else { "MISS" },
-            result.mission.reason,
-            result.mission.steps,
-            result.mission.log.display()
+            m.log.display()
         );
     }
     std::io::stdout().flush()?;
@@ -360,10 +385,10 @@ pub fn replay(args: &ReplayArgs) -> Result<()> {
     };
     let start = config.model.start();
     let (survey, _, mismatches) = Survey::replay(
-        kernel,
+        kernel.clone(),
         &spec,
         Cell::new(start[0], start[1]),
-        config.model.steps,
+        config.plan(),
         config.survey.seed,
         &records,
     )?;
@@ -386,7 +411,7 @@ pub fn replay(args: &ReplayArgs) -> Result<()> {
     if let Some(out) = &args.plot {
         let trace = plumepilot::trace::Trace::from_flight_log(&records)
             .with_context(|| format!("{} has no observations to draw", args.log.display()))?;
-        plumepilot::plot::trace_plot(&trace, 0, out)?;
+        plumepilot::plot::trace_plot_with(&trace, &kernel, 0, out)?;
         println!("wrote {}", out.display());
     }
     Ok(())

@@ -41,6 +41,19 @@ pub struct Estimate {
     pub marginal_j: Vec<f64>,
     /// Marginal over the flux.
     pub marginal_flux: Vec<f64>,
+    /// The most probable source cell `[i, j]`, marginal over the flux (the
+    /// location answer; `i`, `j` above are the most probable cell and flux).
+    #[serde(default)]
+    pub cell: [usize; 2],
+    /// Its probability.
+    #[serde(default)]
+    pub cell_p: f64,
+    /// The smallest set of cells holding 50% of the location posterior.
+    #[serde(default)]
+    pub region_50: Vec<[usize; 2]>,
+    /// ... 90%.
+    #[serde(default)]
+    pub region_90: Vec<[usize; 2]>,
 }
 
 /// One line of the flight log.

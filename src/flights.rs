@@ -8,8 +8,11 @@
 //! the same result whatever the machine's load. Flights run in parallel
 //! (rayon), one per worker thread at a time.
 
+use crate::config::{StopOn, StopRule};
 use crate::demo::{self, DemoOptions};
+use crate::eval::calibration::{AnswerReport, Outcome};
 use crate::eval::stats;
+use crate::stop::SurveyEnd;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -37,8 +40,22 @@ pub struct FlightResult {
     pub location_error_m: f64,
     /// |estimated flux - true flux|.
     pub flux_error: f64,
-    /// The estimate's probability.
+    /// The estimate's probability (its cell and flux).
     pub p: f64,
+    /// Simulated seconds from take-off to the end of the survey.
+    pub flight_s: f64,
+    /// The answer's cell `[i, j]` (marginal over flux).
+    pub cell: [usize; 2],
+    /// The probability the answer stated for its cell.
+    pub cell_p: f64,
+    /// The answer's cell holds the true source.
+    pub right_location: bool,
+    /// The answer's cell and flux are the truth's.
+    pub right_source: bool,
+    /// Cells in the 50% credible region, and whether it held the truth.
+    pub region_50: (usize, bool),
+    /// Cells in the 90% credible region, and whether it held the truth.
+    pub region_90: (usize, bool),
 }
 
 /// What `plumepilot flights` prints and writes with `--json`.
@@ -78,6 +95,10 @@ pub struct FlightsReport {
     pub flights_per_s: f64,
     /// Worker threads.
     pub threads: usize,
+    /// The answers under the stop rule: answered, sure and right or wrong,
+    /// calibration of the stated probability, coverage of the regions
+    /// (flights that did not run to their end count as unanswered).
+    pub answers: AnswerReport,
     /// Every flight.
     pub results: Vec<FlightResult>,
 }
@@ -97,6 +118,13 @@ pub fn fly_one(template: &DemoOptions, seed: u64, log_dir: &std::path::Path) -> 
         location_error_m: f64::NAN,
         flux_error: f64::NAN,
         p: 0.0,
+        flight_s: 0.0,
+        cell: [0, 0],
+        cell_p: 0.0,
+        right_location: false,
+        right_source: false,
+        region_50: (0, false),
+        region_90: (0, false),
     };
     let rt = match tokio::runtime::Builder::new_current_thread().enable_all().start_paused(true).build() {
         Ok(rt) => rt,
@@ -108,7 +136,15 @@ pub fn fly_one(template: &DemoOptions, seed: u64, log_dir: &std::path::Path) -> 
         Ok(r) => {
             let (e, t) = (&r.mission.estimate, &r.truth);
             let right = e.i == t.i && e.j == t.j && (e.flux - t.flux).abs() < 1e-12;
+            let truth_cell = [t.i, t.j];
             FlightResult {
+                flight_s: r.mission.flight_s,
+                cell: e.cell,
+                cell_p: e.cell_p,
+                right_location: e.cell == truth_cell,
+                right_source: right,
+                region_50: (e.region_50.len(), e.region_50.contains(&truth_cell)),
+                region_90: (e.region_90.len(), e.region_90.contains(&truth_cell)),
                 seed,
                 completed: r.mission.completed,
                 success: r.success,
@@ -143,13 +179,14 @@ pub fn run(
         })
         .collect();
     let wall_s = start.elapsed().as_secs_f64();
-    summarise(&results, [first, last], labels, wall_s)
+    summarise(&results, &template.survey.stop, [first, last], labels, wall_s)
 }
 
-/// The report of a set of flights; `labels` are the policy, belief, plume
-/// and autopilot names.
+/// The report of a set of flights flown under `stop`; `labels` are the
+/// policy, belief, plume and autopilot names.
 pub fn summarise(
     results: &[FlightResult],
+    stop: &StopRule,
     seeds: [u64; 2],
     labels: [String; 4],
     wall_s: f64,
@@ -159,10 +196,30 @@ pub fn summarise(
     let successes = count(|r| r.success);
     let mut loc: Vec<f64> = results.iter().map(|r| r.location_error_m).filter(|x| x.is_finite()).collect();
     let flux: Vec<f64> = results.iter().map(|r| r.flux_error).filter(|x| x.is_finite()).collect();
-    let mut reasons = BTreeMap::new();
-    for r in results {
-        *reasons.entry(r.reason.clone()).or_insert(0) += 1;
-    }
+    let reasons = crate::eval::calibration::reasons(results.iter().map(|r| r.reason.as_str()));
+    let outcomes: Vec<Outcome> = results
+        .iter()
+        .map(|r| Outcome {
+            // Without the rule: sure if the final answer reached its confidence.
+            sure: r.completed
+                && if stop.enabled {
+                    r.reason == SurveyEnd::Sure.reason()
+                } else {
+                    let stated = if stop.on == StopOn::Location { r.cell_p } else { r.p };
+                    stated >= stop.confidence
+                },
+            location_p: r.cell_p,
+            right_location: r.right_location,
+            source_p: r.p,
+            right_source: r.right_source,
+            in_region_50: r.region_50.1,
+            in_region_90: r.region_90.1,
+            region_50_cells: r.region_50.0,
+            region_90_cells: r.region_90.0,
+            steps: r.steps.saturating_sub(1),
+            flight_s: Some(r.flight_s),
+        })
+        .collect();
     let [policy, belief, plume, autopilot] = labels;
     FlightsReport {
         policy,
@@ -185,6 +242,7 @@ pub fn summarise(
         wall_s,
         flights_per_s: n as f64 / wall_s.max(1e-9),
         threads: rayon::current_num_threads(),
+        answers: AnswerReport::new(*stop, &outcomes),
         results: results.to_vec(),
     }
 }

@@ -15,6 +15,8 @@
 //!   space-aware infotaxis, random walk, lawnmower, stay.
 //! - [`eval`]: the episode simulator and the parallel evaluator.
 //! - [`plot`]: the paper's figures (hit map, episode trace).
+//! - [`stop`]: the survey's answer (MAP cell, credible regions) and the
+//!   stop rule that says when it is sure.
 //!
 //! The core (`model`, `belief`, `policy`, `eval`) has no I/O and no async
 //! runtime: the evaluator, the trainer's parity tests and the flying daemon
@@ -40,6 +42,7 @@ pub mod model;
 pub mod plot;
 pub mod policy;
 pub mod sensor;
+pub mod stop;
 pub mod telemetry;
 pub mod trace;
 pub mod valuenet;

@@ -8,7 +8,7 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use cli::{Cli, Command, EvalArgs, KernelArgs, PlotCommand};
 use indicatif::{ProgressBar, ProgressStyle};
-use plumepilot::eval::{EvalReport, evaluate_in};
+use plumepilot::eval::{EvalReport, evaluate_under};
 use plumepilot::plot::{HitmapSpec, hitmap, trace_plot};
 use plumepilot::trace::{Trace, write_trace};
 use plumepilot::{Cell, HitKernel};
@@ -114,8 +114,9 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
     };
     let tick = || bar.inc(1);
     let traced = args.trace.is_some() || args.samples.is_some();
+    let stop = args.stop.apply(file.survey.stop, false)?;
     let (report, results) =
-        evaluate_in(&world, &kernel, &model, &spec, args.episodes, args.seed, traced, &tick)?;
+        evaluate_under(&world, &stop, &kernel, &model, &spec, args.episodes, args.seed, traced, &tick)?;
     bar.finish_and_clear();
     if let Some(dir) = &args.samples {
         write_samples(dir, &kernel, &model, &report, &results)?;
@@ -275,6 +276,11 @@ fn report_text(r: &EvalReport) -> String {
         .map(|b| format!("[{:.2},{:.2}): {:.0}% of {}", b.p_lo, b.p_hi, 100.0 * b.right, b.episodes))
         .collect();
     let _ = writeln!(s, "calibration (success by final p)  {}", cal.join("  "));
+    if let Some(a) = &r.answers {
+        for line in a.lines() {
+            let _ = writeln!(s, "{line}");
+        }
+    }
     let per_flux: Vec<String> = r
         .model
         .fluxes

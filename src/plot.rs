@@ -245,16 +245,27 @@ fn colour_bar<DB: DrawingBackend>(
 /// Draws Fig. 2 for one episode of a trace: the path over the final
 /// posterior (left) and the entropy per step (right).
 pub fn trace_plot(trace: &Trace, episode: usize, out: &Path) -> Result<(), PlotError> {
+    trace_plot_with(trace, &HitKernel::new(&trace.model)?, episode, out)
+}
+
+/// [`trace_plot`] with the posterior of `kernel`'s belief (a flight log's
+/// own, e.g. the field belief), its 50% and 90% credible regions outlined.
+pub fn trace_plot_with(
+    trace: &Trace,
+    kernel: &HitKernel,
+    episode: usize,
+    out: &Path,
+) -> Result<(), PlotError> {
     let steps = trace.episode_steps(episode);
     if steps.is_empty() {
         return Err(PlotError::NoEpisode(episode));
     }
-    let kernel = HitKernel::new(&trace.model)?;
     let n = trace.model.grid_size;
-    let mut belief = Belief::uniform(&kernel);
+    let mut belief = Belief::uniform(kernel);
     for s in &steps {
-        belief.update(&kernel, Cell::new(s.cell[0], s.cell[1]), s.hits)?;
+        belief.update(kernel, Cell::new(s.cell[0], s.cell[1]), s.hits)?;
     }
+    let answer = crate::stop::Answer::of(&belief);
     let post = belief.marginal_cell();
     let pmax = post.iter().copied().fold(0.0, f64::max);
     let map = belief.map();
@@ -264,7 +275,8 @@ pub fn trace_plot(trace: &Trace, episode: usize, out: &Path) -> Result<(), PlotE
     let entropy: Vec<(f64, f64)> = steps.iter().map(|s| (s.step as f64, s.entropy)).collect();
     let hmax = (kernel.n_hypotheses() as f64).ln();
     let last_step = steps.last().map_or(1, |s| s.step.max(1)) as f64;
-    let fig = TraceFigure { episode, n, post, pmax, map, truth, path, entropy, hmax, last_step };
+    let regions = [answer.region_50, answer.region_90];
+    let fig = TraceFigure { episode, n, post, pmax, map, truth, path, entropy, hmax, last_step, regions };
     render(out, (1200, 560), &fig)
 }
 
@@ -279,11 +291,14 @@ struct TraceFigure {
     entropy: Vec<(f64, f64)>,
     hmax: f64,
     last_step: f64,
+    /// The 50% and 90% credible regions.
+    regions: [Vec<[usize; 2]>; 2],
 }
 
 impl Figure for TraceFigure {
     fn draw<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), PlotError> {
-        let TraceFigure { episode, n, post, pmax, map, truth, path, entropy, hmax, last_step } = self;
+        let TraceFigure { episode, n, post, pmax, map, truth, path, entropy, hmax, last_step, regions } =
+            self;
         let (n, pmax, hmax, last_step) = (*n, *pmax, *hmax, *last_step);
         let (left, right) = root.split_horizontally(root.dim_in_pixel().0 / 2);
         let mut chart =
@@ -295,6 +310,19 @@ impl Figure for TraceFigure {
                 Rectangle::new([(j, i), (j + 1.0, i + 1.0)], c.filled())
             }))
             .map_err(draw_err)?;
+        for (cells, (width, label)) in regions.iter().zip([(3, "50% region"), (1, "90% region")]) {
+            let outline = move |c: &[usize; 2]| {
+                let (i, j) = (c[0] as f64, c[1] as f64);
+                Rectangle::new([(j + 0.04, i + 0.04), (j + 0.96, i + 0.96)], WHITE.stroke_width(width))
+            };
+            chart
+                .draw_series(cells.iter().map(outline))
+                .map_err(draw_err)?
+                .label(format!("{label} ({} cells)", cells.len()))
+                .legend(move |(x, y)| {
+                    Rectangle::new([(x, y - 5), (x + 14, y + 5)], BLACK.stroke_width(width))
+                });
+        }
         chart
             .draw_series(LineSeries::new(path.clone(), RED.stroke_width(3)))
             .map_err(draw_err)?

@@ -12,6 +12,7 @@
 
 mod common;
 
+use plumepilot::config::StopRule;
 use plumepilot::demo::{DemoOptions, DemoResult, run};
 use plumepilot::eval::PlumeModel;
 use plumepilot::flightlog::{LogRecord, read_log};
@@ -49,6 +50,9 @@ async fn fly(
         ..DemoOptions::default()
     };
     opts.base.world.plume = plume;
+    // The faults strike at fixed times: the paper's whole 20-step survey,
+    // not one the stop rule may end first.
+    opts.survey.stop = StopRule::paper();
     let result = tokio::time::timeout(Duration::from_secs(150), run(&opts, CancellationToken::new(), |_| {}))
         .await
         .expect("flight ends in time")

@@ -6,9 +6,10 @@
 mod common;
 
 use plumepilot::Belief;
+use plumepilot::config::StopRule;
 use plumepilot::demo::{DemoOptions, run};
 use plumepilot::flightlog::{LogRecord, read_log};
-use plumepilot::mission::config::FileConfig;
+use plumepilot::mission::config::{FileConfig, SurveySection};
 use plumepilot::mission::survey::Survey;
 use plumepilot::policy::PolicySpec;
 use plumepilot::{Cell, HitKernel};
@@ -30,8 +31,17 @@ async fn survey(autopilot: Autopilot, seed: u64) {
     .expect("survey runs");
     let m = &result.mission;
     assert!(m.completed, "{autopilot:?}: {}", m.reason);
-    assert_eq!(m.steps, 21);
-    assert_eq!(steps.len(), 21);
+    // The stop rule's end, within its budget of 60 moves.
+    assert!(["sure", "budget: steps"].contains(&m.reason.as_str()), "{autopilot:?}: {}", m.reason);
+    assert!(m.steps <= 61 && (m.reason != "budget: steps" || m.steps == 61), "{}", m.steps);
+    assert_eq!(steps.len(), m.steps);
+    if m.reason == "sure" {
+        let a = &m.estimate;
+        assert!(a.cell_p >= 0.95 && steps.len() >= 2, "{a:?}");
+        // Sure for two readings in a row, on the same cell.
+        let last_two: Vec<_> = steps[steps.len() - 2..].iter().map(|s| s.map.3).collect();
+        assert!(a.region_50 == vec![a.cell] && a.region_90.contains(&a.cell), "{a:?} {last_two:?}");
+    }
 
     // The vehicle came home and disarmed.
     let last = result.track.last().unwrap();
@@ -53,15 +63,21 @@ async fn survey(autopilot: Autopilot, seed: u64) {
             _ => None,
         })
         .collect();
-    assert_eq!(obs.len(), 21);
-    assert!(matches!(records.last(), Some(LogRecord::End { .. })));
+    assert_eq!(obs.len(), m.steps);
+    assert!(matches!(records.last(), Some(LogRecord::End { reason, .. }) if *reason == m.reason));
     let cfg = FileConfig::default();
     let kernel = HitKernel::for_belief(&cfg.model, &cfg.belief, cfg.survey.cell_m).unwrap();
     let (replayed, _, mismatches) =
-        Survey::replay(kernel.clone(), &PolicySpec::default(), Cell::new(5, 5), 20, 1, &records).unwrap();
+        Survey::replay(kernel.clone(), &PolicySpec::default(), Cell::new(5, 5), cfg.plan(), 1, &records)
+            .unwrap();
+    assert_eq!(replayed.end().map(|e| e.reason()), Some(m.reason.as_str()), "replay ends as the flight did");
     assert!(mismatches.is_empty(), "{mismatches:?}");
     let e = replayed.estimate(&m.map, None);
     assert_eq!((e.i, e.j, e.flux), (m.estimate.i, m.estimate.j, m.estimate.flux));
+    assert_eq!(
+        (e.cell, &e.region_50, &e.region_90),
+        (m.estimate.cell, &m.estimate.region_50, &m.estimate.region_90)
+    );
     assert!((e.p - m.estimate.p).abs() < 1e-12);
     // ... and a bare belief fed the same hits gives the same posterior.
     let mut b = Belief::uniform(&kernel);
@@ -119,7 +135,7 @@ fn demo_json_summary_from_the_binary() {
     let again = dir.path().join("again.jsonl");
     demo_binary(&again);
     let first = observations(&read_log(&log).unwrap());
-    assert_eq!(first.len(), 21);
+    assert!(first.len() >= 3 && first.len() <= 61, "{}", first.len());
     assert_eq!(first, observations(&read_log(&again).unwrap()), "two flights of one seed");
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     for k in ["success", "estimate", "truth", "steps", "log"] {
@@ -131,7 +147,9 @@ fn demo_json_summary_from_the_binary() {
     for k in ["i", "j", "flux"] {
         assert!(v["truth"][k].is_number(), "truth.{k}");
     }
-    assert_eq!(v["steps"], 21);
+    assert_eq!(v["steps"].as_u64(), Some(first.len() as u64));
+    assert!(v["reason"] == "sure" || v["reason"] == "budget: steps", "{v}");
+    assert!(v["answer"]["p"].is_number() && v["answer"]["region_90"].is_array(), "{v}");
     let replay = std::process::Command::new(env!("CARGO_BIN_EXE_plumepilot"))
         .arg("replay")
         .arg(&log)
@@ -165,6 +183,8 @@ async fn survives_a_link_blackout() {
             speedup: 25.0,
             log: log.clone(),
             faults: vec![plumepilot_sitl::ScheduledFault::parse("40:blackout/6").unwrap()],
+            // The blackout strikes at 40 s: the paper's whole 20-step survey.
+            survey: SurveySection { stop: StopRule::paper(), ..SurveySection::default() },
             ..DemoOptions::default()
         };
         let result =
@@ -176,6 +196,7 @@ async fn survives_a_link_blackout() {
         let records = read_log(&log).unwrap();
         let steps = common::logged_steps(&records);
         assert_eq!(steps, (0..21).collect::<Vec<_>>(), "{autopilot:?}: each observation once, in order");
+        assert_eq!(result.mission.reason, "budget: steps");
         let events: Vec<&str> = records
             .iter()
             .filter_map(|r| match r {

@@ -67,10 +67,10 @@ async fn killed_and_resumed_from_its_log() {
     .unwrap()
     .unwrap();
     assert!(summary.completed, "{}", summary.reason);
-    assert_eq!(summary.steps, 21);
+    assert!(summary.steps > logged && summary.steps <= 61, "{}", summary.steps);
     let records = read_log(&log).unwrap();
     let steps = common::logged_steps(&records);
-    assert_eq!(steps, (0..21).collect::<Vec<_>>(), "no observation lost or counted twice");
+    assert_eq!(steps, (0..summary.steps).collect::<Vec<_>>(), "no observation lost or counted twice");
     assert_eq!(records.iter().filter(|r| matches!(r, LogRecord::Start { .. })).count(), 1);
     assert!(
         records

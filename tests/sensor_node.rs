@@ -114,11 +114,12 @@ fn fly_against_a_separate_vehicle_and_sensor_node() {
             _ => None,
         })
         .collect();
-    assert_eq!(hits.len(), 21);
+    assert!((2..=61).contains(&hits.len()), "{}", hits.len());
     // Readings came from the node's plume: a flux-4 source two cells from the
     // start gives hits somewhere along the survey.
     assert!(hits.iter().any(|&h| h > 0), "{hits:?}");
-    assert!(matches!(records.last(), Some(LogRecord::End { reason, .. }) if reason == "completed"));
+    assert!(matches!(records.last(), Some(LogRecord::End { reason, steps, .. })
+        if (reason == "sure" || reason == "budget: steps") && *steps == hits.len()));
 }
 
 #[test]

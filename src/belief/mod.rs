@@ -143,14 +143,14 @@ impl Belief {
     }
 
     /// Bayes update with `hits` observed from `cell`; returns the predictive
-    /// probability `P(hits | belief, cell)` that normalised it.
+    /// probability `P(hits | belief, cell)` that normalised it (with a
+    /// tempered kernel, the normaliser of the tempered likelihood).
     pub fn update(&mut self, kernel: &HitKernel, cell: Cell, hits: usize) -> Result<f64, BeliefError> {
         let n_hits = kernel.n_hits();
         if hits >= n_hits {
             return Err(BeliefError::HitsOutOfRange { hits, n_hits });
         }
-        let plane = kernel.prob_plane(hits);
-        let ln_plane = kernel.ln_prob_plane(hits);
+        let (plane, ln_plane) = kernel.update_planes(hits);
         let n = self.n;
         // Vector partial sums: a single running sum would make each addition
         // wait for the previous one.

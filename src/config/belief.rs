@@ -84,6 +84,16 @@ pub struct BeliefConfig {
     pub floor: f64,
     /// What infotaxis minimises: `joint` or `source`.
     pub objective: Objective,
+    /// Each reading's likelihood enters the update raised to this power,
+    /// in (0, 1]: 1 is plain Bayes; below 1 a reading counts as a fraction
+    /// of an independent one, as successive readings of a meandering,
+    /// puffing plume are not independent (a tempered or "power" posterior).
+    pub temper: f64,
+    /// Overdispersion of the hit law: each reading's mean varies by a gamma
+    /// factor of this squared coefficient of variation (a negative binomial
+    /// law, variance `mu + dispersion mu²`); 0 is Poisson. Puffs make
+    /// turbulent readings burstier than Poisson.
+    pub dispersion: f64,
 }
 
 impl Default for BeliefConfig {
@@ -99,6 +109,8 @@ impl Default for BeliefConfig {
             zero_prior: Vec::new(),
             floor: 1e-3,
             objective: Objective::Joint,
+            temper: 1.0,
+            dispersion: 0.0,
         }
     }
 }
@@ -138,6 +150,12 @@ impl BeliefConfig {
         }
         if !(0.0..0.5).contains(&self.floor) {
             return Err(invalid("belief.floor", self.floor, "must be in [0, 0.5)"));
+        }
+        if !(self.dispersion.is_finite() && (0.0..=10.0).contains(&self.dispersion)) {
+            return Err(invalid("belief.dispersion", self.dispersion, "must be in [0, 10]"));
+        }
+        if !(self.temper > 0.0 && self.temper <= 1.0) {
+            return Err(invalid("belief.temper", self.temper, "must be in (0, 1]"));
         }
         if self.source_hypotheses == 0 || self.source_hypotheses > 5 {
             return Err(invalid("belief.source_hypotheses", self.source_hypotheses, "must be 1..=5"));

@@ -11,9 +11,11 @@
 //! [`ConfigError::Invalid`] that names the key and the value.
 
 pub mod belief;
+pub mod stop;
 
 pub use belief::{BeliefConfig, BeliefKind, Objective};
 use serde::{Deserialize, Serialize};
+pub use stop::{StopOn, StopRule};
 
 /// How the per-flux hit caps `hmax(phi)` are chosen.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -3,10 +3,11 @@
 
 use super::world::World;
 use crate::belief::{Belief, BeliefError, Drps};
-use crate::config::ModelConfig;
+use crate::config::{ModelConfig, StopRule};
 use crate::grid::{Action, Cell};
 use crate::model::HitKernel;
 use crate::policy::{DecisionContext, Policy, PolicyError};
+use crate::stop::{Answer, StopTracker, SurveyEnd};
 use rand::{Rng, RngExt};
 use serde::{Deserialize, Serialize};
 
@@ -59,6 +60,20 @@ pub struct EpisodeResult {
     pub impossible_readings: usize,
     /// The final posterior over the kernel's atmospheres.
     pub atmosphere_posterior: Vec<f64>,
+    /// Actions flown after the start observation.
+    pub steps_taken: usize,
+    /// How the episode ended: sure, or its step budget.
+    pub end: SurveyEnd,
+    /// The final answer (cell, its probability, credible regions).
+    pub answer: Answer,
+    /// The answer's cell is the true source's cell.
+    pub right_location: bool,
+    /// The answer's (cell, flux) is the truth's.
+    pub right_source: bool,
+    /// The 50% credible region holds the true cell.
+    pub in_region_50: bool,
+    /// The 90% credible region holds the true cell.
+    pub in_region_90: bool,
 }
 
 /// The episode could not run to its end.
@@ -97,7 +112,7 @@ pub fn run_episode(
     rng: &mut impl Rng,
     trace: bool,
 ) -> Result<EpisodeResult, EpisodeError> {
-    run_episode_in(&World::default(), kernel, cfg, policy, truth, episode, rng, trace)
+    run_episode_in(&World::default(), &StopRule::paper(), kernel, cfg, policy, truth, episode, rng, trace)
 }
 
 /// [`run_episode`] in `world`: the true source is in hypothesis `truth`'s
@@ -105,10 +120,14 @@ pub fn run_episode(
 /// world. The paper's world with the paper's belief draws from the belief's
 /// own kernel, exactly as [`run_episode`] always has; with a field belief it
 /// draws the paper's law. Readings saturate at the true flux's cap in the
-/// paper's kernel, as the paper's sensor does.
+/// paper's kernel, as the paper's sensor does. The episode ends as `stop`
+/// says: sure, or after its budget of actions ([`StopRule::paper`]: the
+/// paper's `cfg.steps`, no stop). Planners see at most `cfg.steps` steps
+/// left (a receding horizon once the budget is longer).
 #[allow(clippy::too_many_arguments)]
 pub fn run_episode_in(
     world: &World,
+    stop: &StopRule,
     kernel: &HitKernel,
     cfg: &ModelConfig,
     policy: &mut dyn Policy,
@@ -155,14 +174,24 @@ pub fn run_episode_in(
         Ok::<_, EpisodeError>(())
     };
     observe(&mut belief, cell, 0, None, rng)?;
+    let budget = stop.budget_steps(cfg.steps);
+    let mut tracker = StopTracker::new(*stop);
+    let mut sure = stop.enabled && tracker.update(&Answer::of(&belief));
     let mut cumulative = 0.0;
-    for step in 1..=cfg.steps {
-        let ctx = DecisionContext { kernel, belief: &belief, cell, steps_left: cfg.steps - step + 1 };
+    let mut taken = 0;
+    while !sure && taken < budget {
+        let step = taken + 1;
+        let steps_left = (budget - taken).min(cfg.steps.max(1));
+        let ctx = DecisionContext { kernel, belief: &belief, cell, steps_left };
         let action = policy.decide(&ctx)?;
         cell = cell.step(action, n).ok_or(PolicyError::NoAction(cell.i, cell.j))?;
         observe(&mut belief, cell, step, Some(action), rng)?;
         cumulative += belief.entropy();
+        taken = step;
+        sure = stop.enabled && tracker.update(&Answer::of(&belief));
     }
+    let answer = Answer::of(&belief);
+    let truth_cell = [truth_hyp.i, truth_hyp.j];
     let map = belief.map();
     let right = (map.i, map.j, map.flux_index) == (truth_hyp.i, truth_hyp.j, truth_hyp.flux_index);
     let success = map.p >= cfg.success_threshold && right;
@@ -174,6 +203,13 @@ pub fn run_episode_in(
         location_error_m,
         flux_error: (fluxes[map.flux_index] - fluxes[truth_hyp.flux_index]).abs(),
         confidently_wrong: map.p >= 0.5 && !right,
+        steps_taken: taken,
+        end: if sure { SurveyEnd::Sure } else { SurveyEnd::Steps },
+        right_location: answer.cell == truth_cell,
+        right_source: right,
+        in_region_50: answer.region_50.contains(&truth_cell),
+        in_region_90: answer.region_90.contains(&truth_cell),
+        answer,
         truth_eliminated: belief.hypothesis(truth).p <= 0.0,
         atmosphere_posterior: belief.atmosphere_posterior(),
         impossible_readings: impossible,

@@ -4,6 +4,7 @@
 //! hits, random policies) comes from its own generator seeded by
 //! `(seed, episode)`, so results are identical whatever the thread count.
 
+pub mod calibration;
 pub mod episode;
 pub mod samples;
 pub mod stats;
@@ -12,7 +13,7 @@ pub mod world;
 pub use episode::{EpisodeError, EpisodeResult, StepRecord, run_episode, run_episode_in, sample_hits};
 pub use world::{PlumeModel, SourcePlacement, World};
 
-use crate::config::ModelConfig;
+use crate::config::{ModelConfig, StopRule};
 use crate::grid::Cell;
 use crate::model::{Atmosphere, HitKernel};
 use crate::policy::PolicySpec;
@@ -120,6 +121,10 @@ pub struct EvalReport {
     /// The final posterior over the atmospheres, averaged over episodes.
     #[serde(default)]
     pub atmosphere_posterior_mean: Vec<f64>,
+    /// The answers under the stop rule: answered, sure and right or wrong,
+    /// calibration of the stated probability, coverage of the regions.
+    #[serde(default)]
+    pub answers: Option<calibration::AnswerReport>,
 }
 
 /// A median and a 90th percentile.
@@ -176,6 +181,23 @@ pub fn evaluate_in(
     trace: bool,
     on_episode: &(dyn Fn() + Sync),
 ) -> Result<(EvalReport, Vec<EpisodeResult>), EpisodeError> {
+    evaluate_under(world, &StopRule::paper(), kernel, cfg, spec, episodes, seed, trace, on_episode)
+}
+
+/// [`evaluate_in`] with episodes that end as `stop` says (sure, or on its
+/// budget); [`StopRule::paper`] gives exactly [`evaluate_in`]'s results.
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate_under(
+    world: &World,
+    stop: &StopRule,
+    kernel: &HitKernel,
+    cfg: &ModelConfig,
+    spec: &PolicySpec,
+    episodes: usize,
+    seed: u64,
+    trace: bool,
+    on_episode: &(dyn Fn() + Sync),
+) -> Result<(EvalReport, Vec<EpisodeResult>), EpisodeError> {
     let start = Instant::now();
     let [si, sj] = cfg.start();
     let n_hyp = kernel.n_hypotheses();
@@ -186,14 +208,44 @@ pub fn evaluate_in(
             let truth = rng.random_range(0..n_hyp);
             let policy_seed = mix_seed(seed ^ mix_seed(ep as u64 ^ 0x5EED));
             let mut policy = spec.build(cfg.grid_size, Cell::new(si, sj), policy_seed);
-            let r = run_episode_in(world, kernel, cfg, policy.as_mut(), truth, ep, &mut rng, trace);
+            let r = run_episode_in(world, stop, kernel, cfg, policy.as_mut(), truth, ep, &mut rng, trace);
             on_episode();
             r
         })
         .collect::<Result<Vec<_>, _>>()?;
     let wall_s = start.elapsed().as_secs_f64();
-    let report = summarise(&spec.label(), kernel, cfg, world, seed, &results, wall_s);
+    let mut report = summarise(&spec.label(), kernel, cfg, world, seed, &results, wall_s);
+    report.answers = Some(answers(stop, &results));
     Ok((report, results))
+}
+
+/// The answer report of episodes flown under `stop`.
+pub fn answers(stop: &StopRule, results: &[EpisodeResult]) -> calibration::AnswerReport {
+    let outcomes: Vec<calibration::Outcome> = results
+        .iter()
+        .map(|r| {
+            let a = &r.answer;
+            calibration::Outcome {
+                // Without the rule: sure if the final answer reached its confidence.
+                sure: if stop.enabled {
+                    r.end == crate::stop::SurveyEnd::Sure
+                } else {
+                    a.stated_p(stop.on) >= stop.confidence
+                },
+                location_p: a.cell_p,
+                right_location: r.right_location,
+                source_p: a.source_p,
+                right_source: r.right_source,
+                in_region_50: r.in_region_50,
+                in_region_90: r.in_region_90,
+                region_50_cells: a.region_50.len(),
+                region_90_cells: a.region_90.len(),
+                steps: r.steps_taken,
+                flight_s: None,
+            }
+        })
+        .collect();
+    calibration::AnswerReport::new(*stop, &outcomes)
 }
 
 /// Builds the report of a set of episode results.
@@ -282,5 +334,6 @@ pub fn summarise(
         episodes_per_s: n as f64 / wall_s.max(1e-9),
         threads: rayon::current_num_threads(),
         model: cfg.clone(),
+        answers: None,
     }
 }

@@ -193,6 +193,7 @@ pub fn write(
 mod tests {
     use super::*;
     use crate::config::ModelConfig;
+    use crate::config::StopRule;
     use crate::eval::{World, run_episode_in};
     use crate::policy::PolicySpec;
     use rand::SeedableRng;
@@ -204,8 +205,18 @@ mod tests {
         let spec = PolicySpec::default();
         let mut policy = spec.build(cfg.grid_size, Cell::new(cfg.start()[0], cfg.start()[1]), 3);
         let mut rng = rand_pcg::Pcg64::seed_from_u64(5);
-        let r =
-            run_episode_in(&World::default(), &kernel, &cfg, policy.as_mut(), 40, 0, &mut rng, true).unwrap();
+        let r = run_episode_in(
+            &World::default(),
+            &StopRule::paper(),
+            &kernel,
+            &cfg,
+            policy.as_mut(),
+            40,
+            0,
+            &mut rng,
+            true,
+        )
+        .unwrap();
         let s = collect(&kernel, cfg.steps, std::slice::from_ref(&r)).unwrap();
         assert_eq!(s.steps_left.len(), cfg.steps - 1);
         assert_eq!(s.steps_left[0], (cfg.steps - 1) as f32);

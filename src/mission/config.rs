@@ -5,7 +5,7 @@
 //! of links or missions. Absent keys take the defaults below; present but
 //! invalid values are errors that name the key and the value.
 
-use crate::config::{BeliefConfig, ConfigError, ModelConfig};
+use crate::config::{BeliefConfig, ConfigError, ModelConfig, StopRule};
 use crate::eval::World;
 use crate::link::Endpoint;
 use crate::model::HitKernel;
@@ -65,6 +65,13 @@ impl FileConfig {
         let text = std::fs::read_to_string(path)
             .map_err(|e| ConfigError::Read { path: path.display().to_string(), source: e })?;
         Self::from_toml(&text, &path.display().to_string())
+    }
+}
+
+impl FileConfig {
+    /// How the survey is flown: the planners' horizon and the stop rule.
+    pub fn plan(&self) -> crate::mission::survey::Plan {
+        crate::mission::survey::Plan { horizon_steps: self.model.steps, stop: self.survey.stop }
     }
 }
 
@@ -344,6 +351,8 @@ pub struct SurveySection {
     pub override_wait_s: f64,
     /// On SIGINT/SIGTERM: `hold` or `rtl`.
     pub on_shutdown: ShutdownAction,
+    /// `[survey.stop]`: end when the answer is sure, or on the budget.
+    pub stop: StopRule,
 }
 
 /// What a shutdown request does with an airborne vehicle.
@@ -385,6 +394,7 @@ impl Default for SurveySection {
             resume_after_override: false,
             override_wait_s: 60.0,
             on_shutdown: ShutdownAction::Hold,
+            stop: StopRule::default(),
         }
     }
 }
@@ -482,6 +492,7 @@ pub fn validate(
     if survey.depth == 0 {
         return Err(invalid("survey.depth", survey.depth, "must be at least 1"));
     }
+    survey.stop.validate()?;
     if !(0.0..=100.0).contains(&survey.min_battery_pct) {
         return Err(invalid("survey.min_battery_pct", survey.min_battery_pct, "must be 0..=100"));
     }

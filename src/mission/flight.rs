@@ -32,6 +32,7 @@ impl Mission<'_> {
         }
         self.event("control retaken after restart");
         self.flying = true;
+        self.airborne_at.get_or_insert(Instant::now());
         Ok(())
     }
 
@@ -76,6 +77,10 @@ impl Mission<'_> {
             if obs.clipped {
                 self.event(&format!("reading {} clipped to {} hits", reading.hits, obs.hits));
             }
+            let budget_s = cfg.survey.stop.max_flight_s;
+            if budget_s > 0.0 && !survey.done() && self.flight_s() >= budget_s {
+                survey.end_on_time();
+            }
             let action = survey.decide(cell).map_err(|e| Stop::Failed(e.to_string()))?;
             let compute_us = compute.elapsed().as_secs_f64() * 1e6;
             let step = survey.taken() - 1;
@@ -112,7 +117,18 @@ impl Mission<'_> {
                 action,
                 compute_us,
             });
-            let Some(action) = action else { return Ok(()) };
+            let Some(action) = action else {
+                let a = survey.answer();
+                self.event(&format!(
+                    "survey ended ({}): cell ({}, {}) p={:.3}, 90% region {} cells",
+                    survey.end().map_or("budget: steps", |e| e.reason()),
+                    a.cell[0],
+                    a.cell[1],
+                    a.cell_p,
+                    a.region_90.len()
+                ));
+                return Ok(());
+            };
             if let Some(why) = self.battery_low() {
                 self.event(&format!("{why}: sample logged, returning to launch"));
                 return Err(Stop::Return(format!("{why} below the return threshold")));
@@ -189,6 +205,7 @@ impl Mission<'_> {
         }
         self.event("armed; climbing to survey altitude");
         self.flying = true;
+        self.airborne_at.get_or_insert(Instant::now());
         let alt = map.altitude_m;
         let climbed = self.wait(60.0, |t| t.pos_m.is_some_and(|(p, _)| -p[2] > alt - 1.0)).await?;
         if !climbed {

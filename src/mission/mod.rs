@@ -54,10 +54,14 @@ pub struct StepReport {
 /// How the mission ended.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MissionSummary {
-    /// `completed`, or why it stopped.
+    /// `sure`, `budget: steps` or `budget: time` when the survey ran to
+    /// its end, or why it stopped.
     pub reason: String,
-    /// Whether every step was flown.
+    /// Whether the survey ran to its own end (sure, or its budget).
     pub completed: bool,
+    /// Vehicle seconds from take-off to the end of the survey.
+    #[serde(default)]
+    pub flight_s: f64,
     /// Observations in the log.
     pub steps: usize,
     /// The final estimate.
@@ -200,6 +204,7 @@ pub async fn fly(
         resume,
         gcs: gcs.clone(),
         keeper: None,
+        airborne_at: None,
     };
     let result = m.run(kernel, &spec, &mut on_step).await;
     if let Some(keeper) = m.keeper.take() {
@@ -244,6 +249,8 @@ struct Mission<'a> {
     gcs: Option<Arc<link::Link>>,
     /// The task that re-requests telemetry streams.
     keeper: Option<tokio::task::JoinHandle<()>>,
+    /// When the vehicle took off (or control was retaken after a restart).
+    airborne_at: Option<Instant>,
 }
 
 /// What `--resume` continues from.
@@ -304,6 +311,11 @@ enum Stop {
 impl Mission<'_> {
     fn t_s(&self) -> f64 {
         self.vehicle.since_s(self.t0)
+    }
+
+    /// Vehicle seconds since take-off (0 before it).
+    fn flight_s(&self) -> f64 {
+        self.airborne_at.map_or(0.0, |t| self.vehicle.since_s(t))
     }
 
     /// Vouches for the setpoint stream for 1.5 more vehicle seconds.
@@ -422,7 +434,7 @@ impl Mission<'_> {
         let (mut survey, next) = match &self.resume {
             Some(r) => {
                 let (survey, last, mismatches) =
-                    Survey::replay(kernel, spec, start, cfg.model.steps, cfg.survey.seed, &r.records)
+                    Survey::replay(kernel, spec, start, cfg.plan(), cfg.survey.seed, &r.records)
                         .map_err(|e| MissionError::Resume(e.to_string()))?;
                 for m in mismatches {
                     tracing::warn!("{m}");
@@ -438,14 +450,14 @@ impl Mission<'_> {
                 };
                 (survey, next)
             }
-            None => (Survey::new(kernel, spec, start, cfg.model.steps, cfg.survey.seed), Some(start)),
+            None => (Survey::new(kernel, spec, start, cfg.plan(), cfg.survey.seed), Some(start)),
         };
         let outcome = match next {
             Some(next) => self.preflight_and_survey(flavor, start, next, &mut survey, on_step).await,
             None => Ok(()),
         };
         let (reason, completed) = match &outcome {
-            Ok(()) => ("completed".to_string(), true),
+            Ok(()) => (survey.end().map_or("budget: steps", |e| e.reason()).to_string(), true),
             Err(Stop::Cancelled) => ("cancelled".to_string(), false),
             Err(Stop::Failed(why)) => (why.clone(), false),
             Err(Stop::Retry) => ("interrupted".to_string(), false),
@@ -461,6 +473,8 @@ impl Mission<'_> {
             Err(Stop::Cancelled) => End::Shutdown,
             Err(_) => End::Hold,
         };
+        // The survey's own time, before the return and landing.
+        let flight_s = self.flight_s();
         self.finish(end).await;
         let map = self.map.unwrap_or(GridMap {
             origin_ne_m: [0.0, 0.0],
@@ -471,15 +485,31 @@ impl Mission<'_> {
             altitude_m: cfg.survey.altitude_m,
         });
         let estimate = survey.estimate(&map, self.vehicle.telemetry().global_deg);
-        // The final estimate is sent before the links close, not spawned.
-        let text = format!(
-            "estimate {},{} flux {} p={:.2} N{:.0} E{:.0}",
-            estimate.i, estimate.j, estimate.flux, estimate.p, estimate.north_m, estimate.east_m
-        );
-        for m in crate::telemetry::status(crate::telemetry::severity::NOTICE, &text) {
-            self.vehicle.link().send(m.clone()).await;
-            if let Some(g) = &self.gcs {
-                g.send(m).await;
+        // The end and the final estimate are sent before the links close, not spawned.
+        let ne = map.cell_ne_m(Cell::new(estimate.cell[0], estimate.cell[1]));
+        let texts = [
+            format!("survey end: {reason}"),
+            format!(
+                "answer {},{} p={:.2} N{:.0} E{:.0} 90%:{} cells",
+                estimate.cell[0],
+                estimate.cell[1],
+                estimate.cell_p,
+                ne[0],
+                ne[1],
+                estimate.region_90.len()
+            ),
+            // Last: a monitor may stop listening at the estimate.
+            format!(
+                "estimate {},{} flux {} p={:.2} N{:.0} E{:.0}",
+                estimate.i, estimate.j, estimate.flux, estimate.p, estimate.north_m, estimate.east_m
+            ),
+        ];
+        for text in &texts {
+            for m in crate::telemetry::status(crate::telemetry::severity::NOTICE, text) {
+                self.vehicle.link().send(m.clone()).await;
+                if let Some(g) = &self.gcs {
+                    g.send(m).await;
+                }
             }
         }
         // On the wire before the links close.
@@ -499,6 +529,7 @@ impl Mission<'_> {
         Ok(MissionSummary {
             reason,
             completed,
+            flight_s,
             steps: survey.taken(),
             estimate,
             log: cfg.log.path.clone(),

@@ -3,11 +3,13 @@
 //! this same code, so a log replays to exactly the estimate that was flown.
 
 use crate::belief::{Belief, BeliefError, Hypothesis};
+use crate::config::StopRule;
 use crate::flightlog::{Estimate, LogRecord};
 use crate::grid::{Action, Cell};
 use crate::mission::grid_map::GridMap;
 use crate::model::HitKernel;
 use crate::policy::{DecisionContext, Policy, PolicyError, PolicySpec};
+use crate::stop::{Answer, StopTracker, SurveyEnd};
 
 /// A reading that cannot be an observation.
 #[derive(Debug, thiserror::Error)]
@@ -25,8 +27,24 @@ pub struct Survey {
     kernel: HitKernel,
     belief: Belief,
     policy: Box<dyn Policy>,
-    steps: usize,
+    /// The planners' horizon: `[model] steps`.
+    horizon: usize,
+    /// Actions the survey may take.
+    budget: usize,
+    tracker: StopTracker,
+    answer: Answer,
+    end: Option<SurveyEnd>,
     taken: usize,
+}
+
+/// How a survey is flown: the planners' horizon (`[model] steps`) and the
+/// stop rule with its budget.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Plan {
+    /// The planners see at most this many steps left (`[model] steps`).
+    pub horizon_steps: usize,
+    /// When the survey ends.
+    pub stop: StopRule,
 }
 
 /// What one observation did.
@@ -40,15 +58,26 @@ pub struct Observed {
     pub entropy: f64,
     /// Most probable hypothesis after the update.
     pub map: Hypothesis,
+    /// The survey ended with this update: why.
+    pub end: Option<SurveyEnd>,
 }
 
 impl Survey {
-    /// A fresh survey with a uniform prior; `steps` actions after the start
-    /// observation.
-    pub fn new(kernel: HitKernel, spec: &PolicySpec, start: Cell, steps: usize, seed: u64) -> Self {
+    /// A fresh survey with a uniform prior, flown as `plan` says.
+    pub fn new(kernel: HitKernel, spec: &PolicySpec, start: Cell, plan: Plan, seed: u64) -> Self {
         let belief = Belief::uniform(&kernel);
         let policy = spec.build(kernel.grid_size(), start, seed);
-        Survey { kernel, belief, policy, steps, taken: 0 }
+        Survey {
+            answer: Answer::of(&belief),
+            kernel,
+            belief,
+            policy,
+            horizon: plan.horizon_steps.max(1),
+            budget: plan.stop.budget_steps(plan.horizon_steps),
+            tracker: StopTracker::new(plan.stop),
+            end: None,
+            taken: 0,
+        }
     }
 
     /// Restarts the belief on `kernel` (the wind measured before the first
@@ -58,6 +87,7 @@ impl Survey {
             return false;
         }
         self.belief = Belief::uniform(&kernel);
+        self.answer = Answer::of(&self.belief);
         self.kernel = kernel;
         true
     }
@@ -67,9 +97,30 @@ impl Survey {
         self.taken
     }
 
-    /// Whether every step has been observed (start observation + `steps`).
+    /// Whether the survey has ended: sure, or its budget spent.
     pub fn done(&self) -> bool {
-        self.taken > self.steps
+        self.end.is_some()
+    }
+
+    /// Why the survey ended, once it has.
+    pub fn end(&self) -> Option<SurveyEnd> {
+        self.end
+    }
+
+    /// Ends the survey on its flight-time budget (the mission keeps the
+    /// clock); an ended survey keeps its reason.
+    pub fn end_on_time(&mut self) {
+        self.end.get_or_insert(SurveyEnd::Time);
+    }
+
+    /// The answer after the latest update (cell, probabilities, regions).
+    pub fn answer(&self) -> &Answer {
+        &self.answer
+    }
+
+    /// Consecutive updates the answer has held the stop rule's confidence.
+    pub fn held(&self) -> usize {
+        self.tracker.held()
     }
 
     /// The belief.
@@ -87,7 +138,21 @@ impl Survey {
         let hits = rounded.min(top);
         self.belief.update(&self.kernel, cell, hits)?;
         self.taken += 1;
-        Ok(Observed { hits, clipped: rounded > top, entropy: self.belief.entropy(), map: self.belief.map() })
+        self.answer = Answer::of(&self.belief);
+        if self.end.is_none() {
+            if self.tracker.update(&self.answer) {
+                self.end = Some(SurveyEnd::Sure);
+            } else if self.taken > self.budget {
+                self.end = Some(SurveyEnd::Steps);
+            }
+        }
+        Ok(Observed {
+            hits,
+            clipped: rounded > top,
+            entropy: self.belief.entropy(),
+            map: self.belief.map(),
+            end: self.end,
+        })
     }
 
     /// The next action from `cell`, or `None` when the survey is complete.
@@ -95,7 +160,7 @@ impl Survey {
         if self.done() {
             return Ok(None);
         }
-        let steps_left = self.steps + 1 - self.taken;
+        let steps_left = (self.budget + 1 - self.taken).min(self.horizon);
         let ctx = DecisionContext { kernel: &self.kernel, belief: &self.belief, cell, steps_left };
         self.policy.decide(&ctx).map(Some)
     }
@@ -104,6 +169,7 @@ impl Survey {
     /// latest (lat, lon, local NED) fix for converting to latitude/longitude.
     pub fn estimate(&self, map: &GridMap, global: Option<(f64, f64, [f64; 3])>) -> Estimate {
         let h = self.belief.map();
+        let a = &self.answer;
         let ne = map.cell_ne_m(Cell::new(h.i, h.j));
         let (lat_deg, lon_deg) = match global {
             Some((lat, lon, pos)) => {
@@ -127,6 +193,10 @@ impl Survey {
             marginal_i: self.belief.marginal_i(),
             marginal_j: self.belief.marginal_j(),
             marginal_flux: self.belief.marginal_flux(),
+            cell: a.cell,
+            cell_p: a.cell_p,
+            region_50: a.region_50.clone(),
+            region_90: a.region_90.clone(),
         }
     }
 
@@ -136,18 +206,25 @@ impl Survey {
         kernel: HitKernel,
         spec: &PolicySpec,
         start: Cell,
-        steps: usize,
+        plan: Plan,
         seed: u64,
         records: &[LogRecord],
     ) -> Result<(Self, Cell, Vec<String>), ObservationError> {
-        let mut survey = Survey::new(kernel, spec, start, steps, seed);
+        let mut survey = Survey::new(kernel, spec, start, plan, seed);
         let mut cell = start;
         let mut mismatches = Vec::new();
         for rec in records {
             if let LogRecord::Observation { step, cell: c, hits, action, .. } = rec {
                 cell = Cell::new(c[0], c[1]);
                 survey.observe(cell, *hits as f64)?;
-                let chosen = survey.decide(cell).ok().flatten();
+                // A logged end that this code would have flown on is the
+                // mission's flight-time budget: end the replay there too.
+                let chosen = if action.is_none() && !survey.done() {
+                    survey.end_on_time();
+                    None
+                } else {
+                    survey.decide(cell).ok().flatten()
+                };
                 if chosen != *action {
                     mismatches.push(format!("step {step}: logged {action:?}, replay chose {chosen:?}"));
                 }

@@ -111,6 +111,32 @@ fn offset_points_in(
     pts
 }
 
+/// Adds `w` times the hit law of mean `mu` capped at `cap` to `out`: the
+/// Poisson law for `dispersion = 0`, else the negative binomial of the same
+/// mean and variance `mu + dispersion * mu²` (a Poisson whose mean varies
+/// from reading to reading by a gamma factor of squared coefficient of
+/// variation `dispersion`: the puffs of a turbulent plume).
+fn add_capped_law(mu: f64, cap: usize, w: f64, dispersion: f64, out: &mut [f64]) {
+    if !mu.is_finite() {
+        out[cap] += w;
+        return;
+    }
+    if dispersion <= 0.0 || mu <= 0.0 {
+        return add_capped_poisson(mu, cap, w, out);
+    }
+    let r = 1.0 / dispersion;
+    let q = mu / (r + mu);
+    // p(0) = (r / (r + mu))^r, then p(h + 1) = p(h) (h + r) / (h + 1) q.
+    let mut p = (r * (-q).ln_1p()).exp();
+    let mut below = 0.0;
+    for (h, slot) in out.iter_mut().enumerate().take(cap) {
+        *slot += w * p;
+        below += p;
+        p *= (h as f64 + r) / (h + 1) as f64 * q;
+    }
+    out[cap] += w * (1.0 - below).max(0.0);
+}
+
 /// Adds `w` times the Poisson law of mean `mu` capped at `cap` to `out`.
 fn add_capped_poisson(mu: f64, cap: usize, w: f64, out: &mut [f64]) {
     if !mu.is_finite() {
@@ -182,7 +208,7 @@ impl FieldLaws {
                             let at = ((((w * n_sub + sub) * nf + f) * side + ei) * side + ej) * stride;
                             let out = &mut base[at..at + cap + 1];
                             for (s, (_, wq)) in shape.iter().zip(&pts) {
-                                add_capped_poisson(phi * s, cap, *wq, out);
+                                add_capped_law(phi * s, cap, *wq, belief.dispersion, out);
                             }
                         }
                     }
@@ -253,6 +279,29 @@ mod tests {
         let paper = HitKernel::new(&cfg).unwrap();
         assert_eq!(paper.prob(3, 0, 0, 0), 1.0);
         assert!(k.prob(3, 0, 0, 0) < 0.99 && k.prob(0, 0, 0, 0) > 0.01);
+    }
+
+    #[test]
+    fn overdispersed_laws_keep_the_mean_and_widen_the_spread() {
+        // Far below the cap the capped law is the whole law: its mean is
+        // mu and its variance mu + dispersion mu^2.
+        let (mu, cap) = (1.5, 60);
+        for dispersion in [0.0, 0.4, 1.0] {
+            let mut out = vec![0.0; cap + 1];
+            add_capped_law(mu, cap, 1.0, dispersion, &mut out);
+            let total: f64 = out.iter().sum();
+            let mean: f64 = out.iter().enumerate().map(|(h, p)| h as f64 * p).sum();
+            let var: f64 = out.iter().enumerate().map(|(h, p)| (h as f64 - mean).powi(2) * p).sum();
+            assert!((total - 1.0).abs() < 1e-12, "{dispersion}: {total}");
+            assert!((mean - mu).abs() < 1e-9, "{dispersion}: {mean}");
+            assert!((var - (mu + dispersion * mu * mu)).abs() < 1e-6, "{dispersion}: {var}");
+        }
+        // More zeros than the Poisson law: a silent interval says less.
+        let (mut nb, mut pois) = (vec![0.0; 9], vec![0.0; 9]);
+        add_capped_law(3.0, 8, 1.0, 0.5, &mut nb);
+        add_capped_law(3.0, 8, 1.0, 0.0, &mut pois);
+        assert!(nb[0] > 2.0 * pois[0], "{} vs {}", nb[0], pois[0]);
+        assert!((nb.iter().sum::<f64>() - 1.0).abs() < 1e-12);
     }
 
     #[test]

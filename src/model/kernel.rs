@@ -65,6 +65,8 @@ pub struct HitKernel {
     prob: Vec<f64>,
     ln_prob: Vec<f64>,
     packed: Vec<f64x4>,
+    /// With a tempered update: `P^t` and `t ln P`, laid out as `prob`.
+    tempered: Option<(Vec<f64>, Vec<f64>)>,
 }
 
 /// Capped-Poisson probabilities of `0..=cap` hits for mean `mu`, written to
@@ -135,7 +137,9 @@ impl HitKernel {
                 let top = caps.iter().copied().max().unwrap_or(1);
                 let atmospheres = field.atmospheres().to_vec();
                 let law = |p, di, dj, c, col: &mut [f64]| field.law(p, di, dj, c, col);
-                Ok(Self::build(cfg, vec![top; cfg.fluxes.len()], caps, atmospheres, false, law))
+                let mut k = Self::build(cfg, vec![top; cfg.fluxes.len()], caps, atmospheres, false, law);
+                k.temper(belief.temper);
+                Ok(k)
             }
         }
     }
@@ -219,6 +223,37 @@ impl HitKernel {
             prob,
             ln_prob,
             packed,
+            tempered: None,
+        }
+    }
+
+    /// Tempers the Bayes update: each reading's likelihood enters raised
+    /// to the power `t` in (0, 1] (a reading counts as `t` of an
+    /// independent one; the planners' predictive laws are unchanged).
+    fn temper(&mut self, t: f64) {
+        if t >= 1.0 {
+            self.tempered = None;
+            return;
+        }
+        let ln: Vec<f64> = self.ln_prob.iter().map(|&l| (t * l).max(LN_ZERO)).collect();
+        let p = ln.iter().map(|&l| if l <= LN_ZERO { 0.0 } else { l.exp() }).collect();
+        self.tempered = Some((p, ln));
+    }
+
+    /// Whether the Bayes update is tempered (`belief.temper < 1`).
+    pub fn is_tempered(&self) -> bool {
+        self.tempered.is_some()
+    }
+
+    /// The likelihood of `h` hits as the Bayes update applies it, over the
+    /// window (`[plane][ei][ej]`), with its logarithm: the kernel's law, or
+    /// that law tempered.
+    pub fn update_planes(&self, h: usize) -> (&[f64], &[f64]) {
+        let len = self.window_len();
+        let r = h * len..(h + 1) * len;
+        match &self.tempered {
+            Some((p, ln)) => (&p[r.clone()], &ln[r]),
+            None => (&self.prob[r.clone()], &self.ln_prob[r]),
         }
     }
 

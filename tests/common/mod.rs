@@ -40,7 +40,7 @@ pub fn replay_mismatches(records: &[LogRecord]) -> Vec<String> {
         kernel,
         &spec,
         start,
-        config.model.steps,
+        config.plan(),
         config.survey.seed,
         records,
     )
