@@ -34,17 +34,25 @@ fn ardupilot_config(dir: &Path, link: &str, extra: &[(&str, &str)]) -> std::path
     config_from_docs("ardupilot.toml", dir, "ardupilot.toml", &replace)
 }
 
-/// A complete survey: 21 observations in order, RTL, landed and disarmed.
-fn assert_complete(dir: &Path, fly: &str) {
+/// A survey that ran to its own end (one of `reasons`): every observation
+/// in order, RTL, landed and disarmed; the number of observations.
+fn assert_complete(dir: &Path, fly: &str, reasons: &[&str]) -> usize {
     let records = records(&dir.join("flight.jsonl"));
     let events = logged_events(&records);
-    assert_eq!(end_reason(&records), "completed", "{events}\n{}", tail(dir, fly, 20));
-    assert_eq!(logged_steps(&records), (0..21).collect::<Vec<_>>(), "{events}");
+    let reason = end_reason(&records);
+    assert!(reasons.contains(&reason.as_str()), "{reason}: {events}\n{}", tail(dir, fly, 20));
+    let n = logged_steps(&records).len();
+    assert_eq!(logged_steps(&records), (0..n).collect::<Vec<_>>(), "{events}");
     assert!(has_event(&records, "landed and disarmed"), "{events}");
+    n
 }
 
-fn survey(test: &str, extra: &[(&str, &str)]) {
-    let Some(bench) = Bench::new(test, false, false) else { return };
+/// The stop rule's ends.
+const OWN_END: &[&str] = &["sure", "budget: steps"];
+
+/// The observations of a whole survey, `None` when skipped.
+fn survey(test: &str, extra: &[(&str, &str)], reasons: &[&str]) -> Option<usize> {
+    let bench = Bench::new(test, false, false)?;
     let (ns, dir) = (&bench.ns, bench.dir());
     let cfg = ardupilot_config(dir, "tcpout:127.0.0.1:5760", extra);
     // The daemon first, as systemd would at boot: it retries until SITL listens.
@@ -59,20 +67,31 @@ fn survey(test: &str, extra: &[(&str, &str)]) {
         tail(dir, "fly", 30),
         tail(dir, "arducopter", 10)
     );
-    assert_complete(dir, "fly");
+    Some(assert_complete(dir, "fly", reasons))
 }
 
+/// The stop rule on a real autopilot: sure before the budget of 60 moves,
+/// then home and disarmed.
 #[test]
 fn real_arducopter_whole_survey_with_infotaxis() {
-    survey("real_arducopter_whole_survey_with_infotaxis", &[]);
+    let n = survey("real_arducopter_whole_survey_with_infotaxis", &[], &["sure"]);
+    assert!(n.is_none_or(|n| n <= 61), "{n:?} observations");
 }
 
 #[test]
 fn real_arducopter_whole_survey_with_the_value_net() {
     let model = format!("policy = \"value-net\"\nmodel = \"{}/models/fc.onnx\"", env!("CARGO_MANIFEST_DIR"));
     // The shipped nets see the paper's belief.
-    let edits = [("policy = \"infotaxis\"", model.as_str()), ("kind = \"field\"", "kind = \"paper\"")];
-    survey("real_arducopter_whole_survey_with_the_value_net", &edits);
+    // A flight-time budget shorter than any sure answer (the answer must
+    // hold longer than the flight): the survey ends on its time budget.
+    let edits = [
+        ("policy = \"infotaxis\"", model.as_str()),
+        ("kind = \"field\"", "kind = \"paper\""),
+        ("hold_steps = 2 ", "hold_steps = 100 "),
+        ("max_flight_s = 0.0", "max_flight_s = 60.0"),
+    ];
+    let n = survey("real_arducopter_whole_survey_with_the_value_net", &edits, &["budget: time"]);
+    assert!(n.is_none_or(|n| (3..61).contains(&n)), "{n:?} observations");
 }
 
 /// Starts SITL, sensor and daemon; returns them once `n` observations are logged.
@@ -106,7 +125,7 @@ fn real_arducopter_operator_takeover_is_never_fought() {
     assert!(!status.success(), "an overridden survey is not complete");
     assert!(end_reason(&records).contains("override") || events.contains("override"), "{events}");
     let steps = logged_steps(&records);
-    assert!(steps.len() >= 5 && steps.len() < 21, "{steps:?}");
+    assert!(steps.len() >= 5 && steps.len() < 61, "{steps:?}");
 }
 
 #[test]
@@ -132,7 +151,7 @@ fn real_arducopter_low_battery_returns() {
     assert!(!status.success(), "a survey cut short by the battery is not complete");
     assert!(end_reason(&records).contains("battery"), "{events}");
     assert!(events.contains("returning to launch") && events.contains("landed and disarmed"), "{events}");
-    assert!(logged_steps(&records).len() < 21, "{events}");
+    assert!(logged_steps(&records).len() < 61, "{events}");
 }
 
 #[test]
@@ -151,8 +170,10 @@ fn real_arducopter_killed_and_resumed_loses_nothing() {
     let records = records(&log);
     let events = logged_events(&records);
     assert!(has_event(&records, "resumed from the log"), "{events}");
-    assert_eq!(logged_steps(&records), (0..21).collect::<Vec<_>>(), "killed after {before:?}\n{events}");
-    assert_eq!(end_reason(&records), "completed", "{events}");
+    let n = logged_steps(&records).len();
+    assert!(n > before.len(), "killed after {before:?}\n{events}");
+    assert_eq!(logged_steps(&records), (0..n).collect::<Vec<_>>(), "killed after {before:?}\n{events}");
+    assert!(OWN_END.contains(&end_reason(&records).as_str()), "{events}");
 }
 
 #[test]
@@ -180,7 +201,7 @@ fn real_arducopter_tcp_link_cut_and_back() {
     assert!(tail(dir, "relay", 20).contains("cut"), "the relay cut the link:\n{}", tail(dir, "relay", 20));
     let out = std::fs::read_to_string(dir.join("fly.log")).unwrap();
     assert!(out.contains("link reopened"), "{}", tail(dir, "fly", 30));
-    assert_complete(dir, "fly");
+    assert_complete(dir, "fly", OWN_END);
 }
 
 /// `survey.wind_from_deg = "auto"` on stock ArduCopter SITL: the daemon

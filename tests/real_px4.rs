@@ -33,8 +33,12 @@ fn real_px4_whole_survey() {
     assert!(status.success(), "fly failed:\n{}\n{}", tail(dir, "fly", 30), tail(dir, "px4", 10));
     let records = records(&log);
     let events = logged_events(&records);
-    assert_eq!(end_reason(&records), "completed", "{events}");
-    assert_eq!(logged_steps(&records), (0..21).collect::<Vec<_>>(), "{events}");
+    // The stop rule ends it sure, before its budget of 60 moves.
+    assert_eq!(end_reason(&records), "sure", "{events}");
+    let n = logged_steps(&records).len();
+    assert!(n <= 61, "{events}");
+    assert_eq!(logged_steps(&records), (0..n).collect::<Vec<_>>(), "{events}");
+    assert!(has_event(&records, "survey ended (sure)"), "{events}");
     // Started with PX4, so it armed only after PX4 reported its checks passed.
     let out = std::fs::read_to_string(dir.join("fly.log")).unwrap();
     assert!(out.contains("pre-arm checks pass"), "{}", tail(dir, "fly", 30));

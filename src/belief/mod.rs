@@ -21,6 +21,7 @@ use crate::model::kernel::LN_ZERO;
 use serde::{Deserialize, Serialize};
 use wide::f64x4;
 
+mod meander;
 mod source;
 
 /// A Bayes update that cannot be applied.
@@ -204,6 +205,7 @@ impl Belief {
         });
         let cross = cv.reduce_add() + c_tail;
         self.entropy = (-cross).max(0.0);
+        self.drift(kernel);
         Ok(z)
     }
 

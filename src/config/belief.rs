@@ -94,6 +94,15 @@ pub struct BeliefConfig {
     /// law, variance `mu + dispersion mu²`); 0 is Poisson. Puffs make
     /// turbulent readings burstier than Poisson.
     pub dispersion: f64,
+    /// The plume's meander as a latent state that moves between readings:
+    /// the plume axis' turns off the mean wind, degrees (e.g. `[-20.0,
+    /// 0.0, 20.0]`; empty = a straight plume, the default). Each state is a
+    /// nuisance hypothesis, uniform a priori.
+    pub meander_deg: Vec<f64>,
+    /// Between two readings the meander keeps its state with this
+    /// probability, else it is redrawn from its prior (a Markov chain; 1 =
+    /// a fixed, unknown turn).
+    pub meander_stay: f64,
 }
 
 impl Default for BeliefConfig {
@@ -111,6 +120,8 @@ impl Default for BeliefConfig {
             objective: Objective::Joint,
             temper: 1.0,
             dispersion: 0.0,
+            meander_deg: Vec::new(),
+            meander_stay: 0.5,
         }
     }
 }
@@ -150,6 +161,17 @@ impl BeliefConfig {
         }
         if !(0.0..0.5).contains(&self.floor) {
             return Err(invalid("belief.floor", self.floor, "must be in [0, 0.5)"));
+        }
+        if self.meander_deg.len() > 9 || self.meander_deg.iter().any(|d| !(d.is_finite() && d.abs() <= 90.0))
+        {
+            return Err(invalid(
+                "belief.meander_deg",
+                &self.meander_deg,
+                "at most 9 turns, each within +-90 degrees",
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.meander_stay) {
+            return Err(invalid("belief.meander_stay", self.meander_stay, "must be in [0, 1]"));
         }
         if !(self.dispersion.is_finite() && (0.0..=10.0).contains(&self.dispersion)) {
             return Err(invalid("belief.dispersion", self.dispersion, "must be in [0, 10]"));

@@ -40,18 +40,40 @@ pub struct Atmosphere {
     /// centre (cells, `i`, `j`) that this hypothesis fixes; zero otherwise.
     #[serde(default)]
     pub source_offset_cells: [f64; 2],
+    /// With a meandering plume: the plume axis' turn off the mean wind,
+    /// degrees, in this state of the meander (which moves between readings).
+    #[serde(default)]
+    pub meander_deg: f64,
 }
 
 impl Atmosphere {
     /// The model's own atmosphere, certain (the paper's belief).
-    pub const NOMINAL: Atmosphere =
-        Atmosphere { wind_factor: 1.0, zero_p: 0.0, prior: 1.0, source_offset_cells: [0.0, 0.0] };
+    pub const NOMINAL: Atmosphere = Atmosphere {
+        wind_factor: 1.0,
+        zero_p: 0.0,
+        prior: 1.0,
+        source_offset_cells: [0.0, 0.0],
+        meander_deg: 0.0,
+    };
+}
+
+/// The meander states of `belief` (one, straight, without a meander).
+fn meander_states(belief: &BeliefConfig) -> Vec<f64> {
+    if belief.meander_deg.is_empty() { vec![0.0] } else { belief.meander_deg.clone() }
+}
+
+/// The meander's stationary law over its states (uniform).
+pub fn meander_prior(belief: &BeliefConfig) -> Vec<f64> {
+    let n = meander_states(belief).len();
+    vec![1.0 / n as f64; n]
 }
 
 /// The nuisance hypotheses of a field belief: every wind factor with every
 /// intermittency level and, with `source_hypotheses = K > 1`, every one of
-/// the `K x K` sub-cell source positions, `(wind * n_zero + zero) * K² +
-/// sub`; prior the product of the priors (uniform where none is given).
+/// the `K x K` sub-cell source positions and, with `meander_deg`, every
+/// meander state, `((wind * n_zero + zero) * K² + sub) * n_meander +
+/// meander`; prior the product of the priors (uniform where none is
+/// given). The meander states of one hypothesis are consecutive.
 pub fn atmospheres(belief: &BeliefConfig) -> Vec<Atmosphere> {
     let norm = |prior: &[f64], len: usize| -> Vec<f64> {
         if prior.is_empty() {
@@ -64,16 +86,21 @@ pub fn atmospheres(belief: &BeliefConfig) -> Vec<Atmosphere> {
     let zp = norm(&belief.zero_prior, belief.zero_p.len());
     let k = belief.source_hypotheses.max(1);
     let mid = |a: usize| (a as f64 + 0.5) / k as f64 - 0.5;
+    let meanders = meander_states(belief);
+    let mp = meander_prior(belief);
     let mut out = Vec::new();
     for (&w, &pw) in belief.wind_factors.iter().zip(&wp) {
         for (&z, &pz) in belief.zero_p.iter().zip(&zp) {
             for sub in 0..k * k {
-                out.push(Atmosphere {
-                    wind_factor: w,
-                    zero_p: z,
-                    prior: pw * pz / (k * k) as f64,
-                    source_offset_cells: [mid(sub / k), mid(sub % k)],
-                });
+                for (&turn, &pm) in meanders.iter().zip(&mp) {
+                    out.push(Atmosphere {
+                        wind_factor: w,
+                        zero_p: z,
+                        prior: pw * pz * pm / (k * k) as f64,
+                        source_offset_cells: [mid(sub / k), mid(sub % k)],
+                        meander_deg: turn,
+                    });
+                }
             }
         }
     }
@@ -160,6 +187,7 @@ fn add_capped_poisson(mu: f64, cap: usize, w: f64, out: &mut [f64]) {
 pub(crate) struct FieldLaws {
     atmospheres: Vec<Atmosphere>,
     n_sub: usize,
+    n_meander: usize,
     n_flux: usize,
     n_zero: usize,
     half: f64,
@@ -169,7 +197,7 @@ pub(crate) struct FieldLaws {
     /// Each flux's cap.
     caps: Vec<u32>,
     floor: f64,
-    /// `[wind][flux][ei][ej][0..=cap_flux]`, `stride` apart.
+    /// `[wind][meander][sub][flux][ei][ej][0..=cap_flux]`, `stride` apart.
     base: Vec<f64>,
 }
 
@@ -184,8 +212,13 @@ impl FieldLaws {
         let n_sub = nsub_axis * nsub_axis;
         let nf = cfg.fluxes.len();
         let nw = belief.wind_factors.len();
-        let mut base = vec![0.0; nw * n_sub * nf * side * side * stride];
-        for sub in 0..n_sub {
+        let meanders = meander_states(belief);
+        let nm = meanders.len();
+        let mut base = vec![0.0; nw * nm * n_sub * nf * side * side * stride];
+        for (sub, (m, &turn)) in (0..n_sub).flat_map(|s| meanders.iter().enumerate().map(move |t| (s, t))) {
+            // The plume axis turned by `turn`: the law at offset x is the
+            // straight plume's at x turned back.
+            let (sin, cos) = turn.to_radians().sin_cos();
             let centre = [
                 ((sub / nsub_axis) as f64 + 0.5) / nsub_axis as f64 - 0.5,
                 ((sub % nsub_axis) as f64 + 0.5) / nsub_axis as f64 - 0.5,
@@ -201,11 +234,13 @@ impl FieldLaws {
                         let (di, dj) = (half - ei as f64, half - ej as f64);
                         // Mean hits are linear in the flux: one plume shape per point.
                         for (s, (d, _)) in shape.iter_mut().zip(&pts) {
-                            *s = plume.mean_hits_at_offset(1.0, di + d[0], dj + d[1]);
+                            let (x, y) = (di + d[0], dj + d[1]);
+                            *s = plume.mean_hits_at_offset(1.0, cos * x + sin * y, cos * y - sin * x);
                         }
                         for (f, (&phi, &cap)) in cfg.fluxes.iter().zip(caps).enumerate() {
                             let cap = cap as usize;
-                            let at = ((((w * n_sub + sub) * nf + f) * side + ei) * side + ej) * stride;
+                            let at =
+                                (((((w * nm + m) * n_sub + sub) * nf + f) * side + ei) * side + ej) * stride;
                             let out = &mut base[at..at + cap + 1];
                             for (s, (_, wq)) in shape.iter().zip(&pts) {
                                 add_capped_law(phi * s, cap, *wq, belief.dispersion, out);
@@ -217,6 +252,7 @@ impl FieldLaws {
         }
         FieldLaws {
             n_sub,
+            n_meander: nm,
             atmospheres: atmospheres(belief),
             n_flux: nf,
             n_zero: belief.zero_p.len(),
@@ -238,11 +274,12 @@ impl FieldLaws {
     /// (`top` = `Nhits - 1`).
     pub(crate) fn law(&self, plane: usize, di: f64, dj: f64, top: usize, out: &mut [f64]) {
         let (a, f) = (plane / self.n_flux, plane % self.n_flux);
-        let (sub, w) = (a % self.n_sub, a / self.n_sub / self.n_zero);
+        let (m, rest) = (a % self.n_meander, a / self.n_meander);
+        let (sub, w) = (rest % self.n_sub, rest / self.n_sub / self.n_zero);
         let z = self.atmospheres[a].zero_p;
         let (ei, ej) = ((self.half - di) as usize, (self.half - dj) as usize);
-        let at =
-            ((((w * self.n_sub + sub) * self.n_flux + f) * self.side + ei) * self.side + ej) * self.stride;
+        let group = (w * self.n_meander + m) * self.n_sub + sub;
+        let at = (((group * self.n_flux + f) * self.side + ei) * self.side + ej) * self.stride;
         let eps = self.floor;
         let cap = self.caps[f] as usize;
         for (h, o) in out.iter_mut().enumerate().take(top + 1) {

@@ -67,6 +67,19 @@ pub struct HitKernel {
     packed: Vec<f64x4>,
     /// With a tempered update: `P^t` and `t ln P`, laid out as `prob`.
     tempered: Option<(Vec<f64>, Vec<f64>)>,
+    /// With a meandering plume: how its state moves between readings.
+    meander: Option<Meander>,
+}
+
+/// The meander's Markov chain: between two readings its state stays with
+/// probability `stay`, else it is redrawn from `prior`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Meander {
+    /// Probability of keeping the state.
+    pub stay: f64,
+    /// The stationary law over the states (the states of one hypothesis
+    /// are consecutive atmospheres).
+    pub prior: Vec<f64>,
 }
 
 /// Capped-Poisson probabilities of `0..=cap` hits for mean `mu`, written to
@@ -139,6 +152,10 @@ impl HitKernel {
                 let law = |p, di, dj, c, col: &mut [f64]| field.law(p, di, dj, c, col);
                 let mut k = Self::build(cfg, vec![top; cfg.fluxes.len()], caps, atmospheres, false, law);
                 k.temper(belief.temper);
+                let prior = crate::model::field::meander_prior(belief);
+                if prior.len() > 1 && belief.meander_stay < 1.0 {
+                    k.meander = Some(Meander { stay: belief.meander_stay, prior });
+                }
                 Ok(k)
             }
         }
@@ -224,7 +241,13 @@ impl HitKernel {
             ln_prob,
             packed,
             tempered: None,
+            meander: None,
         }
+    }
+
+    /// The meander's chain, if the belief has one.
+    pub fn meander(&self) -> Option<&Meander> {
+        self.meander.as_ref()
     }
 
     /// Tempers the Bayes update: each reading's likelihood enters raised
