@@ -64,6 +64,25 @@ fn estimate_line(e: &plumepilot::flightlog::Estimate) -> String {
     )
 }
 
+/// The answer (the most probable cell, marginal over flux) and its credible
+/// regions, two lines.
+fn answer_lines(e: &plumepilot::flightlog::Estimate, map: &plumepilot::mission::grid_map::GridMap) -> String {
+    let cells =
+        |r: &[[usize; 2]]| r.iter().map(|c| format!("({},{})", c[0], c[1])).collect::<Vec<_>>().join(" ");
+    let ne = map.cell_ne_m(Cell::new(e.cell[0], e.cell[1]));
+    format!(
+        "answer:   cell ({}, {}) p={:.3} at N {:.1} m E {:.1} m\nregions:  50% {}   90% {} ({} cells)",
+        e.cell[0],
+        e.cell[1],
+        e.cell_p,
+        ne[0],
+        ne[1],
+        cells(&e.region_50),
+        cells(&e.region_90),
+        e.region_90.len()
+    )
+}
+
 fn print_step(s: &StepReport) {
     let (i, j, flux, p) = s.map;
     let action = s.action.map_or("end".to_string(), |a| format!("{a:?}"));
@@ -298,19 +317,7 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
         });
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
-        let cells =
-            |r: &[[usize; 2]]| r.iter().map(|c| format!("({},{})", c[0], c[1])).collect::<Vec<_>>().join(" ");
-        let ne = result.mission.map.cell_ne_m(Cell::new(e.cell[0], e.cell[1]));
-        println!(
-            "answer:   cell ({}, {}) p={:.3} at N {:.1} m E {:.1} m",
-            e.cell[0], e.cell[1], e.cell_p, ne[0], ne[1]
-        );
-        println!(
-            "regions:  50% {}   90% {} ({} cells)",
-            cells(&e.region_50),
-            cells(&e.region_90),
-            e.region_90.len()
-        );
+        println!("{}", answer_lines(e, &result.mission.map));
         println!(
             "estimate: cell ({}, {}) flux {} p={:.3} at N {:.1} m E {:.1} m{}",
             e.i,
@@ -358,6 +365,7 @@ pub fn fly(args: &FlyArgs) -> Result<()> {
         mission::fly(&cfg, args.time_scale, args.resume.as_deref(), cancel, print_step).await
     })?;
     let e = &summary.estimate;
+    println!("{}", answer_lines(e, &summary.map));
     println!("{} ({}; log {})", estimate_line(e), summary.reason, summary.log.display());
     // A requested stop (SIGINT/SIGTERM) is a clean exit.
     if !summary.completed && summary.reason != "cancelled" {
@@ -406,6 +414,7 @@ pub fn replay(args: &ReplayArgs) -> Result<()> {
     if args.json {
         println!("{}", serde_json::to_string_pretty(&e)?);
     } else {
+        println!("{}", answer_lines(&e, &map));
         println!("{} ({} observations)", estimate_line(&e), survey.taken());
     }
     if let Some(out) = &args.plot {

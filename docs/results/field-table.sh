@@ -3,6 +3,9 @@
 # column, 5,000 episodes a cell, seed 1 (the same episodes in every cell).
 # Writes docs/results/field/ROW--COLUMN.json; field_table.py prints the
 # markdown. Usage: bash docs/results/field-table.sh [EPISODES [COLUMN]]
+# The field columns use the field belief of that table (field-plain.toml:
+# Poisson laws, plain Bayes), not today's calibrated default; the
+# "sure answers" table (sure-table.sh) has both.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 episodes="${1:-5000}"
@@ -24,11 +27,11 @@ rows=(
 )
 columns=(
   "paper-infotaxis|--belief paper"
-  "field-infotaxis|--belief field"
-  "field-source-infotaxis|--belief field --objective source"
+  "field-infotaxis|--belief field --config docs/results/field-plain.toml"
+  "field-source-infotaxis|--belief field --config docs/results/field-plain.toml --objective source"
   "paper-fc-success|--belief paper --policy value-net --model models/fc-success.onnx"
   "field-subcell3-infotaxis|--belief field --config docs/results/field-subcell3.toml"
-  "field-fc-field|--belief field --policy value-net --model models/fc-field.onnx"
+  "field-fc-field|--belief field --config docs/results/field-plain.toml --policy value-net --model models/fc-field.onnx"
 )
 only="${2:-}"   # a column name: run only that column
 for row in "${rows[@]}"; do

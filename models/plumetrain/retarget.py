@@ -18,7 +18,8 @@ def retarget(model: Path, samples: Path, out: Path, command: str) -> dict:
     same weights and objective, that belief's signature, and check values
     recomputed on that belief's check walks. The net sees only the (cell,
     flux) marginal, which both beliefs have; the metadata keeps the
-    signature it was trained for. Refuses a model for another grid, flux
+    signature it was trained for (a net retargeted before keeps its first).
+    Refuses a model for another grid, flux
     list, plume, episode length or belief kind."""
     import onnx
     import onnxruntime as ort
@@ -40,9 +41,12 @@ def retarget(model: Path, samples: Path, out: Path, command: str) -> dict:
     meta["signature"] = target
     meta["check"] = [{"observations": w["observations"], "steps_left": w["steps_left"], "value": v}
                      for w, v in zip(walks, values)]
+    # A net retargeted before keeps the signature it was trained for and
+    # the commands that brought it here.
+    earlier = meta["training"].get("retargeted") or {}
     meta["training"]["retargeted"] = {
-        "trained_for": trained_for,
-        "commands": [command],
+        "trained_for": earlier.get("trained_for", trained_for),
+        "commands": earlier.get("commands", []) + [command],
         "why": "the net sees only the (cell, flux) marginal; it was trained on the one-atmosphere field belief"
                " and plans on the marginal of the belief with the atmosphere as nuisance hypotheses",
     }

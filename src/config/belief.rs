@@ -54,7 +54,9 @@ pub enum Objective {
 }
 
 /// The `[belief]` table. Absent keys take the documented defaults (the
-/// field belief of a multicopter hovering within half a metre).
+/// field belief of a multicopter hovering within half a metre, with
+/// negative-binomial hit laws of dispersion 0.5 and a 0.8-tempered update:
+/// the calibrated default of docs/results.md, "Sure answers").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct BeliefConfig {
@@ -118,8 +120,8 @@ impl Default for BeliefConfig {
             zero_prior: Vec::new(),
             floor: 1e-3,
             objective: Objective::Joint,
-            temper: 1.0,
-            dispersion: 0.0,
+            temper: 0.8,
+            dispersion: 0.5,
             meander_deg: Vec::new(),
             meander_stay: 0.5,
         }

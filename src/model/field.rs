@@ -381,6 +381,7 @@ mod tests {
             wind_factors: vec![1.0],
             zero_p: vec![0.0],
             floor: 0.0,
+            dispersion: 0.0,
             ..BeliefConfig::default()
         };
         let k = HitKernel::for_belief(&cfg, &belief, 10.0).unwrap();
