@@ -72,6 +72,24 @@ fn field(c: &mut Criterion) {
         let mut policy = Infotaxis { objective, ..Infotaxis::default() };
         c.bench_function(name, |b| b.iter(|| policy.decide(black_box(&ctx)).unwrap()));
     }
+    // The field belief before the calibration knobs (Poisson laws, plain
+    // Bayes): the default's negative-binomial laws and tempered update
+    // should cost the same.
+    let plain = BeliefConfig { dispersion: 0.0, temper: 1.0, ..BeliefConfig::default() };
+    let kp = HitKernel::for_belief(&cfg, &plain, 10.0).unwrap();
+    let bp = mid_episode(&kp);
+    c.bench_function("field_plain_bayes_update", |b| {
+        b.iter_batched_ref(
+            || bp.clone(),
+            |bel| bel.update(&kp, black_box(Cell::new(4, 6)), 3).unwrap(),
+            criterion::BatchSize::SmallInput,
+        )
+    });
+    let ctx_plain = DecisionContext { kernel: &kp, belief: &bp, cell: Cell::new(4, 6), steps_left: 15 };
+    let mut policy = Infotaxis::default();
+    c.bench_function("field_plain_infotaxis_decision", |b| {
+        b.iter(|| policy.decide(black_box(&ctx_plain)).unwrap())
+    });
     // 3 x 3 sub-cell source hypotheses: 9 times the hypotheses.
     let sub = BeliefConfig { source_hypotheses: 3, ..BeliefConfig::default() };
     let k = HitKernel::for_belief(&cfg, &sub, 10.0).unwrap();

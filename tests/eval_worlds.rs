@@ -61,7 +61,10 @@ fn the_field_belief_holds_where_the_papers_breaks() {
     let cfg = ModelConfig::default();
     let world = World { source: SourcePlacement::Continuous, position_sd_m: 0.5, ..World::default() };
     let paper = HitKernel::new(&cfg).unwrap();
-    let field = HitKernel::for_belief(&cfg, &BeliefConfig::default(), world.cell_m).unwrap();
+    // The field belief of the field table (Poisson laws, plain Bayes); the
+    // calibrated default is checked below.
+    let plain = BeliefConfig { dispersion: 0.0, temper: 1.0, ..BeliefConfig::default() };
+    let field = HitKernel::for_belief(&cfg, &plain, world.cell_m).unwrap();
     let (p, _) = evaluate_in(&world, &paper, &cfg, &infotaxis(), 400, 1, false, &|| {}).unwrap();
     let (f, results) = evaluate_in(&world, &field, &cfg, &infotaxis(), 400, 1, false, &|| {}).unwrap();
     assert_eq!((p.belief.as_str(), f.belief.as_str()), ("paper", "field"));
@@ -82,6 +85,13 @@ fn the_field_belief_holds_where_the_papers_breaks() {
     // finds most sources; the paper's belief keeps its exact results.
     let (fp, _) = evaluate_in(&World::default(), &field, &cfg, &infotaxis(), 400, 1, false, &|| {}).unwrap();
     assert!(fp.success > 0.3, "field belief in the paper's world: {}", fp.success);
+    // The default is slower to be sure and sure less often wrongly: it
+    // never rules the truth out, and ends confidently wrong less often still.
+    let calibrated = HitKernel::for_belief(&cfg, &BeliefConfig::default(), world.cell_m).unwrap();
+    let (d, results) = evaluate_in(&world, &calibrated, &cfg, &infotaxis(), 400, 1, false, &|| {}).unwrap();
+    assert!(results.iter().all(|e| !e.truth_eliminated && e.impossible_readings == 0));
+    assert!(d.success > p.success, "default {} against paper {}", d.success, p.success);
+    assert!(d.confidently_wrong < f.confidently_wrong, "{} vs {}", d.confidently_wrong, f.confidently_wrong);
 }
 
 #[test]

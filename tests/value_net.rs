@@ -108,8 +108,11 @@ fn shipped_models_load_match_the_trainer_and_play() {
         let mut exact = ValueNetPolicy::new(net.clone(), 1, 1e-9);
         let mut skipping = ValueNetPolicy::new(net.clone(), 1, 1e-9).with_skip_mass(0.01);
         let (qe, qs) = (exact.action_values(&ctx).unwrap(), skipping.action_values(&ctx).unwrap());
+        // The field belief's negative-binomial laws spread each move's
+        // outcomes wider: fewer fall under 1% of its probability.
+        let share = if kernel.is_paper() { 2 } else { 5 };
         assert!(
-            skipping.evaluated() * 3 < exact.evaluated() * 2,
+            skipping.evaluated() * (share + 1) < exact.evaluated() * share,
             "{} of {}",
             skipping.evaluated(),
             exact.evaluated()
@@ -149,10 +152,10 @@ fn shipped_models_load_match_the_trainer_and_play() {
         assert_eq!(a.success, b.success);
         assert_eq!(a.cumulative_entropy_mean, b.cumulative_entropy_mean);
         // Well below 20 steps at the uniform prior's entropy (90 nats of
-        // 128 for the paper's belief; 80% of it for the field's 9,075
-        // hypotheses).
+        // 128 for the paper's belief; 85% of it for the field's 9,075
+        // hypotheses, whose tempered update learns more slowly).
         let prior = Belief::uniform(kernel).entropy();
-        let cap = if kernel.is_paper() { 90.0 } else { 0.8 * 20.0 * prior };
+        let cap = if kernel.is_paper() { 90.0 } else { 0.85 * 20.0 * prior };
         assert!(a.cumulative_entropy_mean < cap, "{}: {}", path.display(), a.cumulative_entropy_mean);
     }
 }

@@ -5,7 +5,9 @@
 # markdown. Usage: bash docs/results/field-table.sh [EPISODES [COLUMN]]
 # The field columns use the field belief of that table (field-plain.toml:
 # Poisson laws, plain Bayes), not today's calibrated default; the
-# "sure answers" table (sure-table.sh) has both.
+# "sure answers" table (sure-table.sh) has both. The fc-field column runs
+# the net on the belief it is retargeted to, today's default (the table's
+# column was measured at commit f92b184, with the net on the plain belief).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 episodes="${1:-5000}"
@@ -13,25 +15,15 @@ bin=target/debug/plumepilot
 cargo build --quiet
 out=docs/results/field
 mkdir -p "$out"
-c="--world-source continuous"
-cs="$c --world-position-sd-m 0.5"
-rows=(
-  "paper|"
-  "continuous|$c"
-  "continuous-sd05|$cs"
-  "continuous-sd05-V05|$cs --world-V 1"
-  "continuous-sd05-V15|$cs --world-V 3"
-  "continuous-sd05-V2|$cs --world-V 4"
-  "continuous-sd05-zero03|$cs --world-zero-p 0.3"
-  "continuous-sd05-wind15|$cs --world-wind-offset-deg 15"
-)
+# shellcheck source=docs/results/worlds.sh
+source docs/results/worlds.sh
 columns=(
   "paper-infotaxis|--belief paper"
   "field-infotaxis|--belief field --config docs/results/field-plain.toml"
   "field-source-infotaxis|--belief field --config docs/results/field-plain.toml --objective source"
   "paper-fc-success|--belief paper --policy value-net --model models/fc-success.onnx"
   "field-subcell3-infotaxis|--belief field --config docs/results/field-subcell3.toml"
-  "field-fc-field|--belief field --config docs/results/field-plain.toml --policy value-net --model models/fc-field.onnx"
+  "field-fc-field|--belief field --policy value-net --model models/fc-field.onnx"
 )
 only="${2:-}"   # a column name: run only that column
 for row in "${rows[@]}"; do

@@ -16,7 +16,7 @@ planners=(
   "paper-infotaxis|--belief paper --no-stop"
   "field-infotaxis|--belief field --config docs/results/field-plain.toml --no-stop"
   "paper-fc-success|--belief paper --policy value-net --model models/fc-success.onnx --no-stop"
-  "field-fc-field|--belief field --config docs/results/field-plain.toml --policy value-net --model models/fc-field.onnx --no-stop"
+  "field-fc-field|--belief field --policy value-net --model models/fc-field.onnx --no-stop"
 )
 for plume in mean filament; do
   for p in "${planners[@]}"; do

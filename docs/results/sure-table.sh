@@ -14,21 +14,12 @@ bin=target/debug/plumepilot
 cargo build --quiet
 out=docs/results/sure
 mkdir -p "$out"
-c="--world-source continuous"
-cs="$c --world-position-sd-m 0.5"
-rows=(
-  "paper|"
-  "continuous|$c"
-  "continuous-sd05|$cs"
-  "continuous-sd05-V05|$cs --world-V 1"
-  "continuous-sd05-V15|$cs --world-V 3"
-  "continuous-sd05-V2|$cs --world-V 4"
-  "continuous-sd05-zero03|$cs --world-zero-p 0.3"
-  "continuous-sd05-wind15|$cs --world-wind-offset-deg 15"
-)
+# shellcheck source=docs/results/worlds.sh
+source docs/results/worlds.sh
 planners=(
   "field-default|--belief field"
   "field-plain|--belief field --config docs/results/field-plain.toml"
+  "paper-infotaxis|--belief paper"
   "field-fc-field|--belief field --policy value-net --model models/fc-field.onnx"
 )
 for p in "${planners[@]}"; do

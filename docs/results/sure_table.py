@@ -17,7 +17,7 @@ rows = [
     ("flights-mean", "flights: mean plume"),
     ("flights-filament", "flights: filament plume"),
 ]
-planners = sys.argv[1:] or ["field-default", "field-plain", "field-fc-field"]
+planners = sys.argv[1:] or ["field-default", "field-plain", "paper-infotaxis", "field-fc-field"]
 
 
 def cell(a):
