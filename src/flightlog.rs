@@ -225,6 +225,14 @@ pub fn read_log(path: &Path) -> Result<Vec<LogRecord>, LogError> {
             continue;
         }
         match serde_json::from_str(line) {
+            Ok(LogRecord::Start { t_unix_s, version, mut config, flavor, map, time_scale }) => {
+                // A log from before the stop rule flew the paper's protocol:
+                // replay and resume must not end it sooner than it was flown.
+                if !line.contains("\"stop\":{") {
+                    config.survey.stop = crate::config::StopRule::paper();
+                }
+                out.push(LogRecord::Start { t_unix_s, version, config, flavor, map, time_scale });
+            }
             Ok(rec) => out.push(rec),
             Err(_) if k == last => tracing::warn!(path = %name, "ignoring a truncated last line"),
             Err(source) => return Err(LogError::Parse { path: name, line: k + 1, source }),
@@ -234,4 +242,45 @@ pub fn read_log(path: &Path) -> Result<Vec<LogRecord>, LogError> {
         return Err(LogError::NoStart(name));
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::StopRule;
+    use crate::grid::Cell;
+
+    #[test]
+    fn a_log_from_before_the_stop_rule_replays_the_papers_protocol() {
+        let dir = tempfile::tempdir().unwrap();
+        let start = LogRecord::Start {
+            t_unix_s: 0.0,
+            version: "0.1.0".into(),
+            config: Box::default(),
+            flavor: Flavor::Px4,
+            map: GridMap {
+                origin_ne_m: [0.0, 0.0],
+                start: Cell::new(5, 5),
+                grid_size: 11,
+                cell_m: 10.0,
+                wind_from_deg: 270.0,
+                altitude_m: 10.0,
+            },
+            time_scale: 1.0,
+        };
+        let line = serde_json::to_string(&start).unwrap();
+        assert!(line.contains("\"stop\":{"), "{line}");
+        // Today's log keeps its rule; an old one (no `stop`) flew 20 moves.
+        let (now, old) = (dir.path().join("now.jsonl"), dir.path().join("old.jsonl"));
+        std::fs::write(&now, format!("{line}\n")).unwrap();
+        let stripped = line.replace(&format!(",\"stop\":{}", serde_json::to_string(&StopRule::default()).unwrap()), "");
+        assert!(!stripped.contains("\"stop\""), "{stripped}");
+        std::fs::write(&old, format!("{stripped}\n")).unwrap();
+        let rule = |p: &Path| match read_log(p).unwrap().remove(0) {
+            LogRecord::Start { config, .. } => config.survey.stop,
+            other => panic!("{other:?}"),
+        };
+        assert_eq!(rule(&now), StopRule::default());
+        assert_eq!(rule(&old), StopRule::paper());
+    }
 }
