@@ -273,7 +273,8 @@ mod tests {
         // Today's log keeps its rule; an old one (no `stop`) flew 20 moves.
         let (now, old) = (dir.path().join("now.jsonl"), dir.path().join("old.jsonl"));
         std::fs::write(&now, format!("{line}\n")).unwrap();
-        let stripped = line.replace(&format!(",\"stop\":{}", serde_json::to_string(&StopRule::default()).unwrap()), "");
+        let stripped =
+            line.replace(&format!(",\"stop\":{}", serde_json::to_string(&StopRule::default()).unwrap()), "");
         assert!(!stripped.contains("\"stop\""), "{stripped}");
         std::fs::write(&old, format!("{stripped}\n")).unwrap();
         let rule = |p: &Path| match read_log(p).unwrap().remove(0) {

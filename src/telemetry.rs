@@ -45,6 +45,26 @@ pub fn status(severity: u8, text: &str) -> Vec<Outbound> {
     chars.chunks(50).map(|c| Outbound::StatusText { severity, text: c.iter().collect() }).collect()
 }
 
+/// The end of a survey as STATUSTEXTs, in order: the reason, the answer
+/// (its cell at `answer_ne_m` north/east of home, its probability, the 90%
+/// region's size), and last the estimate (a monitor may stop there).
+pub fn survey_end(reason: &str, e: &crate::flightlog::Estimate, answer_ne_m: [f64; 2]) -> Vec<Outbound> {
+    let texts = [
+        format!("survey end: {reason}"),
+        format!(
+            "answer {},{} p={:.2} N{:.0} E{:.0} 90%:{} cells",
+            e.cell[0],
+            e.cell[1],
+            e.cell_p,
+            answer_ne_m[0],
+            answer_ne_m[1],
+            e.region_90.len()
+        ),
+        format!("estimate {},{} flux {} p={:.2} N{:.0} E{:.0}", e.i, e.j, e.flux, e.p, e.north_m, e.east_m),
+    ];
+    texts.iter().flat_map(|t| status(severity::NOTICE, t)).collect()
+}
+
 /// The live estimate after an observation, as NAMED_VALUE_FLOATs.
 pub fn estimate(
     step: usize,

@@ -59,7 +59,13 @@ fn pymavlink_monitor_prints_the_live_estimate() {
     let mut printed = String::new();
     out.read_to_string(&mut printed).unwrap();
     let steps = printed.lines().filter(|l| l.starts_with("step ")).count();
-    assert!(steps >= 19, "{steps} of 21 live estimates over loopback UDP:\n{printed}");
+    let flown = summary["steps"].as_u64().unwrap() as usize;
+    assert!(steps + 2 >= flown, "{steps} of {flown} live estimates over loopback UDP:\n{printed}");
+    // The end: its reason and the answer, before the estimate.
+    let end = format!("PP: survey end: {}", summary["reason"].as_str().unwrap());
+    let answer = format!("PP: answer {},{} p=", summary["answer"]["cell"][0], summary["answer"]["cell"][1]);
+    let at = |s: &str| printed.find(s).unwrap_or_else(|| panic!("{s} not in:\n{printed}"));
+    assert!(at(&end) < at(&answer) && at(&answer) < at("PP: estimate"), "{printed}");
     let e = &summary["estimate"];
     let want = format!("PP: estimate {},{} flux {}", e["i"], e["j"], e["flux"].as_f64().unwrap());
     assert!(printed.contains(&want), "{want} not in:\n{printed}");

@@ -486,30 +486,11 @@ impl Mission<'_> {
         });
         let estimate = survey.estimate(&map, self.vehicle.telemetry().global_deg);
         // The end and the final estimate are sent before the links close, not spawned.
-        let ne = map.cell_ne_m(Cell::new(estimate.cell[0], estimate.cell[1]));
-        let texts = [
-            format!("survey end: {reason}"),
-            format!(
-                "answer {},{} p={:.2} N{:.0} E{:.0} 90%:{} cells",
-                estimate.cell[0],
-                estimate.cell[1],
-                estimate.cell_p,
-                ne[0],
-                ne[1],
-                estimate.region_90.len()
-            ),
-            // Last: a monitor may stop listening at the estimate.
-            format!(
-                "estimate {},{} flux {} p={:.2} N{:.0} E{:.0}",
-                estimate.i, estimate.j, estimate.flux, estimate.p, estimate.north_m, estimate.east_m
-            ),
-        ];
-        for text in &texts {
-            for m in crate::telemetry::status(crate::telemetry::severity::NOTICE, text) {
-                self.vehicle.link().send(m.clone()).await;
-                if let Some(g) = &self.gcs {
-                    g.send(m).await;
-                }
+        let answer_ne = map.cell_ne_m(Cell::new(estimate.cell[0], estimate.cell[1]));
+        for m in crate::telemetry::survey_end(&reason, &estimate, answer_ne) {
+            self.vehicle.link().send(m.clone()).await;
+            if let Some(g) = &self.gcs {
+                g.send(m).await;
             }
         }
         // On the wire before the links close.
