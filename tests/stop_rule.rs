@@ -53,7 +53,7 @@ fn sure_means_the_rule_held_and_the_budget_is_a_budget() {
         assert_eq!(r.right_location, r.answer.cell == [r.truth % 121 / 11, r.truth % 11]);
         assert_eq!(r.in_region_90, r.answer.region_90.contains(&[r.truth % 121 / 11, r.truth % 11]));
     }
-    assert!(sure >= 10 && sure < 120, "{sure} of 120 sure: the rule must both fire and not always");
+    assert!((10..120).contains(&sure), "{sure} of 120 sure: the rule must both fire and not always");
     let a = report.answers.as_ref().unwrap();
     assert!((a.answered - sure as f64 / 120.0).abs() < 1e-12);
     assert_eq!(a.location_calibration.iter().map(|b| b.surveys).sum::<usize>(), 120);
