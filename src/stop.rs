@@ -126,16 +126,6 @@ impl StopTracker {
         StopTracker { rule, last: None, held: 0 }
     }
 
-    /// The rule.
-    pub fn rule(&self) -> &StopRule {
-        &self.rule
-    }
-
-    /// Consecutive updates the current answer has held the confidence.
-    pub fn held(&self) -> usize {
-        self.held
-    }
-
     /// Takes the answer after an update; true once it is sure (always false
     /// when the rule is off).
     pub fn update(&mut self, answer: &Answer) -> bool {

@@ -118,11 +118,6 @@ impl Survey {
         &self.answer
     }
 
-    /// Consecutive updates the answer has held the stop rule's confidence.
-    pub fn held(&self) -> usize {
-        self.tracker.held()
-    }
-
     /// The belief.
     pub fn belief(&self) -> &Belief {
         &self.belief

@@ -263,11 +263,6 @@ impl HitKernel {
         self.tempered = Some((p, ln));
     }
 
-    /// Whether the Bayes update is tempered (`belief.temper < 1`).
-    pub fn is_tempered(&self) -> bool {
-        self.tempered.is_some()
-    }
-
     /// The likelihood of `h` hits as the Bayes update applies it, over the
     /// window (`[plane][ei][ej]`), with its logarithm: the kernel's law, or
     /// that law tempered.
