@@ -125,7 +125,14 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
         let file =
             std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
         let mut out = BufWriter::new(file);
-        write_trace(&mut out, &model, &report.policy, args.seed, &results)?;
+        write_trace(
+            &mut out,
+            &model,
+            &report.policy,
+            args.seed,
+            Some((belief.clone(), world.cell_m)),
+            &results,
+        )?;
     }
     emit(&report_text(&report))?;
     if let Some(path) = &args.json {

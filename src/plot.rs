@@ -243,9 +243,14 @@ fn colour_bar<DB: DrawingBackend>(
 }
 
 /// Draws Fig. 2 for one episode of a trace: the path over the final
-/// posterior (left) and the entropy per step (right).
+/// posterior (left) and the entropy per step (right), on the belief the
+/// trace names (the paper's for a trace from before beliefs were named).
 pub fn trace_plot(trace: &Trace, episode: usize, out: &Path) -> Result<(), PlotError> {
-    trace_plot_with(trace, &HitKernel::new(&trace.model)?, episode, out)
+    let kernel = match &trace.belief {
+        Some((belief, cell_m)) => HitKernel::for_belief(&trace.model, belief, *cell_m)?,
+        None => HitKernel::new(&trace.model)?,
+    };
+    trace_plot_with(trace, &kernel, episode, out)
 }
 
 /// [`trace_plot`] with the posterior of `kernel`'s belief (a flight log's

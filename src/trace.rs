@@ -1,7 +1,7 @@
 //! `--trace` output: JSON lines, a header with the model, then every step of
 //! every episode and one summary line per episode.
 
-use crate::config::ModelConfig;
+use crate::config::{BeliefConfig, ModelConfig};
 use crate::eval::{EpisodeResult, StepRecord};
 use serde::{Deserialize, Serialize};
 use std::io::{BufRead, Write};
@@ -18,6 +18,10 @@ pub enum TraceRecord {
         policy: String,
         /// Base seed.
         seed: u64,
+        /// The belief the episodes kept, and the cell size it was built
+        /// for, metres (absent in traces from before: the paper's).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        belief: Option<(BeliefConfig, f64)>,
     },
     /// One observation.
     Step(StepRecord),
@@ -62,10 +66,11 @@ pub fn write_trace(
     model: &ModelConfig,
     policy: &str,
     seed: u64,
+    belief: Option<(BeliefConfig, f64)>,
     results: &[EpisodeResult],
 ) -> Result<(), TraceError> {
     let n = model.grid_size;
-    let header = TraceRecord::Header { model: model.clone(), policy: policy.to_string(), seed };
+    let header = TraceRecord::Header { model: model.clone(), policy: policy.to_string(), seed, belief };
     serde_json::to_writer(&mut *out, &header).map_err(std::io::Error::from)?;
     writeln!(out)?;
     for (episode, r) in results.iter().enumerate() {
@@ -93,6 +98,8 @@ pub fn write_trace(
 pub struct Trace {
     /// The model that produced it.
     pub model: ModelConfig,
+    /// The belief and cell size, metres, where the header names them.
+    pub belief: Option<(BeliefConfig, f64)>,
     /// Every record after the header.
     pub records: Vec<TraceRecord>,
 }
@@ -101,6 +108,7 @@ impl Trace {
     /// Reads a trace from JSON lines.
     pub fn read(input: impl BufRead) -> Result<Self, TraceError> {
         let mut model = None;
+        let mut belief = None;
         let mut records = Vec::new();
         for (k, line) in input.lines().enumerate() {
             let line = line?;
@@ -110,11 +118,14 @@ impl Trace {
             let rec: TraceRecord =
                 serde_json::from_str(&line).map_err(|source| TraceError::Parse { line: k + 1, source })?;
             match rec {
-                TraceRecord::Header { model: m, .. } => model = Some(m),
+                TraceRecord::Header { model: m, belief: b, .. } => {
+                    model = Some(m);
+                    belief = b;
+                }
                 other => records.push(other),
             }
         }
-        Ok(Trace { model: model.ok_or(TraceError::NoHeader)?, records })
+        Ok(Trace { model: model.ok_or(TraceError::NoHeader)?, belief, records })
     }
 
     /// A flight log as a one-episode trace (episode 0), for `plot trace`.
@@ -139,7 +150,7 @@ impl Trace {
                 prev = *action;
             }
         }
-        (!steps.is_empty()).then_some(Trace { model, records: steps })
+        (!steps.is_empty()).then_some(Trace { model, belief: None, records: steps })
     }
 
     /// The steps of one episode, in order.

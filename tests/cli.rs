@@ -67,6 +67,20 @@ fn eval_writes_the_documented_json() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("episode 60 is not in the trace"));
+    // A field-belief trace names its belief, and is drawn on it.
+    let field = dir.path().join("field.jsonl");
+    let out = bin()
+        .args(["eval", "--belief", "field", "--episodes", "2", "--quiet", "--trace"])
+        .arg(&field)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let t = plumepilot::trace::Trace::read(std::io::BufReader::new(std::fs::File::open(&field).unwrap()))
+        .unwrap();
+    let (belief, cell_m) = t.belief.expect("the trace names its belief");
+    assert_eq!((belief.kind, cell_m), (plumepilot::config::BeliefKind::Field, 10.0));
+    let out = bin().args(["plot", "trace", "--trace"]).arg(&field).arg("--out").arg(&png).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
 }
 
 #[test]
