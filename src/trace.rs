@@ -21,7 +21,7 @@ pub enum TraceRecord {
         /// The belief the episodes kept, and the cell size it was built
         /// for, metres (absent in traces from before: the paper's).
         #[serde(default, skip_serializing_if = "Option::is_none")]
-        belief: Option<(BeliefConfig, f64)>,
+        belief: Option<Box<(BeliefConfig, f64)>>,
     },
     /// One observation.
     Step(StepRecord),
@@ -70,6 +70,7 @@ pub fn write_trace(
     results: &[EpisodeResult],
 ) -> Result<(), TraceError> {
     let n = model.grid_size;
+    let belief = belief.map(Box::new);
     let header = TraceRecord::Header { model: model.clone(), policy: policy.to_string(), seed, belief };
     serde_json::to_writer(&mut *out, &header).map_err(std::io::Error::from)?;
     writeln!(out)?;
@@ -120,7 +121,7 @@ impl Trace {
             match rec {
                 TraceRecord::Header { model: m, belief: b, .. } => {
                     model = Some(m);
-                    belief = b;
+                    belief = b.map(|b| *b);
                 }
                 other => records.push(other),
             }
