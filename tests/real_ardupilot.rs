@@ -44,6 +44,7 @@ fn assert_complete(dir: &Path, fly: &str, reasons: &[&str]) -> usize {
     let n = logged_steps(&records).len();
     assert_eq!(logged_steps(&records), (0..n).collect::<Vec<_>>(), "{events}");
     assert!(has_event(&records, "landed and disarmed"), "{events}");
+    eprintln!("{fly}: {reason} after {n} observations");
     n
 }
 
