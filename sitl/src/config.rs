@@ -104,6 +104,11 @@ pub struct SitlConfig {
     pub offboard_loss_mode: Mode,
     /// Wind speed reported in the wind messages, m/s.
     pub wind_speed_m_s: f64,
+    /// The autopilot's wind estimate is not the wind: its error, per axis
+    /// (north, east), is an Ornstein-Uhlenbeck process of this standard
+    /// deviation, m/s, and correlation time [`WIND_ERROR_TAU_S`] (0 = the
+    /// true wind exactly). WIND_COV's `var_horiz` reports it.
+    pub wind_error_sd_m_s: f64,
     /// Seed of every random draw (hits, noise, faults).
     pub seed: u64,
     /// Faults to inject at given simulated times.
@@ -114,6 +119,10 @@ pub struct SitlConfig {
     /// MAVLink 2 signing key: frames out are signed, frames in must verify.
     pub signing_key: Option<[u8; 32]>,
 }
+
+/// Correlation time of the wind estimate's error, seconds (an EKF's wind
+/// states wander over tens of seconds).
+pub const WIND_ERROR_TAU_S: f64 = 30.0;
 
 impl Default for SitlConfig {
     fn default() -> Self {
@@ -132,6 +141,7 @@ impl Default for SitlConfig {
             offboard_loss_s: 1.0,
             offboard_loss_mode: Mode::Hold,
             wind_speed_m_s: 3.0,
+            wind_error_sd_m_s: 0.3,
             seed: 1,
             faults: Vec::new(),
             forward: true,

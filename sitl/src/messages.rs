@@ -185,15 +185,15 @@ impl World {
         }
     }
 
-    /// The direction the world's wind really blows from, degrees (its
-    /// meander included).
-    fn true_wind_from_deg(&self) -> f64 {
-        self.plume.wind().0
-    }
-
-    /// The world's wind speed now, m/s.
-    fn true_wind_m_s(&self) -> f64 {
-        self.cfg.wind_speed_m_s * self.plume.wind().1
+    /// The autopilot's wind estimate, the velocity the air moves with,
+    /// north and east, m/s: the world's wind now (its meander and mismatch
+    /// included) plus the estimator's error.
+    fn estimated_wind_to_m_s(&self) -> [f64; 2] {
+        let (from, factor) = self.plume.wind();
+        let to = (from + 180.0).to_radians();
+        let speed = self.cfg.wind_speed_m_s * factor;
+        let e = self.wind_error_m_s;
+        [speed * to.cos() + e[0], speed * to.sin() + e[1]]
     }
 
     pub(crate) fn build(&self, id: u32) -> Option<MavMessage> {
@@ -260,23 +260,23 @@ impl World {
                 uid: 0x504C_554D_4550_494C,
                 ..Default::default()
             }),
-            WIND_ID if self.cfg.autopilot == Autopilot::Ardupilot => MavMessage::WIND(WIND_DATA {
-                // ArduPilot reports the direction the wind comes from: the
-                // wind the world really has (its mismatch included).
-                direction: self.true_wind_from_deg().rem_euclid(360.0) as f32,
-                speed: self.true_wind_m_s() as f32,
-                speed_z: 0.0,
-            }),
+            WIND_ID if self.cfg.autopilot == Autopilot::Ardupilot => {
+                // ArduPilot reports the direction the wind comes from.
+                let [wn, we] = self.estimated_wind_to_m_s();
+                MavMessage::WIND(WIND_DATA {
+                    direction: (we.atan2(wn).to_degrees() + 180.0).rem_euclid(360.0) as f32,
+                    speed: wn.hypot(we) as f32,
+                    speed_z: 0.0,
+                })
+            }
             WIND_COV_ID if self.cfg.autopilot == Autopilot::Px4 => {
-                let to = (self.true_wind_from_deg() + 180.0).to_radians();
-                let speed = self.true_wind_m_s();
-                let (wn, we) = (speed * to.cos(), speed * to.sin());
+                let [wn, we] = self.estimated_wind_to_m_s();
                 MavMessage::WIND_COV(WIND_COV_DATA {
                     time_usec: (self.t_boot_s * 1e6) as u64,
                     wind_x: wn as f32,
                     wind_y: we as f32,
                     wind_z: 0.0,
-                    var_horiz: 0.1,
+                    var_horiz: (2.0 * self.cfg.wind_error_sd_m_s.powi(2)) as f32,
                     var_vert: 0.1,
                     wind_alt: (self.cfg.home.alt_amsl_m - v.pos_m[2]) as f32,
                     horiz_accuracy: 0.5,

@@ -76,6 +76,9 @@ pub struct World {
     rng: Pcg64,
     sensor_rng: Pcg64,
     fault_rng: Pcg64,
+    wind_rng: Pcg64,
+    /// The wind estimate's error now, north and east, m/s.
+    pub(crate) wind_error_m_s: [f64; 2],
     /// Telemetry streams by (port, message id): port `None` streams to every
     /// endpoint (PX4's default streams), `Some(p)` only to endpoint `p`
     /// (ArduPilot's are per serial port, and only once asked for).
@@ -121,6 +124,8 @@ impl World {
             rng: Pcg64::seed_from_u64(seed ^ 0x11),
             sensor_rng: Pcg64::seed_from_u64(seed ^ 0x22),
             fault_rng: Pcg64::seed_from_u64(seed ^ 0x33),
+            wind_rng: Pcg64::seed_from_u64(seed ^ 0x55),
+            wind_error_m_s: [0.0; 2],
             streams: BTreeMap::new(),
             sp_last_s: None,
             battery: 1.0,
@@ -148,6 +153,7 @@ impl World {
             cfg,
         };
         w.reset_streams();
+        w.step_wind_error(0.0);
         w
     }
 
@@ -279,6 +285,19 @@ impl World {
         }
     }
 
+    /// Advances the wind estimate's error by `dt_s` (an exact
+    /// Ornstein-Uhlenbeck step; `keep = 0` draws from its stationary law).
+    fn step_wind_error(&mut self, keep: f64) {
+        let sd = self.cfg.wind_error_sd_m_s;
+        if sd <= 0.0 {
+            return;
+        }
+        let fresh = sd * (1.0 - keep * keep).sqrt();
+        for e in &mut self.wind_error_m_s {
+            *e = keep * *e + fresh * crate::vehicle::gauss(&mut self.wind_rng);
+        }
+    }
+
     /// Advances the world by `dt_s` simulated seconds.
     pub fn step(&mut self, dt_s: f64) {
         let was_rebooting = self.rebooting();
@@ -294,6 +313,7 @@ impl World {
         if !self.rebooting() {
             self.autopilot_rules();
         }
+        self.step_wind_error((-dt_s / crate::config::WIND_ERROR_TAU_S).exp());
         for event in self.vehicle.step(dt_s, &mut self.rng) {
             match event {
                 VehicleEvent::TakeoffComplete => {

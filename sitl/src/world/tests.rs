@@ -54,3 +54,45 @@ fn a_hover_in_the_filament_plume_reads_bursts_around_eq1() {
     println!("Eq. 1 {eq1:.3}; filament mean {m:.3} var {v:.3}; mean plume mean {m0:.3} var {v0:.3}");
     assert!((m0 / eq1 - 1.0).abs() < 0.1 && v0 < 1.3 * m0, "mean plume: mean {m0:.2} var {v0:.2}");
 }
+
+/// The mock's wind estimate is an estimate: right on average, never the
+/// true wind exactly, its error wandering over tens of seconds.
+#[test]
+fn the_wind_estimate_wanders_about_the_true_wind() {
+    use crate::Autopilot;
+    use crate::messages::{WIND_COV_ID, WIND_ID};
+    let plume = PlumeConfig { wind_from_deg: 270.0, ..PlumeConfig::default() };
+    for (autopilot, id) in [(Autopilot::Px4, WIND_COV_ID), (Autopilot::Ardupilot, WIND_ID)] {
+        let mut w = World::new(SitlConfig { autopilot, plume: plume.clone(), ..SitlConfig::default() });
+        let (mut north, mut east, mut exact, mut n) = (Vec::new(), Vec::new(), 0, 0);
+        // One estimate a second for an hour.
+        for _ in 0..3600 {
+            for _ in 0..50 {
+                w.step(0.02);
+            }
+            let (wn, we) = match w.build(id) {
+                Some(MavMessage::WIND_COV(m)) => (f64::from(m.wind_x), f64::from(m.wind_y)),
+                Some(MavMessage::WIND(m)) => {
+                    let to = (f64::from(m.direction) + 180.0).to_radians();
+                    (f64::from(m.speed) * to.cos(), f64::from(m.speed) * to.sin())
+                }
+                other => panic!("{other:?}"),
+            };
+            // From the west at 3 m/s: towards the east.
+            exact += usize::from((wn.abs() + (we - 3.0).abs()) < 1e-3);
+            north.push(wn);
+            east.push(we);
+            n += 1;
+        }
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        let sd = |v: &[f64]| (v.iter().map(|x| (x - mean(v)).powi(2)).sum::<f64>() / v.len() as f64).sqrt();
+        assert_eq!(exact, 0, "{autopilot:?}: the true wind, exactly");
+        assert!(mean(&north).abs() < 0.15 && (mean(&east) - 3.0).abs() < 0.15, "{autopilot:?}");
+        assert!((0.15..0.45).contains(&sd(&north)) && (0.15..0.45).contains(&sd(&east)), "{autopilot:?}");
+        // Successive estimates a second apart move together.
+        let lag: f64 = north.windows(2).map(|p| (p[0] - mean(&north)) * (p[1] - mean(&north))).sum::<f64>()
+            / (n - 1) as f64
+            / sd(&north).powi(2);
+        assert!(lag > 0.9, "{autopilot:?}: lag-1 correlation {lag}");
+    }
+}
