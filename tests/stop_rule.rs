@@ -67,14 +67,18 @@ fn sure_means_the_rule_held_and_the_budget_is_a_budget() {
 
 #[test]
 fn the_papers_protocol_is_untouched() {
+    // `eval`'s defaults give the paper table's row exactly as published in
+    // docs/results/infotaxis.json (5,000 episodes, seed 1) before the stop
+    // rule existed.
     let cfg = ModelConfig::default();
     let k = HitKernel::new(&cfg).unwrap();
     let spec = PolicySpec::default();
-    let (a, ra) = evaluate_in(&World::default(), &k, &cfg, &spec, 200, 5, true, &|| {}).unwrap();
-    let (b, rb) =
-        evaluate_under(&World::default(), &StopRule::paper(), &k, &cfg, &spec, 200, 5, true, &|| {}).unwrap();
-    assert_eq!((a.success, a.cumulative_entropy_mean), (b.success, b.cumulative_entropy_mean));
-    assert!(ra.iter().zip(&rb).all(|(x, y)| x.steps == y.steps && x.steps_taken == 20));
+    let (a, ra) = evaluate_in(&World::default(), &k, &cfg, &spec, 5000, 1, false, &|| {}).unwrap();
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/results/infotaxis.json");
+    let published: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    assert_eq!(a.success, published["success"].as_f64().unwrap());
+    assert_eq!(a.cumulative_entropy_mean, published["cumulative_entropy_mean"].as_f64().unwrap());
+    assert!(ra.iter().all(|r| r.steps_taken == 20));
     // The answers are reported without a stop too (sure = the final answer at 0.95).
     let ans = a.answers.unwrap();
     assert!(!ans.stop.enabled && ans.steps_mean == 20.0);
