@@ -4,7 +4,7 @@ import json
 import pathlib
 
 here = pathlib.Path(__file__).parent / "field"
-rows = [
+ROWS = [
     ("paper", "paper (centred source, model atmosphere)"),
     ("continuous", "continuous source"),
     ("continuous-sd05", "continuous + 0.5 m position error"),
@@ -22,19 +22,25 @@ cols = [
     "field-subcell3-infotaxis",
     "field-fc-field",
 ]
-print("| world | " + " | ".join(cols) + " |")
-print("|---" * (len(cols) + 1) + "|")
-for key, label in rows:
-    cells = []
-    for col in cols:
-        f = here / f"{key}--{col}.json"
-        if not f.exists():
-            cells.append("-")
-            continue
-        r = json.loads(f.read_text())
-        lo, hi = r["success_ci95"]
-        cells.append(
-            f"{100 * r['success']:.1f} ({100 * lo:.1f}-{100 * hi:.1f}) / "
-            f"{100 * r['confidently_wrong']:.1f} / {r['location_error_m']['median']:.1f} m"
-        )
-    print(f"| {label} | " + " | ".join(cells) + " |")
+
+def main():
+    print("| world | " + " | ".join(cols) + " |")
+    print("|---" * (len(cols) + 1) + "|")
+    for key, label in ROWS:
+        cells = []
+        for col in cols:
+            f = here / f"{key}--{col}.json"
+            if not f.exists():
+                cells.append("-")
+                continue
+            r = json.loads(f.read_text())
+            lo, hi = r["success_ci95"]
+            cells.append(
+                f"{100 * r['success']:.1f} ({100 * lo:.1f}-{100 * hi:.1f}) / "
+                f"{100 * r['confidently_wrong']:.1f} / {r['location_error_m']['median']:.1f} m"
+            )
+        print(f"| {label} | " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main()

@@ -4,16 +4,10 @@ import json
 import pathlib
 import sys
 
+from field_table import ROWS
+
 here = pathlib.Path(__file__).parent / "sure"
-rows = [
-    ("paper", "eval: paper world"),
-    ("continuous", "eval: continuous source"),
-    ("continuous-sd05", "eval: continuous + 0.5 m"),
-    ("continuous-sd05-V05", "eval: ... V/D x0.5"),
-    ("continuous-sd05-V15", "eval: ... V/D x1.5"),
-    ("continuous-sd05-V2", "eval: ... V/D x2"),
-    ("continuous-sd05-zero03", "eval: ... intermittency 0.3"),
-    ("continuous-sd05-wind15", "eval: ... 15-degree wind offset"),
+rows = [(key, f"eval: {label}") for key, label in ROWS] + [
     ("flights-mean", "flights: mean plume"),
     ("flights-filament", "flights: filament plume"),
 ]
