@@ -58,8 +58,6 @@ pub struct Observed {
     pub entropy: f64,
     /// Most probable hypothesis after the update.
     pub map: Hypothesis,
-    /// The survey ended with this update: why.
-    pub end: Option<SurveyEnd>,
 }
 
 impl Survey {
@@ -141,13 +139,7 @@ impl Survey {
                 self.end = Some(SurveyEnd::Steps);
             }
         }
-        Ok(Observed {
-            hits,
-            clipped: rounded > top,
-            entropy: self.belief.entropy(),
-            map: self.belief.map(),
-            end: self.end,
-        })
+        Ok(Observed { hits, clipped: rounded > top, entropy: self.belief.entropy(), map: self.belief.map() })
     }
 
     /// The next action from `cell`, or `None` when the survey is complete.
