@@ -8,7 +8,7 @@
 //! the same result whatever the machine's load. Flights run in parallel
 //! (rayon), one per worker thread at a time.
 
-use crate::config::{StopOn, StopRule};
+use crate::config::StopRule;
 use crate::demo::{self, DemoOptions};
 use crate::eval::calibration::{AnswerReport, Outcome};
 use crate::eval::stats;
@@ -196,18 +196,14 @@ pub fn summarise(
     let successes = count(|r| r.success);
     let mut loc: Vec<f64> = results.iter().map(|r| r.location_error_m).filter(|x| x.is_finite()).collect();
     let flux: Vec<f64> = results.iter().map(|r| r.flux_error).filter(|x| x.is_finite()).collect();
-    let reasons = crate::eval::calibration::reasons(results.iter().map(|r| r.reason.as_str()));
+    let mut reasons = BTreeMap::new();
+    for r in results {
+        *reasons.entry(r.reason.clone()).or_insert(0) += 1;
+    }
     let outcomes: Vec<Outcome> = results
         .iter()
         .map(|r| Outcome {
-            // Without the rule: sure if the final answer reached its confidence.
-            sure: r.completed
-                && if stop.enabled {
-                    r.reason == SurveyEnd::Sure.reason()
-                } else {
-                    let stated = if stop.on == StopOn::Location { r.cell_p } else { r.p };
-                    stated >= stop.confidence
-                },
+            sure: r.completed && stop.counts_as_sure(r.reason == SurveyEnd::Sure.reason(), r.cell_p, r.p),
             location_p: r.cell_p,
             right_location: r.right_location,
             source_p: r.p,

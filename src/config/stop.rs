@@ -87,6 +87,20 @@ impl StopRule {
         if self.enabled { self.max_steps } else { model_steps }
     }
 
+    /// Whether a survey counts as answered: ended sure under the rule, or
+    /// (with the rule off) its final answer stated at least `confidence`
+    /// (the cell's `location_p` or the (cell, flux)'s `source_p`).
+    pub fn counts_as_sure(&self, ended_sure: bool, location_p: f64, source_p: f64) -> bool {
+        if self.enabled {
+            return ended_sure;
+        }
+        let stated = match self.on {
+            StopOn::Location => location_p,
+            StopOn::Source => source_p,
+        };
+        stated >= self.confidence
+    }
+
     /// Checks every value; the error names the key and the value.
     pub fn validate(&self) -> Result<(), ConfigError> {
         if !(self.confidence > 0.0 && self.confidence < 1.0) {

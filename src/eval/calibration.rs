@@ -6,7 +6,6 @@
 
 use crate::config::{StopOn, StopRule};
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
 
 /// One survey's answer against the truth.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -195,15 +194,6 @@ impl AnswerReport {
             ),
         ]
     }
-}
-
-/// Counts of each end reason.
-pub fn reasons<'a>(reasons: impl Iterator<Item = &'a str>) -> BTreeMap<String, usize> {
-    let mut out = BTreeMap::new();
-    for r in reasons {
-        *out.entry(r.to_string()).or_insert(0) += 1;
-    }
-    out
 }
 
 #[cfg(test)]

@@ -214,24 +214,18 @@ pub fn evaluate_under(
         })
         .collect::<Result<Vec<_>, _>>()?;
     let wall_s = start.elapsed().as_secs_f64();
-    let mut report = summarise(&spec.label(), kernel, cfg, world, seed, &results, wall_s);
-    report.answers = Some(answers(stop, &results));
+    let report = summarise(&spec.label(), kernel, cfg, world, stop, seed, &results, wall_s);
     Ok((report, results))
 }
 
 /// The answer report of episodes flown under `stop`.
-pub fn answers(stop: &StopRule, results: &[EpisodeResult]) -> calibration::AnswerReport {
+fn answers(stop: &StopRule, results: &[EpisodeResult]) -> calibration::AnswerReport {
     let outcomes: Vec<calibration::Outcome> = results
         .iter()
         .map(|r| {
             let a = &r.answer;
             calibration::Outcome {
-                // Without the rule: sure if the final answer reached its confidence.
-                sure: if stop.enabled {
-                    r.end == crate::stop::SurveyEnd::Sure
-                } else {
-                    a.stated_p(stop.on) >= stop.confidence
-                },
+                sure: stop.counts_as_sure(r.end == crate::stop::SurveyEnd::Sure, a.cell_p, a.source_p),
                 location_p: a.cell_p,
                 right_location: r.right_location,
                 source_p: a.source_p,
@@ -248,12 +242,14 @@ pub fn answers(stop: &StopRule, results: &[EpisodeResult]) -> calibration::Answe
     calibration::AnswerReport::new(*stop, &outcomes)
 }
 
-/// Builds the report of a set of episode results.
+/// Builds the report of a set of episode results flown under `stop`.
+#[allow(clippy::too_many_arguments)]
 pub fn summarise(
     policy: &str,
     kernel: &HitKernel,
     cfg: &ModelConfig,
     world: &World,
+    stop: &StopRule,
     seed: u64,
     results: &[EpisodeResult],
     wall_s: f64,
@@ -334,6 +330,6 @@ pub fn summarise(
         episodes_per_s: n as f64 / wall_s.max(1e-9),
         threads: rayon::current_num_threads(),
         model: cfg.clone(),
-        answers: None,
+        answers: Some(answers(stop, results)),
     }
 }

@@ -121,7 +121,7 @@ impl Mission<'_> {
                 let a = survey.answer();
                 self.event(&format!(
                     "survey ended ({}): cell ({}, {}) p={:.3}, 90% region {} cells",
-                    survey.end().map_or("budget: steps", |e| e.reason()),
+                    survey.end_reason(),
                     a.cell[0],
                     a.cell[1],
                     a.cell_p,

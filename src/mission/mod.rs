@@ -457,7 +457,7 @@ impl Mission<'_> {
             None => Ok(()),
         };
         let (reason, completed) = match &outcome {
-            Ok(()) => (survey.end().map_or("budget: steps", |e| e.reason()).to_string(), true),
+            Ok(()) => (survey.end_reason().to_string(), true),
             Err(Stop::Cancelled) => ("cancelled".to_string(), false),
             Err(Stop::Failed(why)) => (why.clone(), false),
             Err(Stop::Retry) => ("interrupted".to_string(), false),

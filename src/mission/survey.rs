@@ -105,6 +105,12 @@ impl Survey {
         self.end
     }
 
+    /// The end reason as logs write it (`budget: steps` until it ends: a
+    /// survey flown to its last planned step).
+    pub fn end_reason(&self) -> &'static str {
+        self.end.map_or(SurveyEnd::Steps.reason(), |e| e.reason())
+    }
+
     /// Ends the survey on its flight-time budget (the mission keeps the
     /// clock); an ended survey keeps its reason.
     pub fn end_on_time(&mut self) {
