@@ -38,9 +38,8 @@ async fn survey(autopilot: Autopilot, seed: u64) {
     if m.reason == "sure" {
         let a = &m.estimate;
         assert!(a.cell_p >= 0.95 && steps.len() >= 2, "{a:?}");
-        // Sure for two readings in a row, on the same cell.
-        let last_two: Vec<_> = steps[steps.len() - 2..].iter().map(|s| s.map.3).collect();
-        assert!(a.region_50 == vec![a.cell] && a.region_90.contains(&a.cell), "{a:?} {last_two:?}");
+        // A sure cell holds the 50% region alone, and lies in the 90% one.
+        assert!(a.region_50 == vec![a.cell] && a.region_90.contains(&a.cell), "{a:?}");
     }
 
     // The vehicle came home and disarmed.
