@@ -6,8 +6,8 @@ use plumepilot::Cell;
 use plumepilot::config::BeliefKind;
 use plumepilot::demo::{DemoOptions, DemoResult};
 use plumepilot::eval::PlumeModel;
-use plumepilot::flightlog::{LogRecord, read_log};
 use plumepilot::mission::config::{FileConfig, SurveySection};
+use plumepilot::mission::flightlog::{LogRecord, read_log};
 use plumepilot::mission::survey::Survey;
 use plumepilot::mission::{self, StepReport};
 use plumepilot::policy::{PolicyKind, PolicySpec};
@@ -57,7 +57,7 @@ fn shutdown_token() -> CancellationToken {
 }
 
 /// The final estimate in one line.
-fn estimate_line(e: &plumepilot::flightlog::Estimate) -> String {
+fn estimate_line(e: &plumepilot::mission::flightlog::Estimate) -> String {
     format!(
         "estimate: cell ({}, {}) flux {} p={:.3} entropy {:.3} at N {:.1} m E {:.1} m",
         e.i, e.j, e.flux, e.p, e.entropy, e.north_m, e.east_m
@@ -66,7 +66,10 @@ fn estimate_line(e: &plumepilot::flightlog::Estimate) -> String {
 
 /// The answer (the most probable cell, marginal over flux) and its credible
 /// regions, two lines.
-fn answer_lines(e: &plumepilot::flightlog::Estimate, map: &plumepilot::mission::grid_map::GridMap) -> String {
+fn answer_lines(
+    e: &plumepilot::mission::flightlog::Estimate,
+    map: &plumepilot::mission::grid_map::GridMap,
+) -> String {
     let cells =
         |r: &[[usize; 2]]| r.iter().map(|c| format!("({},{})", c[0], c[1])).collect::<Vec<_>>().join(" ");
     let ne = map.cell_ne_m(Cell::new(e.cell[0], e.cell[1]));
@@ -143,6 +146,9 @@ fn simulated(args: &SimArgs) -> Result<(FileConfig, SurveySection)> {
         Some("filament") => base.world.plume = PlumeModel::Filament,
         Some(_) => base.world.plume = PlumeModel::Mean,
         None => {}
+    }
+    if !(0.0..=0.9).contains(&args.fleet_loss) {
+        bail!("invalid value for `--fleet-loss`: {} (must be within 0..=0.9)", args.fleet_loss);
     }
     let mut survey = SurveySection { policy: args.policy.clone(), ..base.survey.clone() };
     survey.stop = args.stop.apply(survey.stop, survey.stop.enabled)?;
@@ -268,6 +274,8 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
         log: args.log.clone(),
         base,
         faults,
+        drones: usize::from(args.sim.drones),
+        fleet_loss: args.sim.fleet_loss,
     };
     let rt = if args.virtual_clock {
         // A paused clock needs the single-threaded runtime: time advances
@@ -278,6 +286,9 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
     }
     .context("cannot start the async runtime")?;
     let json = args.json;
+    if opts.drones > 1 {
+        return demo_fleet(&rt, &opts, args);
+    }
     let result: DemoResult = rt.block_on(async {
         let cancel = shutdown_token();
         if !json {
@@ -354,6 +365,91 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
     Ok(())
 }
 
+/// `demo --drones N`: each member's steps, then the shared estimate.
+fn demo_fleet(rt: &tokio::runtime::Runtime, opts: &DemoOptions, args: &DemoArgs) -> Result<()> {
+    let json = args.json;
+    if !json {
+        println!(
+            "simulated fleet of {} {:?} drones sharing one belief; true source hidden until the end",
+            opts.drones, opts.autopilot
+        );
+    }
+    let show: std::sync::Arc<dyn Fn(u8, &StepReport) + Send + Sync> = std::sync::Arc::new(move |k, s| {
+        if !json {
+            print!("drone {k}  ");
+            print_step(s);
+        }
+    });
+    let r = rt.block_on(async { plumepilot::demo::run_fleet(opts, shutdown_token(), show).await })?;
+    let t = &r.truth;
+    let lead = r.drones.first().context("no drone flew")?;
+    let e = &lead.mission.estimate;
+    let right_location = e.cell == [t.i, t.j];
+    if json {
+        let drones: Vec<_> = r
+            .drones
+            .iter()
+            .map(|d| {
+                serde_json::json!({"reason": d.mission.reason, "steps": d.mission.steps, "flight_s": d.mission.flight_s,
+                    "log": d.mission.log, "fleet": d.mission.fleet})
+            })
+            .collect();
+        let summary = serde_json::json!({
+            "drones": drones,
+            "answer": {"cell": e.cell, "p": e.cell_p, "region_50": e.region_50, "region_90": e.region_90},
+            "estimate": {"i": e.i, "j": e.j, "flux": e.flux, "p": e.p},
+            "right_location": right_location,
+            "success": lead.success,
+            "beliefs_equal": r.beliefs_equal,
+            "flight_s": r.flight_s,
+            "observations": r.observations,
+            "lost": r.lost,
+            "truth": {"i": t.i, "j": t.j, "flux": t.flux, "north_m": t.north_m, "east_m": t.east_m},
+        });
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        for d in &r.drones {
+            let f = d.mission.fleet.clone().unwrap_or_default();
+            println!(
+                "drone {}: {} after {} own and {} shared observations, {:.0} s; fleet traffic {:.0} B/s, {} resent, {} refused (log {})",
+                f.system_id,
+                d.mission.reason,
+                d.mission.steps,
+                f.merged,
+                d.mission.flight_s,
+                f.bytes_per_s,
+                f.resent,
+                f.refused.values().sum::<u64>(),
+                d.mission.log.display()
+            );
+        }
+        println!("{}", answer_lines(e, &lead.mission.map));
+        println!(
+            "truth:    cell ({}, {}) flux {}          at N {:.1} m E {:.1} m",
+            t.i, t.j, t.flux, t.north_m, t.east_m
+        );
+        let how = match lead.mission.reason.as_str() {
+            "sure" => "SURE".to_string(),
+            r if r.starts_with("budget") => format!("NOT SURE, the budget ran out ({r})"),
+            r => format!("STOPPED ({r})"),
+        };
+        println!(
+            "{how}: {} drones, {} observations in {:.0} s of flight; beliefs {}; the answer's cell is {}; cell and flux: {}",
+            r.drones.len(),
+            r.observations,
+            r.flight_s,
+            if r.beliefs_equal { "EQUAL" } else { "DIFFERENT" },
+            if right_location { "RIGHT" } else { "WRONG" },
+            if lead.success { "SUCCESS" } else { "MISS" },
+        );
+    }
+    std::io::stdout().flush()?;
+    if let Some(d) = r.drones.iter().find(|d| !d.mission.completed) {
+        bail!("a member's mission did not complete: {}", d.mission.reason);
+    }
+    Ok(())
+}
+
 pub fn fly(args: &FlyArgs) -> Result<()> {
     let cfg = FileConfig::load(&args.config)?;
     if !(args.time_scale > 0.0 && args.time_scale <= 100.0) {
@@ -381,7 +477,7 @@ pub fn replay(args: &ReplayArgs) -> Result<()> {
     };
     // With "auto" wind the grid (and the field belief's wind prior) are the
     // measured ones, from the log's wind record.
-    let (map, wind) = plumepilot::flightlog::survey_grid(&records)
+    let (map, wind) = plumepilot::mission::flightlog::survey_grid(&records)
         .with_context(|| format!("{} has no grid", args.log.display()))?;
     let kernel = plumepilot::mission::wind::kernel_for(config, wind.as_ref())?;
     let spec = match config.survey.policy_spec(&config.model, &config.belief, &kernel) {

@@ -33,7 +33,6 @@ pub mod belief;
 pub mod config;
 pub mod demo;
 pub mod eval;
-pub mod flightlog;
 pub mod flights;
 pub mod grid;
 pub mod link;

@@ -48,7 +48,11 @@ pub fn status(severity: u8, text: &str) -> Vec<Outbound> {
 /// The end of a survey as STATUSTEXTs, in order: the reason, the answer
 /// (its cell at `answer_ne_m` north/east of home, its probability, the 90%
 /// region's size), and last the estimate (a monitor may stop there).
-pub fn survey_end(reason: &str, e: &crate::flightlog::Estimate, answer_ne_m: [f64; 2]) -> Vec<Outbound> {
+pub fn survey_end(
+    reason: &str,
+    e: &crate::mission::flightlog::Estimate,
+    answer_ne_m: [f64; 2],
+) -> Vec<Outbound> {
     let texts = [
         format!("survey end: {reason}"),
         format!(

@@ -130,8 +130,8 @@ impl Trace {
     }
 
     /// A flight log as a one-episode trace (episode 0), for `plot trace`.
-    pub fn from_flight_log(records: &[crate::flightlog::LogRecord]) -> Option<Self> {
-        use crate::flightlog::LogRecord;
+    pub fn from_flight_log(records: &[crate::mission::flightlog::LogRecord]) -> Option<Self> {
+        use crate::mission::flightlog::LogRecord;
         let model = records.iter().find_map(|r| match r {
             LogRecord::Start { config, .. } => Some(config.model.clone()),
             _ => None,

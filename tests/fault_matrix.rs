@@ -15,7 +15,7 @@ mod common;
 use plumepilot::config::StopRule;
 use plumepilot::demo::{DemoOptions, DemoResult, run};
 use plumepilot::eval::PlumeModel;
-use plumepilot::flightlog::{LogRecord, read_log};
+use plumepilot::mission::flightlog::{LogRecord, read_log};
 use plumepilot_sitl::{Autopilot, Mode, ScheduledFault};
 use std::time::Duration;
 use tokio_util::sync::CancellationToken;

@@ -23,6 +23,7 @@ async fn a_stalled_planner_lets_px4_fail_safe() {
     .unwrap();
     let link = Arc::new(
         link::open(LinkConfig {
+            vehicle_system_id: None,
             endpoint: Endpoint::UdpOut(world.local_addr(0).unwrap()),
             component_id: 191,
             default_system_id: 1,

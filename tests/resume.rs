@@ -6,10 +6,10 @@
 
 mod common;
 
-use plumepilot::flightlog::{LogRecord, read_log};
 use plumepilot::link::Endpoint;
 use plumepilot::mission;
 use plumepilot::mission::config::FileConfig;
+use plumepilot::mission::flightlog::{LogRecord, read_log};
 use plumepilot_sitl::{Autopilot, EndpointSpec, Mode, SitlConfig};
 use std::sync::Arc;
 use std::time::Duration;

@@ -4,7 +4,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use plumepilot::flightlog::{LogRecord, read_log};
+use plumepilot::mission::flightlog::{LogRecord, read_log};
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 

@@ -7,7 +7,7 @@ mod common;
 
 use plumepilot::demo::{DemoOptions, run};
 use plumepilot::eval::PlumeModel;
-use plumepilot::flightlog::{LogRecord, read_log};
+use plumepilot::mission::flightlog::{LogRecord, read_log};
 use plumepilot_sitl::Autopilot;
 use std::process::Command;
 use std::time::Duration;

@@ -9,8 +9,8 @@
 mod common;
 
 use plumepilot::demo::{DemoOptions, DemoResult, run};
-use plumepilot::flightlog::{LogRecord, read_log, survey_grid};
 use plumepilot::mission::config::{AutoWind, WindFrom};
+use plumepilot::mission::flightlog::{LogRecord, read_log, survey_grid};
 use plumepilot::mission::wind::kernel_for;
 use plumepilot_sitl::{Autopilot, Mode};
 use std::time::Duration;

@@ -111,6 +111,10 @@ pub struct SitlConfig {
     pub wind_error_sd_m_s: f64,
     /// Seed of every random draw (hits, noise, faults).
     pub seed: u64,
+    /// Seed of the plume alone (default: `seed`): vehicles of one fleet
+    /// each run a world of their own, with one plume seed and one source
+    /// in the world's frame, so they fly through the same puffs.
+    pub plume_seed: Option<u64>,
     /// Faults to inject at given simulated times.
     pub faults: Vec<ScheduledFault>,
     /// Forward frames between peers (as mavlink-router or PX4's
@@ -143,6 +147,7 @@ impl Default for SitlConfig {
             wind_speed_m_s: 3.0,
             wind_error_sd_m_s: 0.3,
             seed: 1,
+            plume_seed: None,
             faults: Vec::new(),
             forward: true,
             signing_key: None,

@@ -14,6 +14,7 @@
 //! - [`faults`]: link and vehicle faults, scheduled or injected live.
 //! - [`world`]: the autopilot logic: frames in, frames out, a clock (pure).
 //! - [`endpoint`], [`wire`]: sockets and framing.
+//! - [`hub`]: a radio mesh between several simulated vehicles.
 //!
 //! [`start`] runs a world on tokio and returns a [`SitlHandle`] with the
 //! bound addresses (port 0 works), live fault injection, the state and the
@@ -29,6 +30,7 @@ pub mod endpoint;
 pub mod faults;
 pub mod filament;
 pub mod flavor;
+pub mod hub;
 mod messages;
 pub mod plume;
 #[cfg(unix)]

@@ -140,6 +140,14 @@ pub struct SimArgs {
     /// sure at 0.95 on the location within 60 steps).
     #[command(flatten)]
     pub stop: StopArgs,
+    /// Fly a fleet of N drones (system ids 1..N, 2 to 16) that share one
+    /// belief over MAVLink; 1 flies a single drone.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=16))]
+    pub drones: u8,
+    /// In a fleet: the chance that the radio mesh between the vehicles
+    /// drops each datagram (0 to 0.9).
+    #[arg(long, default_value_t = 0.0)]
+    pub fleet_loss: f64,
 }
 
 /// `plumepilot flights`.

@@ -303,6 +303,11 @@ pub struct LinkConfig {
     pub component_id: u8,
     /// Target system until the autopilot's heartbeat tells us.
     pub default_system_id: u8,
+    /// Only this system's autopilot is ours (a fleet on a routed network);
+    /// `None`: the first autopilot heard. Either way the link keeps to the
+    /// vehicle it chose and ignores every other autopilot's heartbeat and
+    /// state.
+    pub vehicle_system_id: Option<u8>,
     /// Setpoint stream rate, Hz of vehicle time.
     pub setpoint_hz: f64,
     /// Vehicle seconds per wall second (1 on a real vehicle).
@@ -354,6 +359,8 @@ pub struct LinkStatus {
     pub bad_frames: u64,
     /// Times the transport was reopened.
     pub reconnects: u64,
+    /// Heartbeats of autopilots other than ours, ignored.
+    pub foreign_heartbeats: u64,
     /// Fraction of the vehicle's frames lost recently, from the gaps in
     /// their sequence numbers ([`seq::LossMeter`]).
     pub loss_fraction: f64,

@@ -41,6 +41,10 @@ pub struct FileConfig {
     pub survey: SurveySection,
     /// The flight log.
     pub log: LogSection,
+    /// `[fleet]`: the drones this one shares its belief with; none = a
+    /// single drone.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fleet: Option<crate::mission::fleet::FleetSection>,
 }
 
 impl FileConfig {
@@ -57,7 +61,42 @@ impl FileConfig {
         self.model.validate()?;
         self.belief.validate()?;
         self.world.validate()?;
-        validate(&self.link, &self.sensor, &self.survey)
+        validate(&self.link, &self.sensor, &self.survey)?;
+        if let Some(fleet) = &self.fleet {
+            fleet.validate()?;
+            if self.survey.wind_from_deg.deg().is_none() {
+                return Err(invalid(
+                    "survey.wind_from_deg",
+                    "auto",
+                    "a fleet needs one grid: give the wind direction in degrees",
+                ));
+            }
+            let top = self.survey.altitude_m + fleet.altitude_step_m * fleet.peers.len() as f64;
+            if top > self.survey.max_altitude_m {
+                return Err(invalid(
+                    "fleet.altitude_step_m",
+                    fleet.altitude_step_m,
+                    &format!("the top layer, {top} m, is above survey.max_altitude_m"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// This vehicle's start cell: `[model]`'s, or in a fleet its slot
+    /// beside it ([`crate::mission::fleet::FleetSection::start_slot`]).
+    pub fn start_cell(&self) -> [usize; 2] {
+        let start = self.model.start();
+        match &self.fleet {
+            Some(f) => crate::mission::fleet::FleetSection::start_slot(start, self.model.grid_size, f.rank()),
+            None => start,
+        }
+    }
+
+    /// This vehicle's survey altitude: `[survey]`'s, plus its fleet layer.
+    pub fn altitude_m(&self) -> f64 {
+        let layer = self.fleet.as_ref().map_or(0.0, |f| f.altitude_step_m * f.rank() as f64);
+        self.survey.altitude_m + layer
     }
 
     /// Reads, parses and validates a TOML file.
@@ -198,22 +237,7 @@ impl LinkSection {
     /// Reads the signing key, if one is configured.
     pub fn signing_key(&self) -> Result<Option<[u8; 32]>, ConfigError> {
         let Some(path) = &self.signing_key_file else { return Ok(None) };
-        let bytes = std::fs::read(path)
-            .map_err(|source| ConfigError::Read { path: path.display().to_string(), source })?;
-        let text = String::from_utf8_lossy(&bytes);
-        let hex = text.trim();
-        let mut key = [0u8; 32];
-        if hex.len() == 64 && hex.chars().all(|c| c.is_ascii_hexdigit()) {
-            for (k, chunk) in key.iter_mut().zip(hex.as_bytes().chunks(2)) {
-                let s = std::str::from_utf8(chunk).unwrap_or("00");
-                *k = u8::from_str_radix(s, 16).unwrap_or(0);
-            }
-        } else if bytes.len() == 32 {
-            key.copy_from_slice(&bytes);
-        } else {
-            return Err(invalid("link.signing_key_file", path, "must hold 64 hex digits or 32 raw bytes"));
-        }
-        Ok(Some(key))
+        crate::mission::fleet::config::read_key(path, "link.signing_key_file").map(Some)
     }
 
     /// The endpoint to open.

@@ -3,12 +3,13 @@
 //! and command retries.
 
 use super::config::SensorKind;
+use super::fleet::SharedObservation;
 use super::grid_map::GridMap;
 use super::survey::{ObservationError, Survey};
 use super::{Mission, StepReport, Stop};
-use crate::flightlog::LogRecord;
 use crate::grid::Cell;
 use crate::link::Flavor;
+use crate::mission::flightlog::LogRecord;
 use crate::sensor::Reading;
 use crate::vehicle::{CommandOutcome, FlightMode, Vehicle};
 use tokio::time::Instant;
@@ -46,13 +47,26 @@ impl Mission<'_> {
         let cfg = self.cfg;
         let map = *map;
         let mut cell = first;
+        if let Some(f) = &self.fleet {
+            f.claim(cell).await;
+        }
         loop {
             let mut silent = 0;
+            let mut yields = 0;
             let (reading, pos) = loop {
                 match self.goto(&map, cell).await {
                     Ok(()) => {}
                     Err(Stop::Retry) => continue,
                     Err(e) => return Err(e),
+                }
+                if self.fleet_yield(survey, &mut cell, &mut yields).await? {
+                    continue;
+                }
+                // A member became sure while this one flew: no more samples.
+                if let Some(peer) = self.fleet.as_ref().and_then(|f| f.peer_sure()) {
+                    survey.end_by_fleet();
+                    self.event(&format!("fleet: drone {peer} is sure; the survey ends"));
+                    return Ok(());
                 }
                 match self.sample().await {
                     Ok(got) => break got,
@@ -77,13 +91,31 @@ impl Mission<'_> {
             if obs.clipped {
                 self.event(&format!("reading {} clipped to {} hits", reading.hits, obs.hits));
             }
+            let step = survey.taken() - 1;
+            // Waiting for the fleet's turn order is not compute time.
+            let mut waited = std::time::Duration::ZERO;
+            if let Some(f) = &self.fleet {
+                let me = cfg.fleet.as_ref().map_or(0, |f| f.system_id);
+                let shared = SharedObservation {
+                    origin: me,
+                    seq: step as u32,
+                    cell: [cell.i, cell.j],
+                    hits: obs.hits,
+                    hits_raw: reading.hits,
+                    pos_m: pos,
+                    t_s: self.t_s(),
+                };
+                let paused = std::time::Instant::now();
+                f.publish(shared.quantised()).await;
+                self.fleet_turn(survey, step).await?;
+                waited = paused.elapsed();
+            }
             let budget_s = cfg.survey.stop.max_flight_s;
             if budget_s > 0.0 && !survey.done() && self.flight_s() >= budget_s {
                 survey.end_on_time();
             }
-            let action = survey.decide(cell).map_err(|e| Stop::Failed(e.to_string()))?;
-            let compute_us = compute.elapsed().as_secs_f64() * 1e6;
-            let step = survey.taken() - 1;
+            let action = self.fleet_decide(survey, cell).await?;
+            let compute_us = compute.elapsed().saturating_sub(waited).as_secs_f64() * 1e6;
             let rec = LogRecord::Observation {
                 t_s: self.t_s(),
                 step,

@@ -9,12 +9,13 @@
 
 pub mod config;
 mod failsafe;
+pub mod fleet;
 mod flight;
+pub mod flightlog;
 pub mod grid_map;
 pub mod survey;
 pub mod wind;
 
-use crate::flightlog::{Estimate, FlightLog, LogError, LogRecord};
 use crate::grid::{Action, Cell};
 use crate::link::{self, Flavor, LinkConfig, LinkError, Outbound};
 use crate::model::HitKernel;
@@ -22,6 +23,7 @@ use crate::policy::PolicySpec;
 use crate::sensor::{self, GasSensor, Reading, SensorError};
 use crate::vehicle::{Telemetry, Vehicle};
 use config::{FileConfig, SensorKind};
+use flightlog::{Estimate, FlightLog, LogError, LogRecord};
 use grid_map::GridMap;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -70,6 +72,9 @@ pub struct MissionSummary {
     pub log: PathBuf,
     /// The grid's placement.
     pub map: GridMap,
+    /// In a fleet: what the fleet link did.
+    #[serde(default)]
+    pub fleet: Option<fleet::FleetReport>,
 }
 
 /// The mission could not run.
@@ -121,6 +126,11 @@ pub async fn fly(
     let kernel = wind::kernel_for(cfg, resume.as_ref().and_then(|r| r.wind.as_ref()))?;
     // The policy (and its model, if any) is ready before anything is opened.
     let spec = cfg.survey.policy_spec(&cfg.model, &cfg.belief, &kernel)?;
+    // A fleet's key is read (and its permissions checked) before anything opens.
+    let fleet_key = match &cfg.fleet {
+        Some(f) => Some(f.key().map_err(MissionError::Config)?),
+        None => None,
+    };
     let endpoint = cfg.link.endpoint();
     let signing = cfg.link.signing_key().map_err(MissionError::Config)?.map(|key| link::Signing {
         key,
@@ -130,7 +140,8 @@ pub async fn fly(
     let opening = link::open(LinkConfig {
         endpoint: endpoint.clone(),
         component_id: cfg.link.component_id,
-        default_system_id: cfg.link.system_id,
+        default_system_id: cfg.fleet.as_ref().map_or(cfg.link.system_id, |f| f.system_id),
+        vehicle_system_id: cfg.fleet.as_ref().map(|f| f.system_id),
         setpoint_hz: cfg.link.setpoint_hz,
         time_scale,
         signing,
@@ -142,10 +153,12 @@ pub async fn fly(
         l = opening => l?,
     });
     let gas: Box<dyn GasSensor> = match cfg.sensor.kind {
+        // In a fleet the other vehicles' sensors are heard too: only our
+        // vehicle's readings count unless the config names a source.
         SensorKind::Mavlink => Box::new(sensor::MavlinkNamedValue::new(
             &link,
             &cfg.sensor.name,
-            cfg.sensor.source_system,
+            cfg.sensor.source_system.or(cfg.fleet.as_ref().map(|f| f.system_id)),
             cfg.sensor.source_component,
         )),
         SensorKind::Serial => {
@@ -160,6 +173,7 @@ pub async fn fly(
                 endpoint: endpoint.clone(),
                 component_id: cfg.link.component_id,
                 default_system_id: cfg.link.system_id,
+                vehicle_system_id: None,
                 setpoint_hz: cfg.link.setpoint_hz,
                 time_scale,
                 signing: None,
@@ -191,6 +205,38 @@ pub async fn fly(
         }
         None => None,
     };
+    let fleet = match (&cfg.fleet, fleet_key) {
+        (Some(section), Some(key)) => {
+            let carrier = match &section.endpoint {
+                None => link.clone(),
+                Some(endpoint) => Arc::new(
+                    link::open(LinkConfig {
+                        endpoint: endpoint.clone(),
+                        component_id: cfg.link.component_id,
+                        default_system_id: section.system_id,
+                        vehicle_system_id: Some(section.system_id),
+                        setpoint_hz: cfg.link.setpoint_hz,
+                        time_scale,
+                        signing: None,
+                        connect_timeout_s: cfg.link.connect_timeout_s,
+                    })
+                    .await?,
+                ),
+            };
+            let resumed = resume.as_ref().map(|r| fleet_observations(section.system_id, &r.records));
+            let n_hits = kernel.n_hits();
+            Some(fleet::Fleet::start(
+                cfg,
+                section,
+                key,
+                carrier,
+                n_hits,
+                time_scale,
+                &resumed.unwrap_or_default(),
+            ))
+        }
+        _ => None,
+    };
     let vehicle = Vehicle::new(link.clone(), time_scale);
     let mut m = Mission {
         cfg,
@@ -205,8 +251,12 @@ pub async fn fly(
         gcs: gcs.clone(),
         keeper: None,
         airborne_at: None,
+        fleet,
     };
     let result = m.run(kernel, &spec, &mut on_step).await;
+    if let Some(f) = m.fleet.take() {
+        f.close().await;
+    }
     if let Some(keeper) = m.keeper.take() {
         keeper.abort();
         let _ = keeper.await;
@@ -251,6 +301,32 @@ struct Mission<'a> {
     keeper: Option<tokio::task::JoinHandle<()>>,
     /// When the vehicle took off (or control was retaken after a restart).
     airborne_at: Option<Instant>,
+    /// The fleet link, in a fleet.
+    fleet: Option<fleet::Fleet>,
+}
+
+/// The observations of a log as its fleet shares them: this vehicle's
+/// (`me`) and its peers'.
+pub fn fleet_observations(me: u8, records: &[LogRecord]) -> Vec<fleet::SharedObservation> {
+    records
+        .iter()
+        .filter_map(|r| match r {
+            LogRecord::Observation { t_s, step, cell, pos_m, hits, hits_raw, .. } => Some(
+                fleet::SharedObservation {
+                    origin: me,
+                    seq: *step as u32,
+                    cell: *cell,
+                    hits: *hits,
+                    hits_raw: *hits_raw,
+                    pos_m: *pos_m,
+                    t_s: *t_s,
+                }
+                .quantised(),
+            ),
+            LogRecord::Peer { observation, .. } => Some(*observation),
+            _ => None,
+        })
+        .collect()
 }
 
 /// What `--resume` continues from.
@@ -264,11 +340,11 @@ struct Resume {
 
 impl Resume {
     fn load(cfg: &FileConfig, path: &std::path::Path) -> Result<Self, MissionError> {
-        let records = crate::flightlog::read_log(path)?;
+        let records = crate::mission::flightlog::read_log(path)?;
         let Some(LogRecord::Start { config, .. }) = records.first() else {
             return Err(MissionError::Resume(format!("{} has no start record", path.display())));
         };
-        let Some((map, wind)) = crate::flightlog::survey_grid(&records) else {
+        let Some((map, wind)) = crate::mission::flightlog::survey_grid(&records) else {
             return Err(MissionError::Resume(format!("{} has no grid", path.display())));
         };
         if config.model != cfg.model {
@@ -429,8 +505,10 @@ impl Mission<'_> {
             self.vehicle.request_streams(&[(id, 2.0)]).await;
         }
         self.keeper = Some(self.vehicle.keep_streams(STREAMS, self.cancel.child_token()));
-        let start = cfg.model.start();
+        let start = cfg.start_cell();
         let start = Cell::new(start[0], start[1]);
+        let anchor = cfg.model.start();
+        let anchor = Cell::new(anchor[0], anchor[1]);
         let (mut survey, next) = match &self.resume {
             Some(r) => {
                 let (survey, last, mismatches) =
@@ -450,7 +528,13 @@ impl Mission<'_> {
                 };
                 (survey, next)
             }
-            None => (Survey::new(kernel, spec, start, cfg.plan(), cfg.survey.seed), Some(start)),
+            None => {
+                let mut survey = Survey::new(kernel, spec, start, cfg.plan(), cfg.survey.seed);
+                if let Some(f) = &cfg.fleet {
+                    survey.join_fleet(f.system_id);
+                }
+                (survey, Some(start))
+            }
         };
         let outcome = match next {
             Some(next) => self.preflight_and_survey(flavor, start, next, &mut survey, on_step).await,
@@ -475,14 +559,17 @@ impl Mission<'_> {
         };
         // The survey's own time, before the return and landing.
         let flight_s = self.flight_s();
+        if self.fleet.is_some() {
+            self.fleet_sync(&mut survey, outcome.is_ok()).await;
+        }
         self.finish(end).await;
         let map = self.map.unwrap_or(GridMap {
             origin_ne_m: [0.0, 0.0],
-            start,
+            start: anchor,
             grid_size: cfg.model.grid_size,
             cell_m: cfg.survey.cell_m,
             wind_from_deg: cfg.survey.wind_from_deg.deg().unwrap_or(0.0),
-            altitude_m: cfg.survey.altitude_m,
+            altitude_m: cfg.altitude_m(),
         });
         let estimate = survey.estimate(&map, self.vehicle.telemetry().global_deg);
         // The end and the final estimate are sent before the links close, not spawned.
@@ -498,11 +585,17 @@ impl Mission<'_> {
         if let Some(g) = &self.gcs {
             g.flush(Duration::from_secs(1)).await;
         }
+        let fleet = self.fleet.as_ref().map(|f| {
+            let mut r = f.report(survey.observations() - survey.taken());
+            r.synced = f.synced();
+            r
+        });
         let end = LogRecord::End {
             t_s: self.t_s(),
             reason: reason.clone(),
             steps: survey.taken(),
             estimate: estimate.clone(),
+            fleet: fleet.clone(),
         };
         if let Some(log) = &mut self.log {
             log.append(&end)?;
@@ -515,6 +608,7 @@ impl Mission<'_> {
             estimate,
             log: cfg.log.path.clone(),
             map,
+            fleet,
         })
     }
 
@@ -559,16 +653,21 @@ impl Mission<'_> {
             self.rejoin(flavor, &map, start).await?;
             return self.survey_loop(&map, first, survey, on_step).await;
         }
-        let map = GridMap {
-            origin_ne_m: cfg.survey.origin_ned_m.unwrap_or([here[0], here[1]]),
-            start,
+        let anchor = cfg.model.start();
+        let mut map = GridMap {
+            origin_ne_m: [0.0, 0.0],
+            start: Cell::new(anchor[0], anchor[1]),
             grid_size: cfg.model.grid_size,
             cell_m: cfg.survey.cell_m,
             // "auto": provisional until the wind is measured (the start cell,
             // where the vehicle climbs and hovers, is at the origin either way).
             wind_from_deg: cfg.survey.wind_from_deg.deg().unwrap_or(0.0),
-            altitude_m: cfg.survey.altitude_m,
+            altitude_m: cfg.altitude_m(),
         };
+        // Without an origin the vehicle took off under its start cell (in
+        // a fleet, its slot beside the grid's start).
+        let slot = map.cell_ne_m(start);
+        map.origin_ne_m = cfg.survey.origin_ned_m.unwrap_or([here[0] - slot[0], here[1] - slot[1]]);
         self.map = Some(map);
         let mut log = FlightLog::open(&cfg.log.path, false).map_err(|e| Stop::Failed(e.to_string()))?;
         let t_unix_s = std::time::SystemTime::now()

@@ -4,8 +4,10 @@
 
 use crate::belief::{Belief, BeliefError, Hypothesis};
 use crate::config::StopRule;
-use crate::flightlog::{Estimate, LogRecord};
 use crate::grid::{Action, Cell};
+use crate::mission::fleet::SharedObservation;
+use crate::mission::fleet::merge::{Merge, ObservationSet};
+use crate::mission::flightlog::{Estimate, LogRecord};
 use crate::mission::grid_map::GridMap;
 use crate::model::HitKernel;
 use crate::policy::{DecisionContext, Policy, PolicyError, PolicySpec};
@@ -20,6 +22,9 @@ pub enum ObservationError {
     /// The belief refused it.
     #[error(transparent)]
     Belief(#[from] BeliefError),
+    /// A peer's observation offered to a survey outside a fleet.
+    #[error("a peer's observation, but this survey is not in a fleet")]
+    NotInFleet,
 }
 
 /// The survey's state.
@@ -35,6 +40,11 @@ pub struct Survey {
     answer: Answer,
     end: Option<SurveyEnd>,
     taken: usize,
+    /// In a fleet: this vehicle's system id and every observation in the
+    /// shared belief (its own and its peers').
+    shared: Option<(u8, ObservationSet)>,
+    /// In a fleet: observations arrived since the stop rule last looked.
+    unsettled: bool,
 }
 
 /// How a survey is flown: the planners' horizon (`[model] steps`) and the
@@ -75,7 +85,49 @@ impl Survey {
             tracker: StopTracker::new(plan.stop),
             end: None,
             taken: 0,
+            shared: None,
+            unsettled: false,
         }
+    }
+
+    /// Makes this survey one member's copy of a fleet's shared belief, as
+    /// system `me`: observations are folded in canonical order (see
+    /// [`crate::mission::fleet::merge`]), the stop rule looks once per
+    /// decision, and the step budget counts this vehicle's own moves.
+    /// Refused (false) once an observation has been taken.
+    pub fn join_fleet(&mut self, me: u8) -> bool {
+        if self.taken > 0 {
+            return false;
+        }
+        self.shared = Some((me, ObservationSet::default()));
+        true
+    }
+
+    /// Observations in the belief: this vehicle's and, in a fleet, its peers'.
+    pub fn observations(&self) -> usize {
+        self.shared.as_ref().map_or(self.taken, |(_, set)| set.len())
+    }
+
+    /// Folds a peer's observation into the shared belief; false if it was
+    /// already there. Outside a fleet: refused as not a count.
+    pub fn merge(&mut self, o: &SharedObservation) -> Result<bool, ObservationError> {
+        let Some((_, set)) = &mut self.shared else {
+            return Err(ObservationError::NotInFleet);
+        };
+        let cell = Cell::new(o.cell[0], o.cell[1]);
+        let merged = set.insert(&self.kernel, &mut self.belief, o.origin, o.seq, cell, o.hits)?;
+        if merged == Merge::Duplicate {
+            return Ok(false);
+        }
+        self.answer = Answer::of(&self.belief);
+        self.unsettled = true;
+        Ok(true)
+    }
+
+    /// Ends the survey because a peer's copy of the shared belief is sure
+    /// (an ended survey keeps its reason).
+    pub fn end_by_fleet(&mut self) {
+        self.end.get_or_insert(SurveyEnd::Sure);
     }
 
     /// Restarts the belief on `kernel` (the wind measured before the first
@@ -135,6 +187,14 @@ impl Survey {
         let top = self.kernel.n_hits() - 1;
         let rounded = reading.round() as usize;
         let hits = rounded.min(top);
+        if let Some((me, set)) = &mut self.shared {
+            set.insert(&self.kernel, &mut self.belief, *me, self.taken as u32, cell, hits)?;
+            self.taken += 1;
+            self.answer = Answer::of(&self.belief);
+            self.unsettled = true;
+            let (entropy, map) = (self.belief.entropy(), self.belief.map());
+            return Ok(Observed { hits, clipped: rounded > top, entropy, map });
+        }
         self.belief.update(&self.kernel, cell, hits)?;
         self.taken += 1;
         self.answer = Answer::of(&self.belief);
@@ -150,12 +210,48 @@ impl Survey {
 
     /// The next action from `cell`, or `None` when the survey is complete.
     pub fn decide(&mut self, cell: Cell) -> Result<Option<Action>, PolicyError> {
+        self.decide_avoiding(cell, &[])
+    }
+
+    /// The next action from `cell` into none of the `blocked` cells (the
+    /// cells a fleet's other members hold or fly to), or `None` when the
+    /// survey is complete. When the policy's choice is blocked, the
+    /// unblocked move of least expected entropy is flown instead; staying
+    /// is never blocked.
+    pub fn decide_avoiding(&mut self, cell: Cell, blocked: &[Cell]) -> Result<Option<Action>, PolicyError> {
+        if self.shared.is_some() && self.unsettled && self.end.is_none() {
+            // In a fleet the stop rule looks once per decision, whatever
+            // order the observations since the last one arrived in.
+            self.unsettled = false;
+            if self.tracker.update(&self.answer) {
+                self.end = Some(SurveyEnd::Sure);
+            } else if self.taken > self.budget {
+                self.end = Some(SurveyEnd::Steps);
+            }
+        }
         if self.done() {
             return Ok(None);
         }
-        let steps_left = (self.budget + 1 - self.taken).min(self.horizon);
+        let steps_left = (self.budget + 1).saturating_sub(self.taken).clamp(1, self.horizon);
         let ctx = DecisionContext { kernel: &self.kernel, belief: &self.belief, cell, steps_left };
-        self.policy.decide(&ctx).map(Some)
+        let n = self.kernel.grid_size();
+        let free = |c: Cell| c == cell || !blocked.contains(&c);
+        let chosen = self.policy.decide(&ctx)?;
+        if cell.step(chosen, n).is_some_and(free) {
+            return Ok(Some(chosen));
+        }
+        let (kernel, belief) = (&self.kernel, &self.belief);
+        let mut best = (Action::Stay, f64::INFINITY);
+        for (a, next) in crate::grid::allowed_moves(cell, n) {
+            if !free(next) {
+                continue;
+            }
+            let h = belief.expected_entropy(kernel, next);
+            if h < best.1 {
+                best = (a, h);
+            }
+        }
+        Ok(Some(best.0))
     }
 
     /// The estimate, placed in the world by `map`; `global` is the vehicle's
@@ -204,9 +300,17 @@ impl Survey {
         records: &[LogRecord],
     ) -> Result<(Self, Cell, Vec<String>), ObservationError> {
         let mut survey = Survey::new(kernel, spec, start, plan, seed);
+        if let Some(LogRecord::Start { config, .. }) = records.first()
+            && let Some(fleet) = &config.fleet
+        {
+            survey.join_fleet(fleet.system_id);
+        }
         let mut cell = start;
         let mut mismatches = Vec::new();
         for rec in records {
+            if let LogRecord::Peer { observation, .. } = rec {
+                survey.merge(observation)?;
+            }
             if let LogRecord::Observation { step, cell: c, hits, action, .. } = rec {
                 cell = Cell::new(c[0], c[1]);
                 survey.observe(cell, *hits as f64)?;

@@ -159,7 +159,7 @@ impl super::Mission<'_> {
         }
         let map = super::GridMap { wind_from_deg: est.from_deg, ..map };
         self.map = Some(map);
-        let rec = crate::flightlog::LogRecord::Wind { t_s: self.t_s(), estimate: est, map };
+        let rec = crate::mission::flightlog::LogRecord::Wind { t_s: self.t_s(), estimate: est, map };
         if let Some(log) = &mut self.log {
             log.append(&rec).map_err(|e| Stop::Failed(e.to_string()))?;
         }

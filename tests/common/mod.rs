@@ -2,7 +2,7 @@
 
 #![allow(dead_code)]
 
-use plumepilot::flightlog::LogRecord;
+use plumepilot::mission::flightlog::LogRecord;
 
 /// The step numbers of a flight log's observation records, in file order.
 pub fn logged_steps(records: &[LogRecord]) -> Vec<usize> {
@@ -31,7 +31,7 @@ pub fn logged_events(records: &[LogRecord]) -> String {
 /// record, if any) and returns the steps whose logged action differs.
 pub fn replay_mismatches(records: &[LogRecord]) -> Vec<String> {
     let Some(LogRecord::Start { config, .. }) = records.first() else { panic!("no start record") };
-    let (_, wind) = plumepilot::flightlog::survey_grid(records).expect("a grid");
+    let (_, wind) = plumepilot::mission::flightlog::survey_grid(records).expect("a grid");
     let kernel = plumepilot::mission::wind::kernel_for(config, wind.as_ref()).expect("kernel");
     let spec = config.survey.policy_spec(&config.model, &config.belief, &kernel).expect("policy");
     let start = config.model.start();

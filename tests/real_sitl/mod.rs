@@ -10,7 +10,7 @@
 
 #![allow(dead_code, clippy::unwrap_used, clippy::expect_used)]
 
-use plumepilot::flightlog::{LogRecord, read_log};
+use plumepilot::mission::flightlog::{LogRecord, read_log};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::{Mutex, MutexGuard};

@@ -118,7 +118,11 @@ impl World {
         let seed = cfg.seed;
         let mut w = World {
             vehicle: Vehicle::new(cfg.vehicle.clone(), cfg.autopilot.boot_mode()),
-            plume: WorldPlume::new(cfg.plume.clone(), cfg.sensor.interval_s, seed ^ 0x44),
+            plume: WorldPlume::new(
+                cfg.plume.clone(),
+                cfg.sensor.interval_s,
+                cfg.plume_seed.unwrap_or(seed) ^ 0x44,
+            ),
             t_boot_s: 0.0,
             t_s: 0.0,
             rng: Pcg64::seed_from_u64(seed ^ 0x11),

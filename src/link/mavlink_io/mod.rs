@@ -23,12 +23,14 @@ use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 
 mod convert;
+pub mod tunnel;
 use convert::{heartbeat, severity_from, to_inbound, to_mav_cmd};
 
 /// A running link: typed messages in and out.
 pub struct Link {
     inbound: broadcast::Sender<Inbound>,
     raw: broadcast::Sender<Arc<Vec<u8>>>,
+    tunnel: broadcast::Sender<Arc<Vec<u8>>>,
     outbound: mpsc::Sender<Outbound>,
     setpoint: watch::Sender<SetpointStream>,
     status: watch::Receiver<LinkStatus>,
@@ -46,6 +48,12 @@ impl Link {
     /// header (for relaying to a ground station).
     pub fn subscribe_raw(&self) -> broadcast::Receiver<Arc<Vec<u8>>> {
         self.raw.subscribe()
+    }
+
+    /// A receiver of every MAVLink 2 TUNNEL frame that arrives, exactly as
+    /// it arrived (signature included), for [`tunnel::TunnelVerifier`].
+    pub fn subscribe_tunnel(&self) -> broadcast::Receiver<Arc<Vec<u8>>> {
+        self.tunnel.subscribe()
     }
 
     /// Waits until every message queued so far has been written (at most
@@ -178,6 +186,7 @@ pub async fn open(cfg: LinkConfig) -> Result<Link, LinkError> {
         .map_err(|source| LinkError::Open { endpoint: cfg.endpoint.to_string(), source })?;
     let (inbound, _) = broadcast::channel(1024);
     let (raw, _) = broadcast::channel(1024);
+    let (tunnel, _) = broadcast::channel(1024);
     let (out_tx, out_rx) = mpsc::channel(256);
     let (sp_tx, sp_rx) = watch::channel(SetpointStream { setpoint: None, healthy_until: Instant::now() });
     let (status_tx, status_rx) = watch::channel(LinkStatus::default());
@@ -195,12 +204,13 @@ pub async fn open(cfg: LinkConfig) -> Result<Link, LinkError> {
         signing,
         inbound: inbound.clone(),
         raw: raw.clone(),
+        tunnel: tunnel.clone(),
         status: status_tx,
         setpoint: sp_rx,
         cancel: cancel.clone(),
     };
     let task = tokio::spawn(sup.run(io, out_rx));
-    Ok(Link { inbound, raw, outbound: out_tx, setpoint: sp_tx, status: status_rx, cancel, task })
+    Ok(Link { inbound, raw, tunnel, outbound: out_tx, setpoint: sp_tx, status: status_rx, cancel, task })
 }
 
 struct Supervisor {
@@ -208,6 +218,7 @@ struct Supervisor {
     signing: Option<Arc<mavlink::SigningData>>,
     inbound: broadcast::Sender<Inbound>,
     raw: broadcast::Sender<Arc<Vec<u8>>>,
+    tunnel: broadcast::Sender<Arc<Vec<u8>>>,
     status: watch::Sender<LinkStatus>,
     setpoint: watch::Receiver<SetpointStream>,
     cancel: CancellationToken,
@@ -296,8 +307,8 @@ impl Supervisor {
             }
             let mut reader = mavlink::MavlinkReader::new(&buf[..len]);
             for _ in 0..len {
-                match reader.read_any_message_signed::<MavMessage>(self.signing.as_deref()) {
-                    Ok((h, msg)) => self.deliver(h, msg, &mut loss),
+                match reader.read_any_raw_message_signed::<MavMessage>(self.signing.as_deref()) {
+                    Ok(raw) => self.deliver_raw(&raw, &mut loss),
                     Err(mavlink::error::MessageReadError::Io(_)) => break,
                     Err(_) => self.status.send_modify(|s| s.bad_frames += 1),
                 }
@@ -309,11 +320,36 @@ impl Supervisor {
         let mut reader = mavlink::AsyncMavlinkReader::new(read);
         let mut loss = LossMeter::default();
         loop {
-            match reader.read_any_message_signed::<MavMessage>(self.signing.as_deref()).await {
-                Ok((h, msg)) => self.deliver(h, msg, &mut loss),
+            match reader.read_any_raw_message_signed::<MavMessage>(self.signing.as_deref()).await {
+                Ok(raw) => self.deliver_raw(&raw, &mut loss),
                 Err(mavlink::error::MessageReadError::Io(e)) => return format!("read: {e}"),
                 Err(_) => self.status.send_modify(|s| s.bad_frames += 1),
             }
+        }
+    }
+
+    /// Publishes a CRC-valid frame: a TUNNEL as it came, anything else
+    /// decoded (a frame that does not decode is counted).
+    fn deliver_raw(&self, raw: &mavlink::MAVLinkMessageRaw, loss: &mut LossMeter) {
+        if let mavlink::MAVLinkMessageRaw::V2(v2) = raw
+            && raw.message_id() == tunnel::TUNNEL_ID
+        {
+            // Private payload types do not decode in rust-mavlink: the
+            // fleet checks these bytes itself.
+            let _ = self.tunnel.send(Arc::new(v2.raw_bytes().to_vec()));
+            return;
+        }
+        use mavlink::Message;
+        match MavMessage::parse(raw.version(), raw.message_id(), raw.payload()) {
+            Ok(msg) => {
+                let header = MavHeader {
+                    system_id: raw.system_id(),
+                    component_id: raw.component_id(),
+                    sequence: raw.sequence(),
+                };
+                self.deliver(header, msg, loss);
+            }
+            Err(_) => self.status.send_modify(|s| s.bad_frames += 1),
         }
     }
 
@@ -332,18 +368,47 @@ impl Supervisor {
             self.status.send_modify(|s| s.loss_fraction = q);
         }
         let Some(inbound) = to_inbound(&header, msg, our_sys, self.cfg.component_id) else { return };
-        if let Inbound::Heartbeat { system_id, component_id, flavor, .. } = inbound {
-            self.status.send_modify(|s| {
-                s.last_heartbeat = Some(Instant::now());
-                s.vehicle = Some((system_id, component_id, flavor));
-            });
+        match inbound {
+            Inbound::Heartbeat { system_id, component_id, flavor, .. } => {
+                // The link keeps to the first autopilot it heard (or the
+                // pinned one): on a routed network other vehicles' heartbeats
+                // arrive too.
+                let locked = self.status.borrow().vehicle;
+                let ours = match locked {
+                    Some((s, c, f)) => (s, c, f) == (system_id, component_id, flavor),
+                    None => self.cfg.vehicle_system_id.is_none_or(|p| p == system_id),
+                };
+                if !ours {
+                    let first = self.status.borrow().foreign_heartbeats == 0;
+                    self.status.send_modify(|s| s.foreign_heartbeats += 1);
+                    if first {
+                        tracing::warn!(
+                            system_id,
+                            component_id,
+                            ?flavor,
+                            "another autopilot on the link; ignored"
+                        );
+                    }
+                    return;
+                }
+                self.status.send_modify(|s| {
+                    s.last_heartbeat = Some(Instant::now());
+                    s.vehicle = Some((system_id, component_id, flavor));
+                });
+            }
+            // Another system's sensor readings are the sensor's to filter.
+            Inbound::NamedValue { .. } => {}
+            // The vehicle's state comes from the vehicle only.
+            _ if header.system_id != u32::from(our_sys) => return,
+            _ => {}
         }
         // No receiver yet is fine: nobody is listening.
         let _ = self.inbound.send(inbound);
     }
 
     fn our_system_id(&self) -> u8 {
-        self.status.borrow().vehicle.map_or(self.cfg.default_system_id, |v| v.0)
+        let pinned = self.cfg.vehicle_system_id.unwrap_or(self.cfg.default_system_id);
+        self.status.borrow().vehicle.map_or(pinned, |v| v.0)
     }
 
     fn target(&self) -> (u8, u8) {

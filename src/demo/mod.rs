@@ -20,6 +20,9 @@ use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use tokio_util::sync::CancellationToken;
 
+mod fleet;
+pub use fleet::{FleetDemoResult, run_fleet};
+
 /// Options of a simulated survey.
 #[derive(Debug, Clone)]
 pub struct DemoOptions {
@@ -41,6 +44,11 @@ pub struct DemoOptions {
     /// survey's `wind_from_deg`, or 270 with `"auto"`). The mock autopilot
     /// reports it in WIND / WIND_COV at `V * cell_m / sample_s` m/s.
     pub true_wind_from_deg: Option<f64>,
+    /// Vehicles: 1 flies [`run`]'s single survey; more fly [`run_fleet`].
+    pub drones: usize,
+    /// In a fleet: the chance that the radio mesh drops each datagram
+    /// between vehicles.
+    pub fleet_loss: f64,
 }
 
 impl DemoOptions {
@@ -61,6 +69,8 @@ impl Default for DemoOptions {
             base: FileConfig::default(),
             faults: Vec::new(),
             true_wind_from_deg: None,
+            drones: 1,
+            fleet_loss: 0.0,
         }
     }
 }
@@ -117,26 +127,35 @@ pub fn draw_truth(base: &FileConfig, survey: &SurveySection, wind_from_deg: f64,
     Truth { i, j, flux: m.fluxes[f], north_m: ne[0], east_m: ne[1] }
 }
 
-/// Runs the simulated survey; `on_step` sees every observation.
-pub async fn run(
+/// The mock world of one vehicle whose home is `home_ne_m` from the grid's
+/// start (the world's frame): the config's `[world]` plume around `truth`,
+/// seen from that home.
+fn world_config(
     opts: &DemoOptions,
-    cancel: CancellationToken,
-    on_step: impl FnMut(&StepReport),
-) -> Result<DemoResult, MissionError> {
-    let truth = draw_truth(&opts.base, &opts.survey, opts.wind_from_deg(), opts.seed);
+    truth: &Truth,
+    endpoints: Vec<EndpointSpec>,
+    home_ne_m: [f64; 2],
+) -> Result<SitlConfig, MissionError> {
     let m = &opts.base.model;
     // The config's [world]: the plume, and the atmosphere where it is not
     // the model's (the source is anywhere in its cell, the hover error is
     // the mock vehicle's).
     let w = &opts.base.world;
     let wind_speed = w.wind_speed.unwrap_or(m.wind_speed);
-    let sitl_cfg = SitlConfig {
+    let home = plumepilot_sitl::Home::default();
+    let r_m = 6_378_137.0;
+    Ok(SitlConfig {
         autopilot: opts.autopilot,
-        endpoints: vec![EndpointSpec::UdpIn(std::net::SocketAddr::from(([127, 0, 0, 1], 0)))],
+        endpoints,
         speedup: opts.speedup,
+        home: plumepilot_sitl::Home {
+            lat_deg: home.lat_deg + (home_ne_m[0] / r_m).to_degrees(),
+            lon_deg: home.lon_deg + (home_ne_m[1] / (r_m * home.lat_deg.to_radians().cos())).to_degrees(),
+            ..home
+        },
         plume: PlumeConfig {
-            source_north_m: truth.north_m,
-            source_east_m: truth.east_m,
+            source_north_m: truth.north_m - home_ne_m[0],
+            source_east_m: truth.east_m - home_ne_m[1],
             flux: truth.flux,
             wind_from_deg: opts.wind_from_deg(),
             cell_m: opts.survey.cell_m,
@@ -164,13 +183,26 @@ pub async fn run(
         // The mock autopilot shares the daemon's signing key, if any.
         signing_key: opts.base.link.signing_key().map_err(MissionError::Config)?,
         ..SitlConfig::default()
-    };
-    let world = plumepilot_sitl::start(sitl_cfg).await.map_err(|e| {
-        MissionError::Link(crate::link::LinkError::Open {
-            endpoint: "sitl".into(),
-            source: std::io::Error::other(e.to_string()),
-        })
-    })?;
+    })
+}
+
+fn sitl_error(e: plumepilot_sitl::SitlError) -> MissionError {
+    MissionError::Link(crate::link::LinkError::Open {
+        endpoint: "sitl".into(),
+        source: std::io::Error::other(e.to_string()),
+    })
+}
+
+/// Runs the simulated survey; `on_step` sees every observation.
+pub async fn run(
+    opts: &DemoOptions,
+    cancel: CancellationToken,
+    on_step: impl FnMut(&StepReport),
+) -> Result<DemoResult, MissionError> {
+    let truth = draw_truth(&opts.base, &opts.survey, opts.wind_from_deg(), opts.seed);
+    let endpoints = vec![EndpointSpec::UdpIn(std::net::SocketAddr::from(([127, 0, 0, 1], 0)))];
+    let sitl_cfg = world_config(opts, &truth, endpoints, [0.0, 0.0])?;
+    let world = plumepilot_sitl::start(sitl_cfg).await.map_err(sitl_error)?;
     let addr = world.local_addr(0).unwrap_or_else(|| std::net::SocketAddr::from(([127, 0, 0, 1], 0)));
     let mut cfg = opts.base.clone();
     cfg.link.autopilot = Endpoint::UdpOut(addr);

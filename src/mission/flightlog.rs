@@ -56,6 +56,17 @@ pub struct Estimate {
     pub region_90: Vec<[usize; 2]>,
 }
 
+impl Estimate {
+    /// Whether `other` comes from the same belief: every field but the
+    /// placement in a vehicle's own frame (north, east, latitude, longitude)
+    /// is equal, bit for bit.
+    pub fn same_belief(&self, other: &Estimate) -> bool {
+        let placed =
+            |e: &Estimate| Estimate { north_m: 0.0, east_m: 0.0, lat_deg: None, lon_deg: None, ..e.clone() };
+        placed(self) == placed(other)
+    }
+}
+
 /// One line of the flight log.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
@@ -110,6 +121,14 @@ pub enum LogRecord {
         /// The grid from now on.
         map: GridMap,
     },
+    /// A fleet peer's observation, folded into the shared belief when this
+    /// record was written.
+    Peer {
+        /// Vehicle seconds since the start record.
+        t_s: f64,
+        /// The observation, with its origin.
+        observation: crate::mission::fleet::SharedObservation,
+    },
     /// Something the operator should know (failsafe, mode change, retry).
     Event {
         /// Vehicle seconds since the start record.
@@ -127,6 +146,9 @@ pub enum LogRecord {
         steps: usize,
         /// The final estimate.
         estimate: Estimate,
+        /// In a fleet: what the fleet link did.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        fleet: Option<crate::mission::fleet::FleetReport>,
     },
 }
 

@@ -1,0 +1,160 @@
+//! `demo --drones N`: N mock vehicles (system ids 1..N), each with its own
+//! MAVLink endpoint and its own daemon, in one world and one plume. Each
+//! mock autopilot forwards between its daemon's port and a second port on
+//! a radio mesh ([`plumepilot_sitl::hub::Hub`]) that joins the vehicles, so
+//! the fleet's TUNNEL frames travel daemon → autopilot → mesh → autopilot
+//! → daemon, as through ArduPilot's routing and a mavlink-router.
+
+use super::{DemoOptions, DemoResult, Truth, draw_truth, sitl_error, world_config};
+use crate::grid::Cell;
+use crate::link::Endpoint;
+use crate::mission::config::{LogSection, SurveySection};
+use crate::mission::fleet::FleetSection;
+use crate::mission::grid_map::GridMap;
+use crate::mission::{self, MissionError, StepReport};
+use plumepilot_sitl::EndpointSpec;
+use plumepilot_sitl::hub::Hub;
+use rand::RngExt;
+use serde::{Deserialize, Serialize};
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use tokio_util::sync::CancellationToken;
+
+/// The outcome of a fleet demo.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FleetDemoResult {
+    /// Each member's survey (its track in its own home's frame, as the mock
+    /// reports it), in system id order.
+    pub drones: Vec<DemoResult>,
+    /// Where each member's home is from the grid's start, metres north, east.
+    pub homes_ne_m: Vec<[f64; 2]>,
+    /// The true source.
+    pub truth: Truth,
+    /// Every member that ran to its end holds the same estimate.
+    pub beliefs_equal: bool,
+    /// The fleet's flight time: the longest member's, seconds.
+    pub flight_s: f64,
+    /// Observations the members took, and how many of them the answering
+    /// (lowest) member's belief lacks at the end.
+    pub observations: usize,
+    /// ... lacking.
+    pub lost: usize,
+    /// Datagrams the mesh relayed and dropped.
+    pub mesh: (u64, u64),
+}
+
+/// The log of member `k` of a fleet whose demo log is `log`.
+pub fn member_log(log: &Path, k: u8) -> PathBuf {
+    let stem = log.file_stem().map_or_else(|| "plumepilot-demo".into(), |s| s.to_string_lossy().into_owned());
+    log.with_file_name(format!("{stem}-{k}.jsonl"))
+}
+
+/// Runs a fleet of `opts.drones` vehicles; `on_step` sees every member's
+/// observations with its system id.
+pub async fn run_fleet(
+    opts: &DemoOptions,
+    cancel: CancellationToken,
+    on_step: Arc<dyn Fn(u8, &StepReport) + Send + Sync>,
+) -> Result<FleetDemoResult, MissionError> {
+    let n = opts.drones.clamp(2, 16);
+    let base = &opts.base;
+    let truth = draw_truth(base, &opts.survey, opts.wind_from_deg(), opts.seed);
+    // One key for the fleet, from the seed, in a file only we can read.
+    let key: [u8; 32] = crate::eval::episode_rng(opts.seed, 0, 0xF1EE7).random();
+    let key_file = opts.log.with_extension("key");
+    if let Some(dir) = key_file.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| io_error(&key_file, e))?;
+    }
+    crate::mission::fleet::config::write_key(&key_file, &key).map_err(|e| io_error(&key_file, e))?;
+    let hub = Hub::start(opts.fleet_loss, opts.seed).await.map_err(|e| io_error(Path::new("hub"), e))?;
+    let members: Vec<u8> = (1..=n as u8).collect();
+    let anchor = base.model.start();
+    let grid = GridMap {
+        origin_ne_m: [0.0, 0.0],
+        start: Cell::new(anchor[0], anchor[1]),
+        grid_size: base.model.grid_size,
+        cell_m: opts.survey.cell_m,
+        wind_from_deg: opts.wind_from_deg(),
+        altitude_m: opts.survey.altitude_m,
+    };
+    let mut worlds = Vec::new();
+    let mut flights = tokio::task::JoinSet::new();
+    let mut homes = Vec::new();
+    for &k in &members {
+        let fleet =
+            FleetSection::new(k, members.iter().copied().filter(|&p| p != k).collect(), key_file.clone());
+        let slot = FleetSection::start_slot(anchor, base.model.grid_size, fleet.rank());
+        // Each vehicle stands under its start slot.
+        let home = grid.cell_ne_m(Cell::new(slot[0], slot[1]));
+        let endpoints = vec![
+            EndpointSpec::UdpIn(SocketAddr::from(([127, 0, 0, 1], 0))),
+            EndpointSpec::UdpOut(hub.local_addr()),
+        ];
+        let mut sitl = world_config(opts, &truth, endpoints, home)?;
+        sitl.system_id = k;
+        sitl.seed = opts.seed.wrapping_add(u64::from(k - 1) * 0x9E37_79B9);
+        sitl.plume_seed = Some(opts.seed);
+        let world = plumepilot_sitl::start(sitl).await.map_err(sitl_error)?;
+        let addr = world.local_addr(0).unwrap_or_else(|| SocketAddr::from(([127, 0, 0, 1], 0)));
+        let mut cfg = base.clone();
+        cfg.link.autopilot = Endpoint::UdpOut(addr);
+        cfg.link.connect_timeout_s = 30.0;
+        cfg.link.system_id = k;
+        cfg.survey = SurveySection { origin_ned_m: None, ..opts.survey.clone() };
+        cfg.log = LogSection { path: member_log(&opts.log, k) };
+        cfg.fleet = Some(fleet);
+        cfg.validate().map_err(MissionError::Config)?;
+        let (speedup, stop, show) = (opts.speedup, cancel.clone(), on_step.clone());
+        flights.spawn(async move {
+            let r = mission::fly(&cfg, speedup, None, stop, |s| show(k, s)).await;
+            (k, r)
+        });
+        worlds.push(world);
+        homes.push(home);
+    }
+    let mut missions = Vec::new();
+    while let Some(done) = flights.join_next().await {
+        match done {
+            Ok(r) => missions.push(r),
+            Err(e) => return Err(MissionError::Resume(format!("a member's task failed: {e}"))),
+        }
+    }
+    missions.sort_by_key(|(k, _)| *k);
+    let mut tracks = Vec::new();
+    for w in worlds {
+        tracks.push(w.shutdown().await);
+    }
+    let mesh = hub.counts();
+    hub.shutdown().await;
+    let mut drones = Vec::new();
+    for ((_, r), track) in missions.into_iter().zip(tracks) {
+        let mission = r?;
+        let e = &mission.estimate;
+        let success = e.i == truth.i
+            && e.j == truth.j
+            && (e.flux - truth.flux).abs() < 1e-12
+            && e.p >= base.model.success_threshold;
+        drones.push(DemoResult { mission, truth, success, track });
+    }
+    let finished: Vec<&DemoResult> = drones.iter().filter(|d| d.mission.completed).collect();
+    let beliefs_equal =
+        finished.windows(2).all(|w| w[0].mission.estimate.same_belief(&w[1].mission.estimate));
+    let observations: usize = drones.iter().map(|d| d.mission.steps).sum();
+    let held =
+        drones.first().map_or(0, |d| d.mission.steps + d.mission.fleet.as_ref().map_or(0, |f| f.merged));
+    Ok(FleetDemoResult {
+        flight_s: drones.iter().map(|d| d.mission.flight_s).fold(0.0, f64::max),
+        beliefs_equal,
+        observations,
+        lost: observations.saturating_sub(held),
+        truth,
+        homes_ne_m: homes,
+        drones,
+        mesh,
+    })
+}
+
+fn io_error(path: &Path, e: std::io::Error) -> MissionError {
+    MissionError::Link(crate::link::LinkError::Open { endpoint: path.display().to_string(), source: e })
+}
