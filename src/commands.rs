@@ -193,7 +193,15 @@ pub fn flights(args: &FlightsArgs) -> Result<()> {
         if base.world.plume == PlumeModel::Filament { "filament" } else { "mean" }.to_string(),
         format!("{autopilot:?}").to_lowercase(),
     ];
-    let template = DemoOptions { autopilot, speedup: 20.0, survey, base, ..DemoOptions::default() };
+    let template = DemoOptions {
+        autopilot,
+        speedup: 20.0,
+        survey,
+        base,
+        drones: usize::from(args.sim.drones),
+        fleet_loss: args.sim.fleet_loss,
+        ..DemoOptions::default()
+    };
     let bar = if std::io::stderr().is_terminal() && !args.quiet {
         indicatif::ProgressBar::new(last - first + 1)
     } else {
@@ -234,6 +242,15 @@ pub fn flights(args: &FlightsArgs) -> Result<()> {
     }
     let ends: Vec<String> = report.reasons.iter().map(|(r, n)| format!("{r}: {n}")).collect();
     println!("ends: {}", ends.join("; "));
+    if report.drones > 1 {
+        println!(
+            "fleet of {}: observations lost {}, beliefs equal in {:.1}% of flights, traffic at most {:.0} B/s per drone",
+            report.drones,
+            report.lost,
+            100.0 * report.beliefs_equal,
+            report.fleet_bytes_per_s_max
+        );
+    }
     if let Some(path) = &args.json {
         let mut text = serde_json::to_string_pretty(&report)?;
         text.push('\n');
@@ -276,6 +293,7 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
         faults,
         drones: usize::from(args.sim.drones),
         fleet_loss: args.sim.fleet_loss,
+        fault_member: None,
     };
     let rt = if args.virtual_clock {
         // A paused clock needs the single-threaded runtime: time advances
@@ -382,7 +400,7 @@ fn demo_fleet(rt: &tokio::runtime::Runtime, opts: &DemoOptions, args: &DemoArgs)
     });
     let r = rt.block_on(async { plumepilot::demo::run_fleet(opts, shutdown_token(), show).await })?;
     let t = &r.truth;
-    let lead = r.drones.first().context("no drone flew")?;
+    let lead = r.drones.get(r.answer).context("no drone flew")?;
     let e = &lead.mission.estimate;
     let right_location = e.cell == [t.i, t.j];
     if json {

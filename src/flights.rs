@@ -56,6 +56,27 @@ pub struct FlightResult {
     pub region_50: (usize, bool),
     /// Cells in the 90% credible region, and whether it held the truth.
     pub region_90: (usize, bool),
+    /// Drones in the fleet (1: a single drone); `steps` counts every
+    /// member's observations, `flight_s` is the longest member's.
+    #[serde(default = "one")]
+    pub drones: usize,
+    /// Observations the members took that the answering member's belief
+    /// lacks at the end.
+    #[serde(default)]
+    pub lost: usize,
+    /// Every member that ran to its end held the same belief.
+    #[serde(default = "yes")]
+    pub beliefs_equal: bool,
+    /// Fleet traffic, bytes per second per drone (mean over the members).
+    #[serde(default)]
+    pub fleet_bytes_per_s: f64,
+}
+
+fn one() -> usize {
+    1
+}
+fn yes() -> bool {
+    true
 }
 
 /// What `plumepilot flights` prints and writes with `--json`.
@@ -99,8 +120,25 @@ pub struct FlightsReport {
     /// calibration of the stated probability, coverage of the regions
     /// (flights that did not run to their end count as unanswered).
     pub answers: AnswerReport,
+    /// Drones per flight (1: single drones).
+    #[serde(default = "one")]
+    pub drones: usize,
+    /// Observations lost over all flights (taken, but not in the answering
+    /// member's belief at the end).
+    #[serde(default)]
+    pub lost: usize,
+    /// Fraction of flights whose members ended with equal beliefs.
+    #[serde(default = "one_f")]
+    pub beliefs_equal: f64,
+    /// The largest fleet traffic of a flight, bytes per second per drone.
+    #[serde(default)]
+    pub fleet_bytes_per_s_max: f64,
     /// Every flight.
     pub results: Vec<FlightResult>,
+}
+
+fn one_f() -> f64 {
+    1.0
 }
 
 /// Flies one survey of `template` with `seed`, its log in `log_dir`.
@@ -125,37 +163,73 @@ pub fn fly_one(template: &DemoOptions, seed: u64, log_dir: &std::path::Path) -> 
         right_source: false,
         region_50: (0, false),
         region_90: (0, false),
+        drones: opts.drones.max(1),
+        lost: 0,
+        beliefs_equal: true,
+        fleet_bytes_per_s: 0.0,
     };
     let rt = match tokio::runtime::Builder::new_current_thread().enable_all().start_paused(true).build() {
         Ok(rt) => rt,
         Err(e) => return failed(format!("error: cannot start a runtime: {e}")),
     };
+    if opts.drones > 1 {
+        let quiet: std::sync::Arc<dyn Fn(u8, &crate::mission::StepReport) + Send + Sync> =
+            std::sync::Arc::new(|_, _| {});
+        return match rt.block_on(demo::run_fleet(&opts, CancellationToken::new(), quiet)) {
+            Err(e) => failed(format!("error: {e}")),
+            Ok(f) => match f.drones.get(f.answer) {
+                None => failed("error: no drone flew".into()),
+                Some(lead) => {
+                    let members = f.drones.len();
+                    let bytes =
+                        f.drones.iter().filter_map(|d| d.mission.fleet.as_ref()).map(|r| r.bytes_per_s);
+                    FlightResult {
+                        completed: f.drones.iter().all(|d| d.mission.completed),
+                        steps: f.observations,
+                        flight_s: f.flight_s,
+                        drones: members,
+                        lost: f.lost,
+                        beliefs_equal: f.beliefs_equal,
+                        fleet_bytes_per_s: bytes.sum::<f64>() / members as f64,
+                        ..result_of(seed, lead)
+                    }
+                }
+            },
+        };
+    }
     let result = rt.block_on(demo::run(&opts, CancellationToken::new(), |_| {}));
     match result {
         Err(e) => failed(format!("error: {e}")),
-        Ok(r) => {
-            let (e, t) = (&r.mission.estimate, &r.truth);
-            let right = e.i == t.i && e.j == t.j && (e.flux - t.flux).abs() < 1e-12;
-            let truth_cell = [t.i, t.j];
-            FlightResult {
-                flight_s: r.mission.flight_s,
-                cell: e.cell,
-                cell_p: e.cell_p,
-                right_location: e.cell == truth_cell,
-                right_source: right,
-                region_50: (e.region_50.len(), e.region_50.contains(&truth_cell)),
-                region_90: (e.region_90.len(), e.region_90.contains(&truth_cell)),
-                seed,
-                completed: r.mission.completed,
-                success: r.success,
-                confidently_wrong: e.p >= 0.5 && !right,
-                reason: r.mission.reason.clone(),
-                steps: r.mission.steps,
-                location_error_m: (e.north_m - t.north_m).hypot(e.east_m - t.east_m),
-                flux_error: (e.flux - t.flux).abs(),
-                p: e.p,
-            }
-        }
+        Ok(r) => result_of(seed, &r),
+    }
+}
+
+/// One survey's result against its truth.
+fn result_of(seed: u64, r: &demo::DemoResult) -> FlightResult {
+    let (e, t) = (&r.mission.estimate, &r.truth);
+    let right = e.i == t.i && e.j == t.j && (e.flux - t.flux).abs() < 1e-12;
+    let truth_cell = [t.i, t.j];
+    FlightResult {
+        flight_s: r.mission.flight_s,
+        cell: e.cell,
+        cell_p: e.cell_p,
+        right_location: e.cell == truth_cell,
+        right_source: right,
+        region_50: (e.region_50.len(), e.region_50.contains(&truth_cell)),
+        region_90: (e.region_90.len(), e.region_90.contains(&truth_cell)),
+        seed,
+        completed: r.mission.completed,
+        success: r.success,
+        confidently_wrong: e.p >= 0.5 && !right,
+        reason: r.mission.reason.clone(),
+        steps: r.mission.steps,
+        location_error_m: (e.north_m - t.north_m).hypot(e.east_m - t.east_m),
+        flux_error: (e.flux - t.flux).abs(),
+        p: e.p,
+        drones: 1,
+        lost: 0,
+        beliefs_equal: true,
+        fleet_bytes_per_s: 0.0,
     }
 }
 
@@ -212,7 +286,7 @@ pub fn summarise(
             in_region_90: r.region_90.1,
             region_50_cells: r.region_50.0,
             region_90_cells: r.region_90.0,
-            steps: r.steps.saturating_sub(1),
+            steps: r.steps.saturating_sub(r.drones),
             flight_s: Some(r.flight_s),
         })
         .collect();
@@ -239,6 +313,10 @@ pub fn summarise(
         flights_per_s: n as f64 / wall_s.max(1e-9),
         threads: rayon::current_num_threads(),
         answers: AnswerReport::new(*stop, &outcomes),
+        drones: results.first().map_or(1, |r| r.drones),
+        lost: results.iter().map(|r| r.lost).sum(),
+        beliefs_equal: count(|r| r.beliefs_equal) as f64 / n.max(1) as f64,
+        fleet_bytes_per_s_max: results.iter().map(|r| r.fleet_bytes_per_s).fold(0.0, f64::max),
         results: results.to_vec(),
     }
 }

@@ -181,6 +181,14 @@ struct Args {
     /// PX4 offboard-loss action: hold, land or rtl.
     #[arg(long, default_value = "hold")]
     offboard_loss: String,
+    /// Run N vehicles (system ids 1..N) in one world: vehicle K's endpoints
+    /// are the `--mavlink` ones with 10·(K-1) added to each port (as
+    /// ArduPilot SITL's `-I`), its home is K's fleet start slot (crosswind
+    /// offsets 0, +1, -1, +2, ... cells) and the source is the same point
+    /// for all; the vehicles forward to each other through a radio mesh, so
+    /// a fleet of daemons, one per vehicle, shares its messages.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=16))]
+    drones: u8,
     /// Do not forward frames between peers (forwarding is on, as with
     /// mavlink-router, so a ground station sees the companion's messages).
     #[arg(long)]
@@ -261,6 +269,49 @@ fn config(a: &Args) -> Result<SitlConfig> {
     })
 }
 
+/// Vehicle `k` of a fleet built from `cfg`: system id `k`, ports moved by
+/// 10·(k-1), home at its start slot, the same source in the world, and a
+/// last endpoint on the `mesh` (if any).
+fn fleet_member(cfg: &SitlConfig, k: u8, mesh: Option<std::net::SocketAddr>) -> SitlConfig {
+    let mut c = cfg.clone();
+    if mesh.is_none() {
+        return c;
+    }
+    let shift = |mut a: std::net::SocketAddr| {
+        if a.port() != 0 {
+            a.set_port(a.port() + 10 * u16::from(k - 1));
+        }
+        a
+    };
+    c.endpoints = cfg
+        .endpoints
+        .iter()
+        .map(|e| match *e {
+            EndpointSpec::UdpOut(a) => EndpointSpec::UdpOut(shift(a)),
+            EndpointSpec::UdpIn(a) => EndpointSpec::UdpIn(shift(a)),
+            EndpointSpec::TcpIn(a) => EndpointSpec::TcpIn(shift(a)),
+            EndpointSpec::TcpOut(a) => EndpointSpec::TcpOut(shift(a)),
+        })
+        .chain(mesh.map(EndpointSpec::UdpOut))
+        .collect();
+    c.system_id = k;
+    c.seed = cfg.seed.wrapping_add(u64::from(k - 1) * 0x9E37_79B9);
+    c.plume_seed = Some(cfg.seed);
+    // Slot r = k - 1: crosswind offsets 0, +1, -1, +2, ... cells (the
+    // daemon's fleet start slots), the grid's +j axis 90° left of downwind.
+    let r = usize::from(k - 1);
+    let step = r.div_ceil(2) as f64;
+    let off = if r % 2 == 1 { step } else { -step } * cfg.plume.cell_m;
+    let to = (cfg.plume.wind_from_deg + 180.0).to_radians();
+    let ne = [-to.sin() * off, to.cos() * off];
+    let r_m = 6_378_137.0;
+    c.home.lat_deg += (ne[0] / r_m).to_degrees();
+    c.home.lon_deg += (ne[1] / (r_m * cfg.home.lat_deg.to_radians().cos())).to_degrees();
+    c.plume.source_north_m -= ne[0];
+    c.plume.source_east_m -= ne[1];
+    c
+}
+
 async fn run_sensor(a: &SensorArgs) -> Result<()> {
     use plumepilot_sitl::sensor_node::{self, PositionSource, SensorNodeConfig};
     let endpoint: EndpointSpec = a.mavlink.parse()?;
@@ -307,22 +358,33 @@ async fn main() -> Result<()> {
     let args = cli.vehicle;
     let cfg = config(&args)?;
     let speedup = cfg.speedup;
-    let handle = plumepilot_sitl::start(cfg.clone()).await?;
+    let hub =
+        if args.drones > 1 { Some(plumepilot_sitl::hub::Hub::start(0.0, cfg.seed).await?) } else { None };
+    let mut handles = Vec::new();
     // One line per endpoint on stdout, so scripts can find ports chosen with :0.
     let mut stdout = std::io::stdout();
-    for (i, spec) in cfg.endpoints.iter().enumerate() {
-        if let Some(addr) = handle.local_addr(i) {
-            let kind = match spec {
-                EndpointSpec::UdpOut(_) => "udpout",
-                EndpointSpec::UdpIn(_) => "udpin",
-                EndpointSpec::TcpIn(_) => "tcpin",
-                EndpointSpec::TcpOut(_) => "tcpout",
-            };
-            writeln!(stdout, "endpoint {kind} {addr}")?;
+    for k in 1..=args.drones {
+        let member = fleet_member(&cfg, k, hub.as_ref().map(|h| h.local_addr()));
+        let handle = plumepilot_sitl::start(member.clone()).await?;
+        for (i, spec) in member.endpoints.iter().enumerate() {
+            if let Some(addr) = handle.local_addr(i) {
+                let kind = match spec {
+                    EndpointSpec::UdpOut(_) => "udpout",
+                    EndpointSpec::UdpIn(_) => "udpin",
+                    EndpointSpec::TcpIn(_) => "tcpin",
+                    EndpointSpec::TcpOut(_) => "tcpout",
+                };
+                let mesh = hub.is_some() && i + 1 == member.endpoints.len();
+                if args.drones > 1 {
+                    write!(stdout, "vehicle {k} ")?;
+                }
+                writeln!(stdout, "endpoint {kind} {addr}{}", if mesh { " (mesh)" } else { "" })?;
+            }
         }
-    }
-    if let Some(path) = handle.sensor_pty() {
-        writeln!(stdout, "sensor-pty {}", path.display())?;
+        if let Some(path) = handle.sensor_pty() {
+            writeln!(stdout, "sensor-pty {}", path.display())?;
+        }
+        handles.push(handle);
     }
     stdout.flush()?;
     tracing::info!(autopilot = ?cfg.autopilot, speedup, "world running; Ctrl-C to stop");
@@ -337,7 +399,13 @@ async fn main() -> Result<()> {
             tokio::signal::ctrl_c().await.context("cannot wait for Ctrl-C")?;
         }
     }
-    let track = handle.shutdown().await;
+    let mut track = Vec::new();
+    for h in handles {
+        track.extend(h.shutdown().await);
+    }
+    if let Some(h) = hub {
+        h.shutdown().await;
+    }
     if let Some(path) = &args.track {
         let mut out = std::io::BufWriter::new(
             std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?,

@@ -31,6 +31,9 @@ pub struct FleetDemoResult {
     pub homes_ne_m: Vec<[f64; 2]>,
     /// The true source.
     pub truth: Truth,
+    /// Which of `drones` gives the fleet's answer: the member whose belief
+    /// holds the most observations (the lowest system id among equals).
+    pub answer: usize,
     /// Every member that ran to its end holds the same estimate.
     pub beliefs_equal: bool,
     /// The fleet's flight time: the longest member's, seconds.
@@ -50,24 +53,48 @@ pub fn member_log(log: &Path, k: u8) -> PathBuf {
     log.with_file_name(format!("{stem}-{k}.jsonl"))
 }
 
-/// Runs a fleet of `opts.drones` vehicles; `on_step` sees every member's
-/// observations with its system id.
+/// The fleet key of a demo with `seed`.
+pub fn fleet_key(seed: u64) -> [u8; 32] {
+    crate::eval::episode_rng(seed, 0, 0xF1EE7).random()
+}
+
+/// Runs a fleet of `opts.drones` vehicles joined by a radio mesh
+/// ([`Hub`], dropping `opts.fleet_loss` of its datagrams); `on_step` sees
+/// every member's observations with its system id.
 pub async fn run_fleet(
     opts: &DemoOptions,
     cancel: CancellationToken,
     on_step: Arc<dyn Fn(u8, &StepReport) + Send + Sync>,
 ) -> Result<FleetDemoResult, MissionError> {
-    let n = opts.drones.clamp(2, 16);
+    let hub = Hub::start(opts.fleet_loss, opts.seed).await.map_err(|e| io_error(Path::new("hub"), e))?;
+    let mesh = vec![hub.local_addr(); opts.drones.clamp(2, 16)];
+    let mut r = run_fleet_on(opts, &mesh, cancel, on_step).await;
+    let counts = hub.counts();
+    hub.shutdown().await;
+    if let Ok(r) = &mut r {
+        r.mesh = counts;
+    }
+    r
+}
+
+/// [`run_fleet`] with member `k`'s mock autopilot sending its second port
+/// to `mesh[k - 1]` (a hub, or a mavlink-router's UDP endpoints).
+pub async fn run_fleet_on(
+    opts: &DemoOptions,
+    mesh: &[SocketAddr],
+    cancel: CancellationToken,
+    on_step: Arc<dyn Fn(u8, &StepReport) + Send + Sync>,
+) -> Result<FleetDemoResult, MissionError> {
+    let n = mesh.len().clamp(2, 16);
     let base = &opts.base;
     let truth = draw_truth(base, &opts.survey, opts.wind_from_deg(), opts.seed);
     // One key for the fleet, from the seed, in a file only we can read.
-    let key: [u8; 32] = crate::eval::episode_rng(opts.seed, 0, 0xF1EE7).random();
+    let key = fleet_key(opts.seed);
     let key_file = opts.log.with_extension("key");
     if let Some(dir) = key_file.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| io_error(&key_file, e))?;
     }
     crate::mission::fleet::config::write_key(&key_file, &key).map_err(|e| io_error(&key_file, e))?;
-    let hub = Hub::start(opts.fleet_loss, opts.seed).await.map_err(|e| io_error(Path::new("hub"), e))?;
     let members: Vec<u8> = (1..=n as u8).collect();
     let anchor = base.model.start();
     let grid = GridMap {
@@ -89,9 +116,12 @@ pub async fn run_fleet(
         let home = grid.cell_ne_m(Cell::new(slot[0], slot[1]));
         let endpoints = vec![
             EndpointSpec::UdpIn(SocketAddr::from(([127, 0, 0, 1], 0))),
-            EndpointSpec::UdpOut(hub.local_addr()),
+            EndpointSpec::UdpOut(mesh[usize::from(k - 1)]),
         ];
         let mut sitl = world_config(opts, &truth, endpoints, home)?;
+        if opts.fault_member.is_some_and(|m| m != k) {
+            sitl.faults.clear();
+        }
         sitl.system_id = k;
         sitl.seed = opts.seed.wrapping_add(u64::from(k - 1) * 0x9E37_79B9);
         sitl.plume_seed = Some(opts.seed);
@@ -125,8 +155,6 @@ pub async fn run_fleet(
     for w in worlds {
         tracks.push(w.shutdown().await);
     }
-    let mesh = hub.counts();
-    hub.shutdown().await;
     let mut drones = Vec::new();
     for ((_, r), track) in missions.into_iter().zip(tracks) {
         let mission = r?;
@@ -141,9 +169,16 @@ pub async fn run_fleet(
     let beliefs_equal =
         finished.windows(2).all(|w| w[0].mission.estimate.same_belief(&w[1].mission.estimate));
     let observations: usize = drones.iter().map(|d| d.mission.steps).sum();
-    let held =
-        drones.first().map_or(0, |d| d.mission.steps + d.mission.fleet.as_ref().map_or(0, |f| f.merged));
+    let held_by = |d: &DemoResult| d.mission.steps + d.mission.fleet.as_ref().map_or(0, |f| f.merged);
+    let mut answer = 0;
+    for (k, d) in drones.iter().enumerate() {
+        if held_by(d) > drones.get(answer).map_or(0, held_by) {
+            answer = k;
+        }
+    }
+    let held = drones.get(answer).map_or(0, held_by);
     Ok(FleetDemoResult {
+        answer,
         flight_s: drones.iter().map(|d| d.mission.flight_s).fold(0.0, f64::max),
         beliefs_equal,
         observations,
@@ -151,7 +186,7 @@ pub async fn run_fleet(
         truth,
         homes_ne_m: homes,
         drones,
-        mesh,
+        mesh: (0, 0),
     })
 }
 

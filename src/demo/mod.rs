@@ -21,7 +21,7 @@ use std::path::PathBuf;
 use tokio_util::sync::CancellationToken;
 
 mod fleet;
-pub use fleet::{FleetDemoResult, run_fleet};
+pub use fleet::{FleetDemoResult, fleet_key, member_log, run_fleet, run_fleet_on};
 
 /// Options of a simulated survey.
 #[derive(Debug, Clone)]
@@ -49,6 +49,8 @@ pub struct DemoOptions {
     /// In a fleet: the chance that the radio mesh drops each datagram
     /// between vehicles.
     pub fleet_loss: f64,
+    /// In a fleet: only this member's world injects `faults` (`None`: all).
+    pub fault_member: Option<u8>,
 }
 
 impl DemoOptions {
@@ -71,6 +73,7 @@ impl Default for DemoOptions {
             true_wind_from_deg: None,
             drones: 1,
             fleet_loss: 0.0,
+            fault_member: None,
         }
     }
 }
