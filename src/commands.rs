@@ -123,6 +123,10 @@ fn simulated(args: &SimArgs) -> Result<(FileConfig, SurveySection)> {
         Some(path) => FileConfig::load(path)?,
         None => FileConfig::default(),
     };
+    if args.drones > 1 {
+        let text = args.config.as_ref().and_then(|p| std::fs::read_to_string(p).ok());
+        base.fleet_belief_default(text.as_deref());
+    }
     if PolicyKind::parse(&args.policy).is_none() {
         bail!(
             "unknown policy {:?}: use infotaxis, n-step, space-aware, random, lawnmower, stay or value-net",
@@ -505,7 +509,7 @@ pub fn replay(args: &ReplayArgs) -> Result<()> {
             PolicySpec::default()
         }
     };
-    let start = config.model.start();
+    let start = config.start_cell();
     let (survey, _, mismatches) = Survey::replay(
         kernel.clone(),
         &spec,

@@ -34,7 +34,7 @@ pub fn replay_mismatches(records: &[LogRecord]) -> Vec<String> {
     let (_, wind) = plumepilot::mission::flightlog::survey_grid(records).expect("a grid");
     let kernel = plumepilot::mission::wind::kernel_for(config, wind.as_ref()).expect("kernel");
     let spec = config.survey.policy_spec(&config.model, &config.belief, &kernel).expect("policy");
-    let start = config.model.start();
+    let start = config.start_cell();
     let start = plumepilot::Cell::new(start[0], start[1]);
     let (_, _, mismatches) = plumepilot::mission::survey::Survey::replay(
         kernel,
