@@ -396,7 +396,7 @@ fn demo_fleet(rt: &tokio::runtime::Runtime, opts: &DemoOptions, args: &DemoArgs)
             opts.drones, opts.autopilot
         );
     }
-    let show: std::sync::Arc<dyn Fn(u8, &StepReport) + Send + Sync> = std::sync::Arc::new(move |k, s| {
+    let show: plumepilot::demo::OnFleetStep = std::sync::Arc::new(move |k, s| {
         if !json {
             print!("drone {k}  ");
             print_step(s);

@@ -173,8 +173,7 @@ pub fn fly_one(template: &DemoOptions, seed: u64, log_dir: &std::path::Path) -> 
         Err(e) => return failed(format!("error: cannot start a runtime: {e}")),
     };
     if opts.drones > 1 {
-        let quiet: std::sync::Arc<dyn Fn(u8, &crate::mission::StepReport) + Send + Sync> =
-            std::sync::Arc::new(|_, _| {});
+        let quiet: demo::OnFleetStep = std::sync::Arc::new(|_, _| {});
         return match rt.block_on(demo::run_fleet(&opts, CancellationToken::new(), quiet)) {
             Err(e) => failed(format!("error: {e}")),
             Ok(f) => match f.drones.get(f.answer) {

@@ -68,7 +68,7 @@ fn folded(records: &[LogRecord], all: &[SharedObservation]) -> Estimate {
 fn end_of(records: &[LogRecord]) -> (String, Estimate, plumepilot::mission::fleet::FleetReport) {
     match records.last() {
         Some(LogRecord::End { reason, estimate, fleet: Some(f), .. }) => {
-            (reason.clone(), estimate.clone(), f.clone())
+            (reason.clone(), estimate.clone(), (**f).clone())
         }
         other => panic!("no fleet end record: {other:?}"),
     }
@@ -274,4 +274,54 @@ async fn a_silent_peer_is_dropped_and_the_others_finish() {
     assert!(d1.mission.estimate.same_belief(&d2.mission.estimate));
     let (_, _, report) = end_of(&read_log(&member_log(&opts.log, 1)).unwrap());
     assert_eq!(report.silent_peers, vec![3], "{report:?}");
+}
+
+mod real_sitl;
+
+#[tokio::test(start_paused = true)]
+async fn three_drones_through_the_real_mavlink_router() {
+    let test = "three_drones_through_the_real_mavlink_router";
+    if let Err(why) = real_sitl::mavlink_router() {
+        real_sitl::skip(test, &why);
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    // One UDP Server endpoint per vehicle, on loopback, no TCP server.
+    let mut ports = Vec::new();
+    for _ in 0..3 {
+        let s = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        ports.push(s.local_addr().unwrap().port());
+    }
+    let mut conf = String::from("[General]\nTcpServerPort = 0\n");
+    for (k, p) in ports.iter().enumerate() {
+        conf += &format!("\n[UdpEndpoint v{}]\nMode = Server\nAddress = 127.0.0.1\nPort = {p}\n", k + 1);
+    }
+    let _router = real_sitl::start_router(None, dir.path(), "router", &conf);
+    // The router binds its endpoints at start: wait (bounded) until it has.
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    while ports.iter().any(|p| std::net::UdpSocket::bind(("127.0.0.1", *p)).is_ok()) {
+        assert!(std::time::Instant::now() < deadline, "{}", real_sitl::tail(dir.path(), "router", 20));
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let mesh: Vec<std::net::SocketAddr> = ports.iter().map(|p| ([127, 0, 0, 1], *p).into()).collect();
+    let opts = options(dir.path(), 5);
+    let r = tokio::time::timeout(
+        Duration::from_secs(300),
+        run_fleet_on(&opts, &mesh, CancellationToken::new(), Arc::new(|_, _| {})),
+    )
+    .await
+    .unwrap()
+    .unwrap();
+    assert!(
+        r.drones.iter().all(|d| d.mission.completed),
+        "{:?}",
+        r.drones.iter().map(|d| &d.mission.reason).collect::<Vec<_>>()
+    );
+    assert!(r.beliefs_equal && r.lost == 0, "equal {} lost {}", r.beliefs_equal, r.lost);
+    let (all, logs) = observations(&opts);
+    for records in &logs {
+        let (_, estimate, report) = end_of(records);
+        assert!(report.merged > 0 && report.refused.is_empty(), "{report:?}");
+        assert!(folded(records, &all).same_belief(&estimate));
+    }
 }

@@ -136,6 +136,10 @@ struct SensorArgs {
     /// Seed of the hit draws.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// The system id of the vehicle the sensor rides on (default: the first
+    /// autopilot heard); on a network of several vehicles, name it.
+    #[arg(long)]
+    system_id: Option<u8>,
     /// The plume and its sensor.
     #[command(flatten)]
     plume: PlumeArgs,
@@ -329,6 +333,7 @@ async fn run_sensor(a: &SensorArgs) -> Result<()> {
         speedup: a.speedup,
         max_position_age_s: 0.5,
         seed: a.seed,
+        vehicle_system_id: a.system_id,
     })
     .await?;
     let mut stdout = std::io::stdout();

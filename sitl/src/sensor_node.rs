@@ -60,6 +60,10 @@ pub struct SensorNodeConfig {
     pub max_position_age_s: f64,
     /// Seed of the hit draws.
     pub seed: u64,
+    /// The vehicle this sensor rides on; `None`: the first autopilot heard.
+    /// On a routed network (a fleet) other vehicles' telemetry arrives too:
+    /// the node keeps to its vehicle's heartbeat and position only.
+    pub vehicle_system_id: Option<u8>,
 }
 
 /// A running sensor node.
@@ -169,8 +173,13 @@ pub async fn start(cfg: SensorNodeConfig) -> Result<SensorNode, SitlError> {
                     let t = sim_now();
                     match frame.msg {
                         MavMessage::HEARTBEAT(hb) if hb.autopilot != MavAutopilot::MAV_AUTOPILOT_INVALID => {
-                            vehicle_sys = Some(frame.system_id);
+                            let ours = cfg.vehicle_system_id.or(vehicle_sys).is_none_or(|s| s == frame.system_id);
+                            if ours {
+                                vehicle_sys = Some(frame.system_id);
+                            }
                         }
+                        // Only our vehicle's position (once we know which it is).
+                        _ if cfg.vehicle_system_id.or(vehicle_sys) != Some(frame.system_id) => {}
                         MavMessage::LOCAL_POSITION_NED(p) if cfg.position == PositionSource::Local => {
                             position = Some(([f64::from(p.x), f64::from(p.y)], t));
                         }

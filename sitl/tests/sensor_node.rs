@@ -35,6 +35,7 @@ fn node_cfg(addr: std::net::SocketAddr, position: PositionSource) -> SensorNodeC
         speedup: 20.0,
         max_position_age_s: 0.5,
         seed: 3,
+        vehicle_system_id: None,
     }
 }
 

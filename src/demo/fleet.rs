@@ -21,6 +21,9 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use tokio_util::sync::CancellationToken;
 
+/// What sees every member's observations: its system id and the step.
+pub type OnFleetStep = Arc<dyn Fn(u8, &StepReport) + Send + Sync>;
+
 /// The outcome of a fleet demo.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FleetDemoResult {
@@ -64,7 +67,7 @@ pub fn fleet_key(seed: u64) -> [u8; 32] {
 pub async fn run_fleet(
     opts: &DemoOptions,
     cancel: CancellationToken,
-    on_step: Arc<dyn Fn(u8, &StepReport) + Send + Sync>,
+    on_step: OnFleetStep,
 ) -> Result<FleetDemoResult, MissionError> {
     let hub = Hub::start(opts.fleet_loss, opts.seed).await.map_err(|e| io_error(Path::new("hub"), e))?;
     let mesh = vec![hub.local_addr(); opts.drones.clamp(2, 16)];
@@ -83,7 +86,7 @@ pub async fn run_fleet_on(
     opts: &DemoOptions,
     mesh: &[SocketAddr],
     cancel: CancellationToken,
-    on_step: Arc<dyn Fn(u8, &StepReport) + Send + Sync>,
+    on_step: OnFleetStep,
 ) -> Result<FleetDemoResult, MissionError> {
     let n = mesh.len().clamp(2, 16);
     let base = &opts.base;

@@ -21,7 +21,7 @@ use std::path::PathBuf;
 use tokio_util::sync::CancellationToken;
 
 mod fleet;
-pub use fleet::{FleetDemoResult, fleet_key, member_log, run_fleet, run_fleet_on};
+pub use fleet::{FleetDemoResult, OnFleetStep, fleet_key, member_log, run_fleet, run_fleet_on};
 
 /// Options of a simulated survey.
 #[derive(Debug, Clone)]

@@ -148,7 +148,7 @@ pub enum LogRecord {
         estimate: Estimate,
         /// In a fleet: what the fleet link did.
         #[serde(default, skip_serializing_if = "Option::is_none")]
-        fleet: Option<crate::mission::fleet::FleetReport>,
+        fleet: Option<Box<crate::mission::fleet::FleetReport>>,
     },
 }
 

@@ -595,7 +595,7 @@ impl Mission<'_> {
             reason: reason.clone(),
             steps: survey.taken(),
             estimate: estimate.clone(),
-            fleet: fleet.clone(),
+            fleet: fleet.clone().map(Box::new),
         };
         if let Some(log) = &mut self.log {
             log.append(&end)?;

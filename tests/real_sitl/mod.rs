@@ -310,6 +310,16 @@ impl Bench {
     }
 }
 
+impl Drop for Bench {
+    /// With `PLUMEPILOT_KEEP_SITL` set, the directory is kept for a look.
+    fn drop(&mut self) {
+        if std::env::var_os("PLUMEPILOT_KEEP_SITL").is_some() {
+            let dir = std::mem::replace(&mut self.dir, tempfile::tempdir().unwrap());
+            eprintln!("kept {}", dir.keep().display());
+        }
+    }
+}
+
 /// What the real-SITL tests need, or why a test must be skipped.
 pub fn ready(test: &str, needs_px4: bool, needs_python: bool) -> Option<Netns> {
     let bins = if needs_px4 { px4_dir().map(|_| ()) } else { arducopter().map(|_| ()) };
@@ -325,4 +335,89 @@ pub fn ready(test: &str, needs_px4: bool, needs_python: bool) -> Option<Netns> {
             None
         }
     }
+}
+
+/// The mavlink-router daemon (`../shared/mavlink-router/mavlink-routerd`, or
+/// `$PLUMEPILOT_MAVLINK_ROUTER`).
+pub fn mavlink_router() -> Result<PathBuf, String> {
+    let bin = std::env::var_os("PLUMEPILOT_MAVLINK_ROUTER")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join("../shared/mavlink-router/mavlink-routerd"));
+    if bin.is_file() {
+        Ok(bin)
+    } else {
+        Err(format!("no mavlink-routerd at {} (set PLUMEPILOT_MAVLINK_ROUTER)", bin.display()))
+    }
+}
+
+/// mavlink-router with `conf` (INI) in `dir`, inside `ns` (`ns` = None: on
+/// the host's loopback); its own empty config directory keeps the host's
+/// `/etc/mavlink-router` out, and `TcpServerPort = 0` belongs in `conf`.
+pub fn start_router(ns: Option<&Netns>, dir: &Path, name: &str, conf: &str) -> Proc {
+    let bin = mavlink_router().unwrap();
+    let conf_path = dir.join(format!("{name}.conf"));
+    std::fs::write(&conf_path, conf).unwrap();
+    let empty = dir.join(format!("{name}.d"));
+    std::fs::create_dir_all(&empty).unwrap();
+    let mut c = match ns {
+        Some(ns) => ns.command(bin),
+        None => Command::new(bin),
+    };
+    c.arg("-c").arg(&conf_path).arg("-d").arg(&empty);
+    spawn_logged(c, dir, name)
+}
+
+/// ArduCopter SITL instance `instance` (ports 5760 + 10·instance) with
+/// system id `sysid`, at `home` (lat, lon, alt, yaw), in `dir`, inside `ns`.
+pub fn start_arducopter_instance(ns: &Netns, dir: &Path, instance: u8, sysid: u8, home: [f64; 4]) -> Proc {
+    let (bin, parm) = arducopter().unwrap();
+    let mut c = ns.command(bin);
+    c.args(["--model", "+", "--speedup", &SPEEDUP.to_string(), "--defaults"])
+        .arg(parm)
+        .arg(format!("-I{instance}"))
+        .args(["--sysid", &sysid.to_string()])
+        .arg(format!("--home={},{},{},{}", home[0], home[1], home[2], home[3]));
+    spawn_logged(c, dir, "arducopter")
+}
+
+/// PX4 SITL (SIH) instance `instance` in `dir`, inside `ns`, at `home`
+/// (lat, lon): the onboard link to 14540 + instance, the ground-station
+/// link bound on 18570 + instance; rcS gives it system id instance + 1.
+pub fn start_px4_instance(ns: &Netns, dir: &Path, instance: u8, home: [f64; 2]) -> Proc {
+    let px4 = px4_dir().unwrap();
+    let bin = dir.join("bin");
+    std::fs::create_dir_all(&bin).unwrap();
+    std::os::unix::fs::symlink(px4.join("bin/px4"), bin.join("px4")).unwrap();
+    for entry in std::fs::read_dir(px4.join("bin")).unwrap() {
+        let name = entry.unwrap().file_name();
+        let s = name.to_string_lossy();
+        if s.starts_with("px4-") {
+            let target = if s.ends_with(".sh") { px4.join("bin").join(&name) } else { PathBuf::from("px4") };
+            std::os::unix::fs::symlink(target, bin.join(&name)).unwrap();
+        }
+    }
+    std::os::unix::fs::symlink(px4.join("etc"), dir.join("etc")).unwrap();
+    let mut c = ns.command(bin.join("px4"));
+    c.args(["-d", "-i", &instance.to_string()])
+        .env("PX4_SIM_MODEL", "sihsim_quadx")
+        .env("PX4_SIMULATOR", "sihsim")
+        .env("HEADLESS", "1")
+        // PX4 1.15's rc script copies these into SIH_LOC_LAT0/LON0, integer
+        // parameters in 1e-7 degrees: "47.39" would become 47 (4.7e-6°).
+        .env("PX4_HOME_LAT", format!("{:.0}", home[0] * 1e7))
+        .env("PX4_HOME_LON", format!("{:.0}", home[1] * 1e7))
+        .env("PX4_SIM_SPEED_FACTOR", SPEEDUP.to_string());
+    spawn_logged(c, dir, "px4")
+}
+
+/// The simulated gas sensor of vehicle `sysid` on `endpoint`, source at
+/// `source_ne` metres from that vehicle's home.
+pub fn start_vehicle_sensor(ns: &Netns, dir: &Path, endpoint: &str, sysid: u8, source_ne: [f64; 2]) -> Proc {
+    let bin = Path::new(env!("CARGO_BIN_EXE_plumepilot")).with_file_name("plumepilot-sitl");
+    assert!(bin.exists(), "build plumepilot-sitl first (cargo build --workspace)");
+    let mut c = ns.command(bin);
+    c.args(["sensor", "--mavlink", endpoint, "--speedup", &SPEEDUP.to_string()])
+        .arg(format!("--source-ned={},{}", source_ne[0], source_ne[1]))
+        .args(["--flux", "3", "--system-id", &sysid.to_string(), "--seed", &sysid.to_string()]);
+    spawn_logged(c, dir, "sensor")
 }

@@ -91,7 +91,7 @@ impl ObservationSet {
                 self.obs.remove(at);
                 return Err(e);
             }
-            if (k + 1) % CHECKPOINT_EVERY == 0 && k + 1 > at {
+            if (k + 1).is_multiple_of(CHECKPOINT_EVERY) && k + 1 > at {
                 fresh.push((k + 1, b.clone()));
             }
         }
@@ -104,7 +104,7 @@ impl ObservationSet {
     }
 
     fn checkpoint(&mut self, belief: &Belief) {
-        if self.keys.len() % CHECKPOINT_EVERY == 0 {
+        if self.keys.len().is_multiple_of(CHECKPOINT_EVERY) {
             self.checkpoints.push((self.keys.len(), belief.clone()));
             if self.checkpoints.len() > CHECKPOINTS_KEPT {
                 self.checkpoints.remove(0);

@@ -132,7 +132,7 @@ impl State {
         let n = self.report.refused.entry(reason.clone()).or_insert(0);
         *n += 1;
         // The first of each kind, then every hundredth, is noted.
-        if *n == 1 || *n % 100 == 0 {
+        if *n == 1 || n.is_multiple_of(100) {
             self.notes.push(format!("fleet: refused {reason} ({detail}), {n} so far"));
         }
     }
@@ -423,7 +423,7 @@ impl Fleet {
         r.silent_peers = s
             .peers
             .iter()
-            .filter(|(_, p)| !p.heard.is_some_and(|t| t.elapsed() < self.timeout))
+            .filter(|(_, p)| p.heard.is_none_or(|t| t.elapsed() >= self.timeout))
             .map(|(id, _)| *id)
             .collect();
         r
