@@ -154,6 +154,11 @@ fn simulated(args: &SimArgs) -> Result<(FileConfig, SurveySection)> {
     if !(0.0..=0.9).contains(&args.fleet_loss) {
         bail!("invalid value for `--fleet-loss`: {} (must be within 0..=0.9)", args.fleet_loss);
     }
+    if let Some(s) = args.fleet_turn_wait_s
+        && !(s.is_finite() && s >= 0.0)
+    {
+        bail!("invalid value for `--fleet-turn-wait-s`: {s} (must be finite and >= 0)");
+    }
     let mut survey = SurveySection { policy: args.policy.clone(), ..base.survey.clone() };
     survey.stop = args.stop.apply(survey.stop, survey.stop.enabled)?;
     if let Some(model) = &args.model {
@@ -204,6 +209,7 @@ pub fn flights(args: &FlightsArgs) -> Result<()> {
         base,
         drones: usize::from(args.sim.drones),
         fleet_loss: args.sim.fleet_loss,
+        fleet_turn_wait_s: args.sim.fleet_turn_wait_s,
         ..DemoOptions::default()
     };
     let bar = if std::io::stderr().is_terminal() && !args.quiet {
@@ -298,6 +304,7 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
         drones: usize::from(args.sim.drones),
         fleet_loss: args.sim.fleet_loss,
         fault_member: None,
+        fleet_turn_wait_s: args.sim.fleet_turn_wait_s,
     };
     let rt = if args.virtual_clock {
         // A paused clock needs the single-threaded runtime: time advances

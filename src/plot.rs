@@ -267,9 +267,26 @@ pub fn trace_plot_with(
     }
     let n = trace.model.grid_size;
     let mut belief = Belief::uniform(kernel);
-    for s in &steps {
+    // A fleet member's trace holds its peers' observations too: the
+    // posterior is their fold in the fleet's order, (step, origin).
+    let mut folded = steps.clone();
+    if folded.iter().any(|s| s.origin.is_some()) {
+        folded.sort_by_key(|s| (s.step, s.origin.unwrap_or(0)));
+    }
+    for s in &folded {
         belief.update(kernel, Cell::new(s.cell[0], s.cell[1]), s.hits)?;
     }
+    let mut peers: Vec<u8> = steps.iter().filter_map(|s| s.origin).collect();
+    peers.sort_unstable();
+    peers.dedup();
+    let peer_paths = peers
+        .iter()
+        .map(|&p| {
+            let track = steps.iter().filter(|s| s.origin == Some(p));
+            (p, track.map(|s| (s.cell[1] as f64 + 0.5, s.cell[0] as f64 + 0.5)).collect())
+        })
+        .collect();
+    let steps: Vec<&&crate::eval::StepRecord> = steps.iter().filter(|s| s.origin.is_none()).collect();
     let answer = crate::stop::Answer::of(&belief);
     let post = belief.marginal_cell();
     let pmax = post.iter().copied().fold(0.0, f64::max);
@@ -281,7 +298,20 @@ pub fn trace_plot_with(
     let hmax = (kernel.n_hypotheses() as f64).ln();
     let last_step = steps.last().map_or(1, |s| s.step.max(1)) as f64;
     let regions = [answer.region_50, answer.region_90];
-    let fig = TraceFigure { episode, n, post, pmax, map, truth, path, entropy, hmax, last_step, regions };
+    let fig = TraceFigure {
+        episode,
+        n,
+        post,
+        pmax,
+        map,
+        truth,
+        path,
+        peer_paths,
+        entropy,
+        hmax,
+        last_step,
+        regions,
+    };
     render(out, (1200, 560), &fig)
 }
 
@@ -293,6 +323,8 @@ struct TraceFigure {
     map: crate::belief::Hypothesis,
     truth: Option<([usize; 2], usize)>,
     path: Vec<(f64, f64)>,
+    /// A fleet's other members' paths, by system id.
+    peer_paths: Vec<(u8, Vec<(f64, f64)>)>,
     entropy: Vec<(f64, f64)>,
     hmax: f64,
     last_step: f64,
@@ -302,8 +334,20 @@ struct TraceFigure {
 
 impl Figure for TraceFigure {
     fn draw<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), PlotError> {
-        let TraceFigure { episode, n, post, pmax, map, truth, path, entropy, hmax, last_step, regions } =
-            self;
+        let TraceFigure {
+            episode,
+            n,
+            post,
+            pmax,
+            map,
+            truth,
+            path,
+            peer_paths,
+            entropy,
+            hmax,
+            last_step,
+            regions,
+        } = self;
         let (n, pmax, hmax, last_step) = (*n, *pmax, *hmax, *last_step);
         let (left, right) = root.split_horizontally(root.dim_in_pixel().0 / 2);
         let mut chart =
@@ -335,6 +379,19 @@ impl Figure for TraceFigure {
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], RED.stroke_width(3)));
         if let Some(&start) = path.first() {
             chart.draw_series(std::iter::once(Circle::new(start, 6, RED.filled()))).map_err(draw_err)?;
+        }
+        for (k, (sysid, track)) in peer_paths.iter().enumerate() {
+            let colour = [CYAN, YELLOW, GREEN, BLUE][k % 4];
+            chart
+                .draw_series(LineSeries::new(track.clone(), colour.stroke_width(2)))
+                .map_err(draw_err)?
+                .label(format!("drone {sysid}"))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], colour.stroke_width(2)));
+            if let Some(&start) = track.first() {
+                chart
+                    .draw_series(std::iter::once(Circle::new(start, 5, colour.filled())))
+                    .map_err(draw_err)?;
+            }
         }
         if let Some(([ti, tj], _)) = *truth {
             chart

@@ -147,8 +147,21 @@ impl Trace {
                     cell: *cell,
                     hits: *hits,
                     entropy: *entropy,
+                    origin: None,
                 }));
                 prev = *action;
+            }
+            // A fleet member's log: the peers' observations, with their origin.
+            if let LogRecord::Peer { observation: o, .. } = r {
+                steps.push(TraceRecord::Step(StepRecord {
+                    episode: 0,
+                    step: o.seq as usize,
+                    action: None,
+                    cell: o.cell,
+                    hits: o.hits,
+                    entropy: f64::NAN,
+                    origin: Some(o.origin),
+                }));
             }
         }
         (!steps.is_empty()).then_some(Trace { model, belief: None, records: steps })

@@ -111,7 +111,11 @@ async fn three_drones_share_one_belief() {
         assert!(report.bytes_per_s < 1000.0, "{report:?}");
         assert!(report.refused.is_empty() && report.synced, "{report:?}");
         // The flight log replays to the fleet's estimate.
-        assert!(common::replay_mismatches(records).len() < records.len(), "replay runs");
+        assert_eq!(
+            common::replay_mismatches(records),
+            Vec::<String>::new(),
+            "drone {me}: replay decides otherwise"
+        );
         assert!(
             folded(records, &all).same_belief(&estimate),
             "drone {me}: not the fold of every observation"

@@ -302,7 +302,7 @@ fn fleet_member(cfg: &SitlConfig, k: u8, mesh: Option<std::net::SocketAddr>) -> 
     c.seed = cfg.seed.wrapping_add(u64::from(k - 1) * 0x9E37_79B9);
     c.plume_seed = Some(cfg.seed);
     // Slot r = k - 1: crosswind offsets 0, +1, -1, +2, ... cells (the
-    // daemon's fleet start slots), the grid's +j axis 90° left of downwind.
+    // daemon's fleet start slots), the grid's +j axis 90° right of downwind.
     let r = usize::from(k - 1);
     let step = r.div_ceil(2) as f64;
     let off = if r % 2 == 1 { step } else { -step } * cfg.plume.cell_m;

@@ -148,6 +148,10 @@ pub struct SimArgs {
     /// drops each datagram (0 to 0.9).
     #[arg(long, default_value_t = 0.0)]
     pub fleet_loss: f64,
+    /// In a fleet: how long a member waits for the lower system ids to
+    /// decide the same step (`fleet.turn_wait_s`; 0 = claims only, no turns).
+    #[arg(long, value_name = "S")]
+    pub fleet_turn_wait_s: Option<f64>,
 }
 
 /// `plumepilot flights`.

@@ -112,8 +112,11 @@ pub async fn run_fleet_on(
     let mut flights = tokio::task::JoinSet::new();
     let mut homes = Vec::new();
     for &k in &members {
-        let fleet =
+        let mut fleet =
             FleetSection::new(k, members.iter().copied().filter(|&p| p != k).collect(), key_file.clone());
+        if let Some(s) = opts.fleet_turn_wait_s {
+            fleet.turn_wait_s = s;
+        }
         let slot = FleetSection::start_slot(anchor, base.model.grid_size, fleet.rank());
         // Each vehicle stands under its start slot.
         let home = grid.cell_ne_m(Cell::new(slot[0], slot[1]));

@@ -51,6 +51,8 @@ pub struct DemoOptions {
     pub fleet_loss: f64,
     /// In a fleet: only this member's world injects `faults` (`None`: all).
     pub fault_member: Option<u8>,
+    /// In a fleet: `fleet.turn_wait_s` (`None`: the default).
+    pub fleet_turn_wait_s: Option<f64>,
 }
 
 impl DemoOptions {
@@ -74,6 +76,7 @@ impl Default for DemoOptions {
             drones: 1,
             fleet_loss: 0.0,
             fault_member: None,
+            fleet_turn_wait_s: None,
         }
     }
 }

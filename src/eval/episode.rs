@@ -26,6 +26,10 @@ pub struct StepRecord {
     pub hits: usize,
     /// Posterior entropy after the update, nats.
     pub entropy: f64,
+    /// A fleet peer's observation (its system id; `step` is its own
+    /// index); `None`: the traced agent's own.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub origin: Option<u8>,
 }
 
 /// The outcome of one episode.
@@ -169,6 +173,7 @@ pub fn run_episode_in(
                 cell: [cell.i, cell.j],
                 hits,
                 entropy: belief.entropy(),
+                origin: None,
             });
         }
         Ok::<_, EpisodeError>(())

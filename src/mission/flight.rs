@@ -114,7 +114,7 @@ impl Mission<'_> {
             if budget_s > 0.0 && !survey.done() && self.flight_s() >= budget_s {
                 survey.end_on_time();
             }
-            let action = self.fleet_decide(survey, cell).await?;
+            let (action, blocked) = self.fleet_decide(survey, cell).await?;
             let compute_us = compute.elapsed().saturating_sub(waited).as_secs_f64() * 1e6;
             let rec = LogRecord::Observation {
                 t_s: self.t_s(),
@@ -127,6 +127,7 @@ impl Mission<'_> {
                 map: obs.map,
                 action,
                 compute_us,
+                blocked: blocked.iter().map(|c| [c.i, c.j]).collect(),
             };
             if let Some(log) = &mut self.log {
                 log.append(&rec).map_err(|e| Stop::Failed(e.to_string()))?;

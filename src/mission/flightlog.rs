@@ -109,6 +109,10 @@ pub enum LogRecord {
         /// Compute time of the update and the decision, microseconds.
         #[serde(default)]
         compute_us: f64,
+        /// In a fleet: the cells the peers held or flew to when the action
+        /// was chosen (the action never enters one).
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        blocked: Vec<[usize; 2]>,
     },
     /// `survey.wind_from_deg = "auto"`: the wind measured after the climb
     /// and the grid turned downwind of it (this map replaces the start

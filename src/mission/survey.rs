@@ -311,7 +311,7 @@ impl Survey {
             if let LogRecord::Peer { observation, .. } = rec {
                 survey.merge(observation)?;
             }
-            if let LogRecord::Observation { step, cell: c, hits, action, .. } = rec {
+            if let LogRecord::Observation { step, cell: c, hits, action, blocked, .. } = rec {
                 cell = Cell::new(c[0], c[1]);
                 survey.observe(cell, *hits as f64)?;
                 // A logged end that this code would have flown on is the
@@ -320,7 +320,8 @@ impl Survey {
                     survey.end_on_time();
                     None
                 } else {
-                    survey.decide(cell).ok().flatten()
+                    let blocked: Vec<Cell> = blocked.iter().map(|b| Cell::new(b[0], b[1])).collect();
+                    survey.decide_avoiding(cell, &blocked).ok().flatten()
                 };
                 if chosen != *action {
                     mismatches.push(format!("step {step}: logged {action:?}, replay chose {chosen:?}"));

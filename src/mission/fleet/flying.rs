@@ -62,19 +62,20 @@ impl Mission<'_> {
     }
 
     /// The next action from `cell`, avoiding the cells the other members
-    /// hold or fly to, and the claim of the cell it leads to.
+    /// hold or fly to (returned, for the log), and the claim of the cell
+    /// it leads to.
     pub(in crate::mission) async fn fleet_decide(
         &mut self,
         survey: &mut Survey,
         cell: Cell,
-    ) -> Result<Option<Action>, Stop> {
+    ) -> Result<(Option<Action>, Vec<Cell>), Stop> {
         let blocked = self.fleet.as_ref().map(|f| f.blocked()).unwrap_or_default();
         let action = survey.decide_avoiding(cell, &blocked).map_err(|e| Stop::Failed(e.to_string()))?;
         if let (Some(f), Some(a)) = (&self.fleet, action) {
             let next = cell.step(a, self.cfg.model.grid_size).unwrap_or(cell);
             f.claim(next).await;
         }
-        Ok(action)
+        Ok((action, blocked))
     }
 
     /// On arrival at `cell`: if a member with a lower system id claims it
@@ -91,7 +92,7 @@ impl Mission<'_> {
             return Ok(false);
         }
         *yields += 1;
-        let Some(a) = self.fleet_decide(survey, *cell).await? else { return Ok(false) };
+        let Some(a) = self.fleet_decide(survey, *cell).await?.0 else { return Ok(false) };
         if a == Action::Stay {
             return Ok(false);
         }
