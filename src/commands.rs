@@ -305,6 +305,7 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
         fleet_loss: args.sim.fleet_loss,
         fault_member: None,
         fleet_turn_wait_s: args.sim.fleet_turn_wait_s,
+        reboot_member: None,
     };
     let rt = if args.virtual_clock {
         // A paused clock needs the single-threaded runtime: time advances

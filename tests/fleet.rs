@@ -329,3 +329,30 @@ async fn three_drones_through_the_real_mavlink_router() {
         assert!(folded(records, &all).same_belief(&estimate));
     }
 }
+
+#[tokio::test(start_paused = true)]
+async fn a_rebooted_member_resyncs_from_its_log_and_its_peers() {
+    let dir = tempfile::tempdir().unwrap();
+    // Drone 3's companion dies after its observation 6 and resumes 5 s later.
+    let opts = DemoOptions { reboot_member: Some((3, 6)), ..options(dir.path(), 6) };
+    let r = fly(&opts).await;
+    assert!(
+        r.drones.iter().all(|d| d.mission.completed),
+        "{:?}",
+        r.drones.iter().map(|d| &d.mission.reason).collect::<Vec<_>>()
+    );
+    assert!(r.beliefs_equal && r.lost == 0, "equal {} lost {}", r.beliefs_equal, r.lost);
+    let (all, logs) = observations(&opts);
+    let third = &logs[2];
+    assert!(
+        common::logged_events(third).contains("resumed from the log"),
+        "{}",
+        common::logged_events(third)
+    );
+    // Still every observation exactly once, and the fold of them all.
+    let held: Vec<(u8, u32)> = fleet_observations(3, third).iter().map(|o| (o.origin, o.seq)).collect();
+    let unique: BTreeSet<_> = held.iter().copied().collect();
+    assert_eq!((held.len(), unique.len()), (all.len(), all.len()));
+    let (_, estimate, _) = end_of(third);
+    assert!(folded(third, &all).same_belief(&estimate));
+}

@@ -142,8 +142,13 @@ pub async fn run_fleet_on(
         cfg.fleet = Some(fleet);
         cfg.validate().map_err(MissionError::Config)?;
         let (speedup, stop, show) = (opts.speedup, cancel.clone(), on_step.clone());
+        let reboot = opts.reboot_member.filter(|(m, _)| *m == k).map(|(_, n)| n);
         flights.spawn(async move {
-            let r = mission::fly(&cfg, speedup, None, stop, |s| show(k, s)).await;
+            if let Some(n) = reboot {
+                rebooted(&cfg, speedup, n, &stop, &show, k).await;
+            }
+            let resume = reboot.map(|_| cfg.log.path.clone());
+            let r = mission::fly(&cfg, speedup, resume.as_deref(), stop, |s| show(k, s)).await;
             (k, r)
         });
         worlds.push(world);
@@ -194,6 +199,34 @@ pub async fn run_fleet_on(
         drones,
         mesh: (0, 0),
     })
+}
+
+/// Flies member `k` until its log holds observation `n`, then kills its
+/// daemon (no clean-up, as a companion that loses power) and keeps it down
+/// for 5 simulated seconds; the caller resumes it from its log.
+async fn rebooted(
+    cfg: &crate::mission::config::FileConfig,
+    speedup: f64,
+    n: usize,
+    stop: &CancellationToken,
+    show: &OnFleetStep,
+    k: u8,
+) {
+    let reached = Arc::new(tokio::sync::Notify::new());
+    let (first_cfg, tell, show, stop) = (cfg.clone(), reached.clone(), show.clone(), stop.clone());
+    let first = tokio::spawn(async move {
+        mission::fly(&first_cfg, speedup, None, stop, move |s| {
+            show(k, s);
+            if s.step == n {
+                tell.notify_one();
+            }
+        })
+        .await
+    });
+    reached.notified().await;
+    first.abort();
+    let _ = first.await;
+    tokio::time::sleep(std::time::Duration::from_secs_f64(5.0 / speedup)).await;
 }
 
 fn io_error(path: &Path, e: std::io::Error) -> MissionError {
