@@ -38,6 +38,7 @@ fn help_documents_every_option() {
         "--fault-at",
         "--track",
         "--duration-s",
+        "--drones",
     ] {
         assert!(help.contains(opt), "--help lacks {opt}");
     }
@@ -75,4 +76,20 @@ fn prints_bound_ports_and_writes_the_track() {
     assert!(child.wait().unwrap().success());
     let lines = std::fs::read_to_string(&track).unwrap();
     assert!(lines.lines().count() >= 40, "10 Hz track of 5 simulated seconds");
+}
+
+#[test]
+fn drones_run_one_vehicle_each_on_a_mesh() {
+    let out = bin()
+        .args(["--mavlink", "udpin:127.0.0.1:0", "--drones", "3", "--speedup", "50", "--duration-s", "1"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    for k in 1..=3 {
+        assert!(text.contains(&format!("vehicle {k} endpoint udpin 127.0.0.1:")), "{text}");
+        assert!(text.lines().any(|l| l.starts_with(&format!("vehicle {k} ")) && l.ends_with("(mesh)")), "{text}");
+    }
+    let bad = bin().args(["--mavlink", "udpin:127.0.0.1:0", "--drones", "0"]).output().unwrap();
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("--drones"));
 }
