@@ -88,7 +88,10 @@ fn drones_run_one_vehicle_each_on_a_mesh() {
     let text = String::from_utf8_lossy(&out.stdout);
     for k in 1..=3 {
         assert!(text.contains(&format!("vehicle {k} endpoint udpin 127.0.0.1:")), "{text}");
-        assert!(text.lines().any(|l| l.starts_with(&format!("vehicle {k} ")) && l.ends_with("(mesh)")), "{text}");
+        assert!(
+            text.lines().any(|l| l.starts_with(&format!("vehicle {k} ")) && l.ends_with("(mesh)")),
+            "{text}"
+        );
     }
     let bad = bin().args(["--mavlink", "udpin:127.0.0.1:0", "--drones", "0"]).output().unwrap();
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("--drones"));

@@ -62,10 +62,10 @@ impl Mission<'_> {
                 if self.fleet_yield(survey, &mut cell, &mut yields).await? {
                     continue;
                 }
-                // A member became sure while this one flew: no more samples.
-                if let Some(peer) = self.fleet.as_ref().and_then(|f| f.peer_sure()) {
-                    survey.end_by_fleet();
-                    self.event(&format!("fleet: drone {peer} is sure; the survey ends"));
+                // A member ended the survey while this one flew: no more samples.
+                if let Some((peer, end)) = self.fleet.as_ref().and_then(|f| f.peer_end()) {
+                    survey.end_by_fleet(end);
+                    self.event(&format!("fleet: drone {peer} ended ({}); the survey ends", end.reason()));
                     return Ok(());
                 }
                 match self.sample().await {

@@ -124,10 +124,11 @@ impl Survey {
         Ok(true)
     }
 
-    /// Ends the survey because a peer's copy of the shared belief is sure
-    /// (an ended survey keeps its reason).
-    pub fn end_by_fleet(&mut self) {
-        self.end.get_or_insert(SurveyEnd::Sure);
+    /// Ends the survey because a fleet member's ended by the stop rule
+    /// (its copy of the shared belief is sure, or its budget is spent); an
+    /// ended survey keeps its reason.
+    pub fn end_by_fleet(&mut self, end: SurveyEnd) {
+        self.end.get_or_insert(end);
     }
 
     /// Restarts the belief on `kernel` (the wind measured before the first

@@ -6,7 +6,6 @@ use crate::grid::{Action, Cell};
 use crate::mission::flightlog::LogRecord;
 use crate::mission::survey::Survey;
 use crate::mission::{Mission, Stop};
-use crate::stop::SurveyEnd;
 
 impl Mission<'_> {
     /// Folds the peers' observations received so far into `survey`, logs
@@ -47,11 +46,11 @@ impl Mission<'_> {
         loop {
             self.merge_peers(survey)?;
             let Some(f) = &self.fleet else { return Ok(()) };
-            if let Some(peer) = f.peer_sure() {
+            if let Some((peer, end)) = f.peer_end() {
                 if !survey.done() {
-                    self.event(&format!("fleet: drone {peer} is sure; the survey ends"));
+                    self.event(&format!("fleet: drone {peer} ended ({}); the survey ends", end.reason()));
                 }
-                survey.end_by_fleet();
+                survey.end_by_fleet(end);
                 return Ok(());
             }
             if !f.waiting_on_lower(seq) || self.vehicle.since_s(waited) >= turn_s {
@@ -106,8 +105,7 @@ impl Mission<'_> {
     /// the same observations, folding in the last ones.
     pub(in crate::mission) async fn fleet_sync(&mut self, survey: &mut Survey, completed: bool) {
         let Some(f) = &self.fleet else { return };
-        let sure = completed && survey.end() == Some(SurveyEnd::Sure);
-        f.finish(sure).await;
+        f.finish(survey.end().filter(|_| completed)).await;
         let sync_s = self.cfg.fleet.as_ref().map_or(0.0, |f| f.sync_s);
         let started = tokio::time::Instant::now();
         // Only a survey that ran to its end waits for the others.

@@ -24,6 +24,7 @@ pub use payload::SharedObservation;
 use crate::grid::Cell;
 use crate::link::mavlink_io::tunnel::{TunnelSigner, TunnelVerifier};
 use crate::link::{Link, Outbound};
+use crate::stop::SurveyEnd;
 use payload::{Expect, FleetMessage, PAYLOAD_TYPE, Summary};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet};
@@ -72,6 +73,7 @@ struct Peer {
     claim: Option<[usize; 2]>,
     sure: bool,
     leaving: bool,
+    spent: bool,
     /// How many of our observations it holds.
     has_ours: u32,
     last_resend: Option<Instant>,
@@ -92,6 +94,7 @@ struct State {
     claim: Option<[usize; 2]>,
     sure: bool,
     leaving: bool,
+    spent: bool,
     notes: Vec<String>,
     report: FleetReport,
 }
@@ -117,6 +120,7 @@ impl State {
             claim: self.claim,
             sure: self.sure,
             leaving: self.leaving,
+            spent: self.spent,
             have,
         })
     }
@@ -179,6 +183,7 @@ impl State {
                 peer.claim = s.claim;
                 peer.sure = s.sure;
                 peer.leaving = s.leaving;
+                peer.spent = s.spent;
                 peer.has_ours = s.have.iter().find(|(o, _)| *o == self.me).map_or(0, |e| e.1);
                 let from = peer.has_ours as usize;
                 // Lacking one sent long enough ago to have arrived.
@@ -252,6 +257,7 @@ impl Fleet {
             claim: None,
             sure: false,
             leaving: false,
+            spent: false,
             notes: Vec::new(),
             report: FleetReport { system_id: me, peers: section.peers.clone(), ..FleetReport::default() },
         };
@@ -338,12 +344,14 @@ impl Fleet {
         self.link.send(Outbound::Raw(frame)).await;
     }
 
-    /// Tells the fleet this vehicle's survey has ended (`sure`: its belief
-    /// is sure, which ends the others' too).
-    pub async fn finish(&self, sure: bool) {
+    /// Tells the fleet this vehicle's survey has ended: by its own rule
+    /// (`end`: sure, or its budget spent), which ends the others' too, or
+    /// otherwise (`None`: a failsafe, a shutdown).
+    pub async fn finish(&self, end: Option<SurveyEnd>) {
         let frame = {
             let mut s = lock(&self.state);
-            s.sure = sure;
+            s.sure = end == Some(SurveyEnd::Sure);
+            s.spent = matches!(end, Some(SurveyEnd::Steps | SurveyEnd::Time));
             s.leaving = true;
             s.claim = None;
             let m = s.summary();
@@ -388,16 +396,20 @@ impl Fleet {
     /// move after its observation `seq` (the turn order of the fleet).
     pub fn waiting_on_lower(&self, seq: usize) -> bool {
         let s = lock(&self.state);
-        s.peers.iter().any(|(id, p)| *id < s.me && self.live(p) && (p.taken as usize) <= seq && !p.sure)
-    }
-
-    /// A live (or just-left) peer whose belief is sure.
-    pub fn peer_sure(&self) -> Option<u8> {
-        let s = lock(&self.state);
         s.peers
             .iter()
-            .find(|(_, p)| p.sure && p.heard.is_some_and(|t| t.elapsed() < self.timeout))
-            .map(|(id, _)| *id)
+            .any(|(id, p)| *id < s.me && self.live(p) && (p.taken as usize) <= seq && !p.sure && !p.spent)
+    }
+
+    /// A peer still heard whose survey ended by the stop rule, and how:
+    /// sure (first), or its budget spent. Either ends the fleet's survey.
+    pub fn peer_end(&self) -> Option<(u8, SurveyEnd)> {
+        let s = lock(&self.state);
+        let heard = |p: &Peer| p.heard.is_some_and(|t| t.elapsed() < self.timeout);
+        let sure = s.peers.iter().find(|(_, p)| p.sure && heard(p)).map(|(id, _)| (*id, SurveyEnd::Sure));
+        sure.or_else(|| {
+            s.peers.iter().find(|(_, p)| p.spent && heard(p)).map(|(id, _)| (*id, SurveyEnd::Steps))
+        })
     }
 
     /// Every peer still heard has ended its survey and holds all of this

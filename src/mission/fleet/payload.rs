@@ -59,6 +59,8 @@ pub struct Summary {
     pub sure: bool,
     /// It has ended its survey and is leaving (returning or landing).
     pub leaving: bool,
+    /// Its budget (moves or flight time) is spent: the survey ends.
+    pub spent: bool,
     /// For each origin, how many of its observations (from 0, without a
     /// gap) the sender holds.
     pub have: Vec<(u8, u32)>,
@@ -146,7 +148,8 @@ impl FleetMessage {
                 b.extend_from_slice(&s.taken.to_le_bytes());
                 b.extend_from_slice(&fingerprint.to_le_bytes());
                 let (i, j) = s.claim.map_or((NO_CELL, NO_CELL), |c| (c[0] as u8, c[1] as u8));
-                b.extend_from_slice(&[i, j, u8::from(s.sure) | (u8::from(s.leaving) << 1)]);
+                let flags = u8::from(s.sure) | (u8::from(s.leaving) << 1) | (u8::from(s.spent) << 2);
+                b.extend_from_slice(&[i, j, flags]);
                 let have = &s.have[..s.have.len().min(MAX_MEMBERS)];
                 b.push(have.len() as u8);
                 for (sys, n) in have {
@@ -199,6 +202,7 @@ impl FleetMessage {
                 claim,
                 sure: b[13] & 1 != 0,
                 leaving: b[13] & 2 != 0,
+                spent: b[13] & 4 != 0,
                 have,
             }));
         }
@@ -274,6 +278,7 @@ mod tests {
             claim: Some([4, 5]),
             sure: true,
             leaving: false,
+            spent: true,
             have: vec![(1, 3), (3, 0)],
         });
         assert_eq!(FleetMessage::decode(&s.encode(EXPECT.fingerprint), 2, &EXPECT), Ok(s));
