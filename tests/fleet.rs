@@ -356,3 +356,23 @@ async fn a_rebooted_member_resyncs_from_its_log_and_its_peers() {
     let (_, estimate, _) = end_of(third);
     assert!(folded(third, &all).same_belief(&estimate));
 }
+
+#[tokio::test(start_paused = true)]
+async fn a_silent_peer_rejoins_when_heard_again() {
+    let dir = tempfile::tempdir().unwrap();
+    // Drone 3's link goes dark for 20 s: past the 10 s peer timeout, within
+    // its own daemon's 30 s wait for the link.
+    let faults = vec![plumepilot_sitl::ScheduledFault::parse("30:blackout/20").unwrap()];
+    let opts = DemoOptions { faults, fault_member: Some(3), ..options(dir.path(), 7) };
+    let r = fly(&opts).await;
+    assert!(
+        r.drones.iter().all(|d| d.mission.completed),
+        "{:?}",
+        r.drones.iter().map(|d| &d.mission.reason).collect::<Vec<_>>()
+    );
+    assert!(r.beliefs_equal && r.lost == 0, "equal {} lost {}", r.beliefs_equal, r.lost);
+    let first = read_log(&member_log(&opts.log, 1)).unwrap();
+    let events = common::logged_events(&first);
+    assert!(events.contains("fleet: drone 3 silent for 10 s: dropped from the plan"), "{events}");
+    assert!(events.contains("fleet: drone 3 heard again: back in the plan"), "{events}");
+}

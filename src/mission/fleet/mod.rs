@@ -76,6 +76,8 @@ struct Peer {
     spent: bool,
     /// How many of our observations it holds.
     has_ours: u32,
+    /// Its silence past the timeout has been noted (until it is heard again).
+    silent: bool,
     last_resend: Option<Instant>,
 }
 
@@ -167,6 +169,10 @@ impl State {
         };
         if peer.heard.is_none() {
             self.notes.push(format!("fleet: drone {} heard", frame.system_id));
+        }
+        if peer.silent {
+            peer.silent = false;
+            self.notes.push(format!("fleet: drone {} heard again: back in the plan", frame.system_id));
         }
         peer.heard = Some(now);
         match msg {
@@ -365,9 +371,20 @@ impl Fleet {
         std::mem::take(&mut lock(&self.state).inbox)
     }
 
-    /// What the fleet link noted since the last call (refusals, peers heard).
+    /// What the fleet link noted since the last call (refusals, peers
+    /// heard, peers gone silent).
     pub fn take_notes(&self) -> Vec<String> {
-        std::mem::take(&mut lock(&self.state).notes)
+        let mut s = lock(&self.state);
+        let timeout_s = self.timeout.as_secs_f64() * self.time_scale;
+        let mut silent = Vec::new();
+        for (id, p) in s.peers.iter_mut() {
+            if !p.silent && !p.leaving && p.heard.is_some_and(|t| t.elapsed() >= self.timeout) {
+                p.silent = true;
+                silent.push(format!("fleet: drone {id} silent for {timeout_s:.0} s: dropped from the plan"));
+            }
+        }
+        s.notes.extend(silent);
+        std::mem::take(&mut s.notes)
     }
 
     /// The cells live peers hold or fly to.
