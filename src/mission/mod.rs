@@ -13,6 +13,8 @@ pub mod fleet;
 mod flight;
 pub mod flightlog;
 pub mod grid_map;
+mod open;
+mod resume;
 pub mod survey;
 pub mod wind;
 
@@ -25,6 +27,8 @@ use crate::vehicle::{Telemetry, Vehicle};
 use config::{FileConfig, SensorKind};
 use flightlog::{Estimate, FlightLog, LogError, LogRecord};
 use grid_map::GridMap;
+use resume::Resume;
+pub use resume::fleet_observations;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -167,73 +171,15 @@ pub async fn fly(
         }
     };
     let readings = gas.start(cancel.clone());
-    let gcs = match &cfg.link.gcs {
-        Some(endpoint) => {
-            let g = link::open(LinkConfig {
-                endpoint: endpoint.clone(),
-                component_id: cfg.link.component_id,
-                default_system_id: cfg.link.system_id,
-                vehicle_system_id: None,
-                setpoint_hz: cfg.link.setpoint_hz,
-                time_scale,
-                signing: None,
-                connect_timeout_s: cfg.link.connect_timeout_s,
-            })
-            .await?;
-            let g = Arc::new(g);
-            // Relay the vehicle's frames to the ground station.
-            let mut frames = link.subscribe_raw();
-            let (to, stop) = (g.clone(), cancel.clone());
-            tokio::spawn(async move {
-                loop {
-                    let frame = tokio::select! {
-                        _ = stop.cancelled() => break,
-                        f = frames.recv() => f,
-                    };
-                    match frame {
-                        Ok(bytes) => {
-                            if !to.send(Outbound::Raw(bytes)).await {
-                                break;
-                            }
-                        }
-                        Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {}
-                        Err(tokio::sync::broadcast::error::RecvError::Closed) => break,
-                    }
-                }
-            });
-            Some(g)
-        }
-        None => None,
-    };
+    let gcs = open::ground_station(cfg, time_scale, &link, &cancel).await?;
     let fleet = match (&cfg.fleet, fleet_key) {
         (Some(section), Some(key)) => {
-            let carrier = match &section.endpoint {
-                None => link.clone(),
-                Some(endpoint) => Arc::new(
-                    link::open(LinkConfig {
-                        endpoint: endpoint.clone(),
-                        component_id: cfg.link.component_id,
-                        default_system_id: section.system_id,
-                        vehicle_system_id: Some(section.system_id),
-                        setpoint_hz: cfg.link.setpoint_hz,
-                        time_scale,
-                        signing: None,
-                        connect_timeout_s: cfg.link.connect_timeout_s,
-                    })
-                    .await?,
-                ),
-            };
             let resumed = resume.as_ref().map(|r| fleet_observations(section.system_id, &r.records));
             let n_hits = kernel.n_hits();
-            Some(fleet::Fleet::start(
-                cfg,
-                section,
-                key,
-                carrier,
-                n_hits,
-                time_scale,
-                &resumed.unwrap_or_default(),
-            ))
+            Some(
+                open::fleet(cfg, section, key, &link, n_hits, time_scale, &resumed.unwrap_or_default())
+                    .await?,
+            )
         }
         _ => None,
     };
@@ -303,61 +249,6 @@ struct Mission<'a> {
     airborne_at: Option<Instant>,
     /// The fleet link, in a fleet.
     fleet: Option<fleet::Fleet>,
-}
-
-/// The observations of a log as its fleet shares them: this vehicle's
-/// (`me`) and its peers'.
-pub fn fleet_observations(me: u8, records: &[LogRecord]) -> Vec<fleet::SharedObservation> {
-    records
-        .iter()
-        .filter_map(|r| match r {
-            LogRecord::Observation { t_s, step, cell, pos_m, hits, hits_raw, .. } => Some(
-                fleet::SharedObservation {
-                    origin: me,
-                    seq: *step as u32,
-                    cell: *cell,
-                    hits: *hits,
-                    hits_raw: *hits_raw,
-                    pos_m: *pos_m,
-                    t_s: *t_s,
-                }
-                .quantised(),
-            ),
-            LogRecord::Peer { observation, .. } => Some(*observation),
-            _ => None,
-        })
-        .collect()
-}
-
-/// What `--resume` continues from.
-struct Resume {
-    path: PathBuf,
-    records: Vec<LogRecord>,
-    map: GridMap,
-    /// The wind measured for the grid, if it was.
-    wind: Option<wind::WindEstimate>,
-}
-
-impl Resume {
-    fn load(cfg: &FileConfig, path: &std::path::Path) -> Result<Self, MissionError> {
-        let records = crate::mission::flightlog::read_log(path)?;
-        let Some(LogRecord::Start { config, .. }) = records.first() else {
-            return Err(MissionError::Resume(format!("{} has no start record", path.display())));
-        };
-        let Some((map, wind)) = crate::mission::flightlog::survey_grid(&records) else {
-            return Err(MissionError::Resume(format!("{} has no grid", path.display())));
-        };
-        if config.model != cfg.model {
-            return Err(MissionError::Resume(format!("{} was flown with another [model]", path.display())));
-        }
-        if config.survey.policy != cfg.survey.policy || config.survey.seed != cfg.survey.seed {
-            return Err(MissionError::Resume(format!(
-                "{} was flown with another policy or seed",
-                path.display()
-            )));
-        }
-        Ok(Resume { path: path.to_path_buf(), map, wind, records })
-    }
 }
 
 /// How the mission ends, for the final safe state.
