@@ -26,10 +26,32 @@ fn options(dir: &Path, seed: u64) -> DemoOptions {
     DemoOptions { seed, speedup: 25.0, log: dir.join("demo.jsonl"), drones: 3, ..DemoOptions::default() }
 }
 
+/// Three drones with `fault` (T:NAME/DURATION) striking member 3 only.
+fn member_3_fault(dir: &Path, seed: u64, fault: &str) -> DemoOptions {
+    let faults = vec![plumepilot_sitl::ScheduledFault::parse(fault).unwrap()];
+    DemoOptions { faults, fault_member: Some(3), ..options(dir, seed) }
+}
+
+fn assert_all_completed(r: &FleetDemoResult) {
+    let reasons: Vec<&String> = r.drones.iter().map(|d| &d.mission.reason).collect();
+    assert!(r.drones.iter().all(|d| d.mission.completed), "{reasons:?}");
+    assert!(r.beliefs_equal && r.lost == 0, "equal {} lost {}: {reasons:?}", r.beliefs_equal, r.lost);
+}
+
 async fn fly(opts: &DemoOptions) -> FleetDemoResult {
     tokio::time::timeout(
         Duration::from_secs(300),
         run_fleet(opts, CancellationToken::new(), Arc::new(|_, _| {})),
+    )
+    .await
+    .expect("a fleet survey within five minutes")
+    .expect("the fleet flies")
+}
+
+async fn fly_on(opts: &DemoOptions, mesh: &[std::net::SocketAddr]) -> FleetDemoResult {
+    tokio::time::timeout(
+        Duration::from_secs(300),
+        run_fleet_on(opts, mesh, CancellationToken::new(), Arc::new(|_, _| {})),
     )
     .await
     .expect("a fleet survey within five minutes")
@@ -227,13 +249,7 @@ async fn forged_unsigned_replayed_and_malformed_frames_never_reach_a_belief() {
     let stop = CancellationToken::new();
     let attack = tokio::spawn(intruder(hub.local_addr(), fleet_key(opts.seed), stop.clone()));
     let mesh = vec![hub.local_addr(); 3];
-    let r = tokio::time::timeout(
-        Duration::from_secs(300),
-        run_fleet_on(&opts, &mesh, CancellationToken::new(), Arc::new(|_, _| {})),
-    )
-    .await
-    .unwrap()
-    .unwrap();
+    let r = fly_on(&opts, &mesh).await;
     stop.cancel();
     attack.await.unwrap();
     hub.shutdown().await;
@@ -269,8 +285,7 @@ async fn forged_unsigned_replayed_and_malformed_frames_never_reach_a_belief() {
 async fn a_silent_peer_is_dropped_and_the_others_finish() {
     let dir = tempfile::tempdir().unwrap();
     // Drone 3's link goes dark for good 40 s into the flight.
-    let faults = vec![plumepilot_sitl::ScheduledFault::parse("40:blackout/1000").unwrap()];
-    let opts = DemoOptions { faults, fault_member: Some(3), ..options(dir.path(), 4) };
+    let opts = member_3_fault(dir.path(), 4, "40:blackout/1000");
     let r = fly(&opts).await;
     let [d1, d2, d3] = &r.drones[..] else { panic!("three drones") };
     assert!(d1.mission.completed && d2.mission.completed, "{} / {}", d1.mission.reason, d2.mission.reason);
@@ -309,19 +324,8 @@ async fn three_drones_through_the_real_mavlink_router() {
     }
     let mesh: Vec<std::net::SocketAddr> = ports.iter().map(|p| ([127, 0, 0, 1], *p).into()).collect();
     let opts = options(dir.path(), 5);
-    let r = tokio::time::timeout(
-        Duration::from_secs(300),
-        run_fleet_on(&opts, &mesh, CancellationToken::new(), Arc::new(|_, _| {})),
-    )
-    .await
-    .unwrap()
-    .unwrap();
-    assert!(
-        r.drones.iter().all(|d| d.mission.completed),
-        "{:?}",
-        r.drones.iter().map(|d| &d.mission.reason).collect::<Vec<_>>()
-    );
-    assert!(r.beliefs_equal && r.lost == 0, "equal {} lost {}", r.beliefs_equal, r.lost);
+    let r = fly_on(&opts, &mesh).await;
+    assert_all_completed(&r);
     let (all, logs) = observations(&opts);
     for records in &logs {
         let (_, estimate, report) = end_of(records);
@@ -336,12 +340,7 @@ async fn a_rebooted_member_resyncs_from_its_log_and_its_peers() {
     // Drone 3's companion dies after its observation 6 and resumes 5 s later.
     let opts = DemoOptions { reboot_member: Some((3, 6)), ..options(dir.path(), 6) };
     let r = fly(&opts).await;
-    assert!(
-        r.drones.iter().all(|d| d.mission.completed),
-        "{:?}",
-        r.drones.iter().map(|d| &d.mission.reason).collect::<Vec<_>>()
-    );
-    assert!(r.beliefs_equal && r.lost == 0, "equal {} lost {}", r.beliefs_equal, r.lost);
+    assert_all_completed(&r);
     let (all, logs) = observations(&opts);
     let third = &logs[2];
     assert!(
@@ -362,15 +361,9 @@ async fn a_silent_peer_rejoins_when_heard_again() {
     let dir = tempfile::tempdir().unwrap();
     // Drone 3's link goes dark for 20 s: past the 10 s peer timeout, within
     // its own daemon's 30 s wait for the link.
-    let faults = vec![plumepilot_sitl::ScheduledFault::parse("30:blackout/20").unwrap()];
-    let opts = DemoOptions { faults, fault_member: Some(3), ..options(dir.path(), 7) };
+    let opts = member_3_fault(dir.path(), 7, "30:blackout/20");
     let r = fly(&opts).await;
-    assert!(
-        r.drones.iter().all(|d| d.mission.completed),
-        "{:?}",
-        r.drones.iter().map(|d| &d.mission.reason).collect::<Vec<_>>()
-    );
-    assert!(r.beliefs_equal && r.lost == 0, "equal {} lost {}", r.beliefs_equal, r.lost);
+    assert_all_completed(&r);
     let first = read_log(&member_log(&opts.log, 1)).unwrap();
     let events = common::logged_events(&first);
     assert!(events.contains("fleet: drone 3 silent for 10 s: dropped from the plan"), "{events}");

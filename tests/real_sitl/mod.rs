@@ -152,9 +152,20 @@ pub fn start_arducopter(ns: &Netns, dir: &Path) -> Proc {
 /// PX4 SITL with SIH in `dir`, inside `ns`: the onboard link to 14540, the
 /// ground-station link to 14550.
 pub fn start_px4(ns: &Netns, dir: &Path) -> Proc {
+    let mut c = ns.command(px4_workdir(dir));
+    c.arg("-d")
+        .env("PX4_SIM_MODEL", "sihsim_quadx")
+        .env("PX4_SIMULATOR", "sihsim")
+        .env("HEADLESS", "1")
+        .env("PX4_SIM_SPEED_FACTOR", SPEEDUP.to_string());
+    spawn_logged(c, dir, "px4")
+}
+
+/// Lays out `dir` as a PX4 working directory (`bin/` with the module
+/// clients as real links to px4, whose shared copy has their targets as
+/// text; `etc/`) and returns its px4.
+fn px4_workdir(dir: &Path) -> PathBuf {
     let px4 = px4_dir().unwrap();
-    // The module clients are symlinks to px4 (the shared copy has their
-    // targets as text): make a bin folder of real links here.
     let bin = dir.join("bin");
     std::fs::create_dir_all(&bin).unwrap();
     std::os::unix::fs::symlink(px4.join("bin/px4"), bin.join("px4")).unwrap();
@@ -167,13 +178,7 @@ pub fn start_px4(ns: &Netns, dir: &Path) -> Proc {
         }
     }
     std::os::unix::fs::symlink(px4.join("etc"), dir.join("etc")).unwrap();
-    let mut c = ns.command(bin.join("px4"));
-    c.arg("-d")
-        .env("PX4_SIM_MODEL", "sihsim_quadx")
-        .env("PX4_SIMULATOR", "sihsim")
-        .env("HEADLESS", "1")
-        .env("PX4_SIM_SPEED_FACTOR", SPEEDUP.to_string());
-    spawn_logged(c, dir, "px4")
+    bin.join("px4")
 }
 
 /// The simulated gas sensor on `endpoint`, source at `source_ne` metres.
@@ -384,20 +389,7 @@ pub fn start_arducopter_instance(ns: &Netns, dir: &Path, instance: u8, sysid: u8
 /// (lat, lon): the onboard link to 14540 + instance, the ground-station
 /// link bound on 18570 + instance; rcS gives it system id instance + 1.
 pub fn start_px4_instance(ns: &Netns, dir: &Path, instance: u8, home: [f64; 2]) -> Proc {
-    let px4 = px4_dir().unwrap();
-    let bin = dir.join("bin");
-    std::fs::create_dir_all(&bin).unwrap();
-    std::os::unix::fs::symlink(px4.join("bin/px4"), bin.join("px4")).unwrap();
-    for entry in std::fs::read_dir(px4.join("bin")).unwrap() {
-        let name = entry.unwrap().file_name();
-        let s = name.to_string_lossy();
-        if s.starts_with("px4-") {
-            let target = if s.ends_with(".sh") { px4.join("bin").join(&name) } else { PathBuf::from("px4") };
-            std::os::unix::fs::symlink(target, bin.join(&name)).unwrap();
-        }
-    }
-    std::os::unix::fs::symlink(px4.join("etc"), dir.join("etc")).unwrap();
-    let mut c = ns.command(bin.join("px4"));
+    let mut c = ns.command(px4_workdir(dir));
     c.args(["-d", "-i", &instance.to_string()])
         .env("PX4_SIM_MODEL", "sihsim_quadx")
         .env("PX4_SIMULATOR", "sihsim")
