@@ -210,6 +210,7 @@ pub fn flights(args: &FlightsArgs) -> Result<()> {
         drones: usize::from(args.sim.drones),
         fleet_loss: args.sim.fleet_loss,
         fleet_turn_wait_s: args.sim.fleet_turn_wait_s,
+        fleet_slot_spacing_cells: args.sim.fleet_slot_spacing_cells.map(usize::from),
         ..DemoOptions::default()
     };
     let bar = if std::io::stderr().is_terminal() && !args.quiet {
@@ -305,6 +306,7 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
         fleet_loss: args.sim.fleet_loss,
         fault_member: None,
         fleet_turn_wait_s: args.sim.fleet_turn_wait_s,
+        fleet_slot_spacing_cells: args.sim.fleet_slot_spacing_cells.map(usize::from),
         reboot_member: None,
     };
     let rt = if args.virtual_clock {

@@ -193,6 +193,10 @@ struct Args {
     /// a fleet of daemons, one per vehicle, shares its messages.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=16))]
     drones: u8,
+    /// With `--drones`: cells between neighbouring vehicles' homes,
+    /// crosswind (the daemons' `fleet.slot_spacing_cells`).
+    #[arg(long, default_value_t = 1)]
+    slot_spacing_cells: u8,
     /// Do not forward frames between peers (forwarding is on, as with
     /// mavlink-router, so a ground station sees the companion's messages).
     #[arg(long)]
@@ -274,9 +278,9 @@ fn config(a: &Args) -> Result<SitlConfig> {
 }
 
 /// Vehicle `k` of a fleet built from `cfg`: system id `k`, ports moved by
-/// 10·(k-1), home at its start slot, the same source in the world, and a
-/// last endpoint on the `mesh` (if any).
-fn fleet_member(cfg: &SitlConfig, k: u8, mesh: Option<std::net::SocketAddr>) -> SitlConfig {
+/// 10·(k-1), home at its start slot (`spacing` cells apart), the same
+/// source in the world, and a last endpoint on the `mesh` (if any).
+fn fleet_member(cfg: &SitlConfig, k: u8, mesh: Option<std::net::SocketAddr>, spacing: f64) -> SitlConfig {
     let mut c = cfg.clone();
     if mesh.is_none() {
         return c;
@@ -305,7 +309,7 @@ fn fleet_member(cfg: &SitlConfig, k: u8, mesh: Option<std::net::SocketAddr>) -> 
     // daemon's fleet start slots), the grid's +j axis 90° right of downwind.
     let r = usize::from(k - 1);
     let step = r.div_ceil(2) as f64;
-    let off = if r % 2 == 1 { step } else { -step } * cfg.plume.cell_m;
+    let off = if r % 2 == 1 { step } else { -step } * cfg.plume.cell_m * spacing;
     let to = (cfg.plume.wind_from_deg + 180.0).to_radians();
     let ne = [-to.sin() * off, to.cos() * off];
     let r_m = 6_378_137.0;
@@ -369,7 +373,8 @@ async fn main() -> Result<()> {
     // One line per endpoint on stdout, so scripts can find ports chosen with :0.
     let mut stdout = std::io::stdout();
     for k in 1..=args.drones {
-        let member = fleet_member(&cfg, k, hub.as_ref().map(|h| h.local_addr()));
+        let spacing = f64::from(args.slot_spacing_cells);
+        let member = fleet_member(&cfg, k, hub.as_ref().map(|h| h.local_addr()), spacing);
         let handle = plumepilot_sitl::start(member.clone()).await?;
         for (i, spec) in member.endpoints.iter().enumerate() {
             if let Some(addr) = handle.local_addr(i) {

@@ -152,6 +152,10 @@ pub struct SimArgs {
     /// decide the same step (`fleet.turn_wait_s`; 0 = claims only, no turns).
     #[arg(long, value_name = "S")]
     pub fleet_turn_wait_s: Option<f64>,
+    /// In a fleet: cells between neighbouring members' start slots
+    /// (`fleet.slot_spacing_cells`, 1 to 5).
+    #[arg(long, value_name = "CELLS", value_parser = clap::value_parser!(u8).range(1..=5))]
+    pub fleet_slot_spacing_cells: Option<u8>,
 }
 
 /// `plumepilot flights`.

@@ -117,7 +117,8 @@ pub async fn run_fleet_on(
         if let Some(s) = opts.fleet_turn_wait_s {
             fleet.turn_wait_s = s;
         }
-        let slot = FleetSection::start_slot(anchor, base.model.grid_size, fleet.rank());
+        fleet.slot_spacing_cells = opts.fleet_slot_spacing_cells.unwrap_or(fleet.slot_spacing_cells);
+        let slot = fleet.slot(anchor, base.model.grid_size);
         // Each vehicle stands under its start slot.
         let home = grid.cell_ne_m(Cell::new(slot[0], slot[1]));
         let endpoints = vec![

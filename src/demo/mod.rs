@@ -53,6 +53,8 @@ pub struct DemoOptions {
     pub fault_member: Option<u8>,
     /// In a fleet: `fleet.turn_wait_s` (`None`: the default).
     pub fleet_turn_wait_s: Option<f64>,
+    /// In a fleet: `fleet.slot_spacing_cells` (`None`: the default).
+    pub fleet_slot_spacing_cells: Option<usize>,
     /// In a fleet: member `.0`'s companion loses power after observation
     /// `.1` and its daemon comes back with `--resume` 5 s later.
     pub reboot_member: Option<(u8, usize)>,
@@ -80,6 +82,7 @@ impl Default for DemoOptions {
             fleet_loss: 0.0,
             fault_member: None,
             fleet_turn_wait_s: None,
+            fleet_slot_spacing_cells: None,
             reboot_member: None,
         }
     }

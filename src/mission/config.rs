@@ -109,7 +109,7 @@ impl FileConfig {
     pub fn start_cell(&self) -> [usize; 2] {
         let start = self.model.start();
         match &self.fleet {
-            Some(f) => crate::mission::fleet::FleetSection::start_slot(start, self.model.grid_size, f.rank()),
+            Some(f) => f.slot(start, self.model.grid_size),
             None => start,
         }
     }

@@ -35,6 +35,9 @@ pub struct FleetSection {
     /// id order, metres (a second barrier besides the cell claims).
     #[serde(default = "default_altitude_step_m")]
     pub altitude_step_m: f64,
+    /// Cells between neighbouring members' start slots, crosswind.
+    #[serde(default = "default_slot_spacing_cells")]
+    pub slot_spacing_cells: usize,
     /// Before deciding, wait up to this long for every member with a lower
     /// system id to decide its move of the same step, vehicle seconds.
     #[serde(default = "default_turn_wait_s")]
@@ -53,6 +56,9 @@ fn default_peer_timeout_s() -> f64 {
 fn default_altitude_step_m() -> f64 {
     3.0
 }
+fn default_slot_spacing_cells() -> usize {
+    1
+}
 fn default_turn_wait_s() -> f64 {
     1.0
 }
@@ -70,6 +76,7 @@ impl FleetSection {
             key_file,
             peer_timeout_s: default_peer_timeout_s(),
             altitude_step_m: default_altitude_step_m(),
+            slot_spacing_cells: default_slot_spacing_cells(),
             turn_wait_s: default_turn_wait_s(),
             sync_s: default_sync_s(),
         }
@@ -88,10 +95,16 @@ impl FleetSection {
         self.members().iter().position(|&s| s == self.system_id).unwrap_or(0)
     }
 
+    /// This member's start cell on a grid whose start is `start`.
+    pub fn slot(&self, start: [usize; 2], grid_size: usize) -> [usize; 2] {
+        Self::start_slot(start, grid_size, self.rank(), self.slot_spacing_cells)
+    }
+
     /// The start cell of member `rank` of a grid whose start is `start`:
-    /// crosswind offsets 0, +1, -1, +2, -2, ... cells, kept on the grid.
-    pub fn start_slot(start: [usize; 2], grid_size: usize, rank: usize) -> [usize; 2] {
-        let step = rank.div_ceil(2) as i64;
+    /// crosswind offsets 0, +1, -1, +2, -2, ... times `spacing` cells, kept
+    /// on the grid.
+    pub fn start_slot(start: [usize; 2], grid_size: usize, rank: usize, spacing: usize) -> [usize; 2] {
+        let step = (rank.div_ceil(2) * spacing) as i64;
         let off = if rank % 2 == 1 { step } else { -step };
         let j = (start[1] as i64 + off).clamp(0, grid_size.saturating_sub(1) as i64) as usize;
         [start[0], j]
@@ -120,6 +133,9 @@ impl FleetSection {
         positive("fleet.sync_s", self.sync_s)?;
         if !(self.altitude_step_m.is_finite() && self.altitude_step_m >= 0.0) {
             return Err(invalid("fleet.altitude_step_m", self.altitude_step_m, "must be finite and >= 0"));
+        }
+        if self.slot_spacing_cells == 0 {
+            return Err(invalid("fleet.slot_spacing_cells", self.slot_spacing_cells, "must be at least 1"));
         }
         if !(self.turn_wait_s.is_finite() && self.turn_wait_s >= 0.0) {
             return Err(invalid("fleet.turn_wait_s", self.turn_wait_s, "must be finite and >= 0"));
@@ -190,11 +206,12 @@ mod tests {
 
     #[test]
     fn slots_and_ranks() {
-        assert_eq!(FleetSection::start_slot([5, 5], 11, 0), [5, 5]);
-        assert_eq!(FleetSection::start_slot([5, 5], 11, 1), [5, 6]);
-        assert_eq!(FleetSection::start_slot([5, 5], 11, 2), [5, 4]);
-        assert_eq!(FleetSection::start_slot([5, 5], 11, 3), [5, 7]);
-        assert_eq!(FleetSection::start_slot([5, 10], 11, 1), [5, 10]);
+        assert_eq!(FleetSection::start_slot([5, 5], 11, 0, 1), [5, 5]);
+        assert_eq!(FleetSection::start_slot([5, 5], 11, 1, 1), [5, 6]);
+        assert_eq!(FleetSection::start_slot([5, 5], 11, 2, 1), [5, 4]);
+        assert_eq!(FleetSection::start_slot([5, 5], 11, 3, 1), [5, 7]);
+        assert_eq!(FleetSection::start_slot([5, 10], 11, 1, 1), [5, 10]);
+        assert_eq!(FleetSection::start_slot([5, 5], 11, 2, 3), [5, 2]);
         let f = FleetSection::new(3, vec![1, 2], "k".into());
         assert_eq!((f.members(), f.rank()), (vec![1, 2, 3], 2));
         assert!(f.validate().is_ok());
