@@ -40,7 +40,7 @@ for plume in ["mean", "filament"]:
         continue
     target = len(sure_right(single))
     t1 = time_to(single, target)
-    extra = ([f"3-{plume}-loss30"] if plume == "mean" else []) + [f"3-{plume}-noturns"]
+    extra = ([f"3-{plume}-loss30"] if plume == "mean" else []) + [f"3-{plume}-noturns", f"3-{plume}-spacing3"]
     for name in [f"{n}-{plume}" for n in (1, 2, 3, 4)] + extra:
         r = load(name)
         if r is None:
@@ -49,7 +49,7 @@ for plume in ["mean", "filament"]:
         sure = a["sure_right"] + a["sure_wrong"]
         right_share = a["sure_right"] / sure if sure > 0 else float("nan")
         t = time_to(r, target)
-        label = name.split("-")[0] + {"loss30": " (30% loss)", "noturns": " (claims, no turns)"}.get(name.split("-")[-1], "")
+        label = name.split("-")[0] + {"loss30": " (30% loss)", "noturns": " (claims, no turns)", "spacing3": " (slots 3 cells apart)"}.get(name.split("-")[-1], "")
         print(
             f"| {plume} | {label} | {100 * a['sure_right']:.1f}% | {100 * a['sure_wrong']:.1f}% | {100 * right_share:.0f}% "
             f"| {a['flight_s_mean']:.0f} | {t:.0f} ({t / t1:.2f}) | {r.get('lost', 0)} | {100 * r.get('beliefs_equal', 1):.1f}% "
