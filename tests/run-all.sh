@@ -18,4 +18,24 @@ fi
 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check \
   -r sitl/tests/python/requirements.txt -r models/requirements.txt
 export PLUMEPILOT_PYTHON="$PWD/$venv/bin/python"
-cargo test --workspace --all-targets
+# A real-SITL (or mavlink-router) test that cannot run here skips itself
+# and leaves a marker with the reason; its own message is captured with
+# its output, so the skips are listed at the end, on screen.
+skips=target/real-sitl-skips
+rm -rf "$skips"
+status=0
+cargo test --workspace --all-targets || status=$?
+n=0
+if [ -d "$skips" ]; then
+  for f in "$skips"/*; do
+    [ -e "$f" ] || continue
+    echo "real-SITL test $(basename "$f") SKIPPED: $(cat "$f")"
+    n=$((n + 1))
+  done
+fi
+if [ "$n" -eq 0 ]; then
+  echo "real-SITL and router tests: none skipped"
+else
+  echo "real-SITL and router tests: $n skipped (they need ../shared/sitl, ../shared/mavlink-router and network namespaces; docs/testing.md)"
+fi
+exit "$status"
