@@ -195,14 +195,14 @@ async fn intruder(hub: std::net::SocketAddr, key: [u8; 32], stop: CancellationTo
         t_s: 1.0,
     };
     // The demo's configuration is the default one.
-    let fp = |_| plumepilot::mission::fleet::fingerprint(&plumepilot::mission::config::FileConfig::default());
-    let payload = FleetMessage::Observation(forged).encode(fp(0));
+    let fp = plumepilot::mission::fleet::fingerprint(&plumepilot::mission::config::FileConfig::default());
+    let payload = FleetMessage::Observation(forged).encode(fp);
     let mut wrong_key = TunnelSigner::new([0x5A; 32], 0, 2, 191);
     let mut right_key = TunnelSigner::new(key, 0, 2, 190);
     let mut stranger = TunnelSigner::new(key, 0, 9, 191);
-    let mut nan = FleetMessage::Observation(forged).encode(fp(0));
+    let mut nan = FleetMessage::Observation(forged).encode(fp);
     nan[15..19].copy_from_slice(&f32::NAN.to_le_bytes());
-    let mut outside = FleetMessage::Observation(forged).encode(fp(0));
+    let mut outside = FleetMessage::Observation(forged).encode(fp);
     outside[11] = 200;
     let mut version = payload.clone();
     version[0] = 9;
@@ -230,7 +230,7 @@ async fn intruder(hub: std::net::SocketAddr, key: [u8; 32], stop: CancellationTo
                     right_key.encode(PAYLOAD_TYPE, &outside),
                     right_key.encode(PAYLOAD_TYPE, &version),
                     right_key.encode(PAYLOAD_TYPE, &payload[..30]),
-                    stranger.encode(PAYLOAD_TYPE, &FleetMessage::Observation(SharedObservation { origin: 9, ..forged }).encode(fp(0))),
+                    stranger.encode(PAYLOAD_TYPE, &FleetMessage::Observation(SharedObservation { origin: 9, ..forged }).encode(fp)),
                 ];
                 frames.extend(overheard.clone());
                 for f in frames {

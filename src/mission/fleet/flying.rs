@@ -109,7 +109,11 @@ impl Mission<'_> {
         let sync_s = self.cfg.fleet.as_ref().map_or(0.0, |f| f.sync_s);
         let started = tokio::time::Instant::now();
         // Only a survey that ran to its end waits for the others.
-        while completed && self.fleet.is_some() {
+        if !completed {
+            let _ = self.merge_peers(survey);
+            return;
+        }
+        loop {
             if self.merge_peers(survey).is_err() {
                 break;
             }

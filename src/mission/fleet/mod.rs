@@ -83,7 +83,6 @@ struct Peer {
 
 struct State {
     me: u8,
-    fingerprint: u32,
     expect: Expect,
     signer: TunnelSigner,
     verifier: TunnelVerifier,
@@ -128,7 +127,7 @@ impl State {
     }
 
     fn frame(&mut self, msg: &FleetMessage) -> Arc<Vec<u8>> {
-        let bytes = self.signer.encode(PAYLOAD_TYPE, &msg.encode(self.fingerprint));
+        let bytes = self.signer.encode(PAYLOAD_TYPE, &msg.encode(self.expect.fingerprint));
         self.report.frames_sent += 1;
         self.report.bytes_sent += bytes.len() as u64;
         Arc::new(bytes)
@@ -251,7 +250,6 @@ impl Fleet {
         let me = section.system_id;
         let mut state = State {
             me,
-            fingerprint: fingerprint(cfg),
             expect: Expect { fingerprint: fingerprint(cfg), grid_size: cfg.model.grid_size, n_hits },
             signer: TunnelSigner::new(key, 0, me, cfg.link.component_id),
             verifier: TunnelVerifier::new(key),
