@@ -138,6 +138,9 @@ pub struct Telemetry {
     /// The autopilot's latest wind estimate: where it blows from (degrees),
     /// its speed (m/s), and when it came.
     pub wind: Option<(f64, f64, Instant)>,
+    /// COMMAND_ACKs for a command that was not waiting for one (a stray
+    /// or duplicate ACK), ignored.
+    pub stray_acks: u64,
 }
 
 impl Telemetry {
@@ -169,6 +172,7 @@ impl Default for Telemetry {
             landed: Landed::Undefined,
             prearm_ok: None,
             wind: None,
+            stray_acks: 0,
         }
     }
 }
@@ -179,6 +183,45 @@ pub struct Vehicle {
     link: Arc<Link>,
     telemetry: watch::Receiver<Telemetry>,
     time_scale: f64,
+    /// Commands waiting for their ACK, by kind.
+    pending: Arc<Pending>,
+}
+
+/// Commands waiting for their ACK, by [`CommandKind`]: how many wait, and
+/// when the last one finished (its own ACK reaches the telemetry task a
+/// moment later, and is not stray).
+#[derive(Default)]
+struct Pending(std::sync::Mutex<[(u32, Option<Instant>); CommandKind::COUNT]>);
+
+impl Pending {
+    fn slots(&self) -> std::sync::MutexGuard<'_, [(u32, Option<Instant>); CommandKind::COUNT]> {
+        self.0.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// Whether an ACK for `c` now answers nothing: none waits, and none
+    /// finished within the last `grace`.
+    fn stray(&self, c: CommandKind, grace: Duration) -> bool {
+        let (n, done) = self.slots()[c as usize];
+        n == 0 && done.is_none_or(|d| d.elapsed() > grace)
+    }
+}
+
+/// One command waiting for its ACK, for as long as this lives.
+struct Waiting<'a>(&'a Pending, CommandKind);
+
+impl<'a> Waiting<'a> {
+    fn new(p: &'a Pending, c: CommandKind) -> Self {
+        p.slots()[c as usize].0 += 1;
+        Waiting(p, c)
+    }
+}
+
+impl Drop for Waiting<'_> {
+    fn drop(&mut self) {
+        let slot = &mut self.0.slots()[self.1 as usize];
+        slot.0 = slot.0.saturating_sub(1);
+        slot.1 = Some(Instant::now());
+    }
 }
 
 impl Vehicle {
@@ -186,6 +229,8 @@ impl Vehicle {
     pub fn new(link: Arc<Link>, time_scale: f64) -> Self {
         let (tx, rx) = watch::channel(Telemetry::default());
         let mut inbound = link.subscribe();
+        let pending = Arc::new(Pending::default());
+        let waiting = pending.clone();
         tokio::spawn(async move {
             loop {
                 let msg = match inbound.recv().await {
@@ -193,13 +238,19 @@ impl Vehicle {
                     Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => continue,
                     Err(tokio::sync::broadcast::error::RecvError::Closed) => break,
                 };
+                let grace = Duration::from_secs_f64(1.0 / time_scale.max(1e-6));
+                if let Inbound::CommandAck { command, .. } = msg
+                    && waiting.stray(command, grace)
+                {
+                    tx.send_modify(|t| t.stray_acks += 1);
+                }
                 tx.send_modify(|t| track(t, msg));
                 if tx.is_closed() {
                     break;
                 }
             }
         });
-        Vehicle { link, telemetry: rx, time_scale }
+        Vehicle { link, telemetry: rx, time_scale, pending }
     }
 
     /// The link.
@@ -237,6 +288,7 @@ impl Vehicle {
         ack_timeout_s: f64,
     ) -> CommandOutcome {
         let mut acks = self.link.subscribe();
+        let _waiting = Waiting::new(&self.pending, command);
         for confirmation in 0..tries.max(1) {
             if !self.link.send(Outbound::Command { command, params, confirmation }).await {
                 return CommandOutcome::NotSent;
@@ -416,9 +468,12 @@ fn track(t: &mut Telemetry, msg: Inbound) {
                 t.global_deg = Some((lat_deg, lon_deg, p));
             }
         }
-        Inbound::Battery { voltage_v, remaining_pct, prearm_ok } => {
-            t.battery_v = Some(voltage_v);
-            t.battery_pct = remaining_pct;
+        Inbound::Battery { battery, prearm_ok } => {
+            // A refused battery sample leaves the last good one in place.
+            if let Some(b) = battery {
+                t.battery_v = b.voltage_v;
+                t.battery_pct = b.remaining_pct;
+            }
             t.prearm_ok = prearm_ok;
         }
         Inbound::Landed(l) => t.landed = l,

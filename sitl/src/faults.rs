@@ -57,6 +57,10 @@ pub enum FaultEvent {
     /// with a bad CRC, a truncated frame, and a valid frame of a message id
     /// the dialect does not define.
     Junk(f64),
+    /// Probability per simulation step of a hostile item while the
+    /// companion flies: bad telemetry, bad readings, junk, a stray ACK,
+    /// another autopilot (see `world::hostile`).
+    Hostile(f64),
 }
 
 /// A fault at a simulated time since the world started.
@@ -118,6 +122,7 @@ impl ScheduledFault {
             "sensor" | "sensor-silence" => FaultEvent::SensorSilence(dur(duration)?),
             "takeover" => FaultEvent::Takeover,
             "junk" => FaultEvent::Junk(prob(need(value, "P")?)?),
+            "hostile" => FaultEvent::Hostile(prob(need(value, "P")?)?),
             "push" => FaultEvent::Push(need(value, "METRES")?),
             _ => return Err(err("unknown fault name")),
         };

@@ -45,7 +45,7 @@ pub use endpoint::EndpointSpec;
 pub use faults::{FaultEvent, ScheduledFault};
 pub use flavor::{Autopilot, Mode};
 pub use mavlink;
-pub use world::{Snapshot, TrackPoint, World};
+pub use world::{HostileCounts, Snapshot, TrackPoint, World};
 
 use endpoint::{EndpointCtx, Outgoing};
 use std::net::SocketAddr;

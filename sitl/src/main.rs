@@ -204,9 +204,15 @@ struct Args {
     /// Fault at a simulated time, repeatable: T:NAME[=VALUE][/DURATION].
     /// Names: loss, loss-in, loss-out (=P), latency (=S), acks (=P), ack-delay (=S),
     /// deny-arm, drain (=FACTOR), battery (=FRACTION), blackout (/S), reboot (/S),
-    /// position (/S), sensor (/S), takeover. Example: --fault-at 30:blackout/5
+    /// position (/S), sensor (/S), takeover, junk (=P), hostile (=P), push (=M).
+    /// Example: --fault-at 30:blackout/5
     #[arg(long = "fault-at", value_name = "T:NAME")]
     faults: Vec<String>,
+    /// The hostile autopilot: while the companion flies, mix bad telemetry,
+    /// bad readings, junk bytes, stray ACKs and other autopilots' heartbeats
+    /// into the normal traffic, with this chance per simulation step.
+    #[arg(long, value_name = "P", num_args = 0..=1, default_missing_value = "0.05")]
+    hostile: Option<f64>,
     /// Write the ground-truth track as JSON lines here on exit.
     #[arg(long, value_name = "FILE")]
     track: Option<PathBuf>,
@@ -243,7 +249,13 @@ fn config(a: &Args) -> Result<SitlConfig> {
     let autopilot = Autopilot::parse(&a.autopilot)
         .with_context(|| format!("invalid value for `--autopilot`: {:?} (px4 or ardupilot)", a.autopilot))?;
     let endpoints = a.mavlink.iter().map(|s| s.parse::<EndpointSpec>()).collect::<Result<Vec<_>, _>>()?;
-    let faults = a.faults.iter().map(|s| ScheduledFault::parse(s)).collect::<Result<Vec<_>, _>>()?;
+    let mut faults = a.faults.iter().map(|s| ScheduledFault::parse(s)).collect::<Result<Vec<_>, _>>()?;
+    if let Some(p) = a.hostile {
+        if !(0.0..=1.0).contains(&p) {
+            bail!("invalid value for `--hostile`: {p} (a probability, 0 to 1)");
+        }
+        faults.push(ScheduledFault { at_s: 0.0, event: plumepilot_sitl::FaultEvent::Hostile(p) });
+    }
     let offboard_loss_mode = match a.offboard_loss.as_str() {
         "hold" => Mode::Hold,
         "land" => Mode::Land,

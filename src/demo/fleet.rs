@@ -175,7 +175,7 @@ pub async fn run_fleet_on(
             && e.j == truth.j
             && (e.flux - truth.flux).abs() < 1e-12
             && e.p >= base.model.success_threshold;
-        drones.push(DemoResult { mission, truth, success, track });
+        drones.push(DemoResult { mission, truth, success, track, hostile: Default::default() });
     }
     let finished: Vec<&DemoResult> = drones.iter().filter(|d| d.mission.completed).collect();
     let beliefs_equal =

@@ -114,6 +114,8 @@ pub struct DemoResult {
     pub success: bool,
     /// The world's ground-truth track.
     pub track: Vec<TrackPoint>,
+    /// What the world's hostile mode sent (all zero without it).
+    pub hostile: plumepilot_sitl::HostileCounts,
 }
 
 /// Draws the true source from the seed: uniform over cells and fluxes, and
@@ -223,6 +225,7 @@ pub async fn run(
     cfg.survey = SurveySection { origin_ned_m: None, ..opts.survey.clone() };
     cfg.log = LogSection { path: opts.log.clone() };
     let result = mission::fly(&cfg, opts.speedup, None, cancel, on_step).await;
+    let hostile = world.snapshot().hostile;
     let track = world.shutdown().await;
     let mission = result?;
     let e = &mission.estimate;
@@ -230,5 +233,5 @@ pub async fn run(
         && e.j == truth.j
         && (e.flux - truth.flux).abs() < 1e-12
         && e.p >= opts.base.model.success_threshold;
-    Ok(DemoResult { mission, truth, success, track })
+    Ok(DemoResult { mission, truth, success, track, hostile })
 }

@@ -14,6 +14,7 @@
 //! sees [`Inbound`] and [`Outbound`].
 
 pub mod mavlink_io;
+pub mod sanity;
 pub mod seq;
 
 use serde::{Deserialize, Serialize};
@@ -160,6 +161,11 @@ pub enum CommandKind {
     RequestMessage,
 }
 
+impl CommandKind {
+    /// How many kinds there are.
+    pub const COUNT: usize = 7;
+}
+
 /// A message from the vehicle side, already decoded.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Inbound {
@@ -194,10 +200,9 @@ pub enum Inbound {
     },
     /// SYS_STATUS: the battery and the pre-arm checks.
     Battery {
-        /// Voltage, volts.
-        voltage_v: f64,
-        /// Remaining charge, percent (None if unknown).
-        remaining_pct: Option<f64>,
+        /// The battery, None when SYS_STATUS reports nothing usable about
+        /// it (unknown, or refused by [`sanity::check`]).
+        battery: Option<BatteryState>,
         /// Whether the autopilot's pre-arm checks pass (the PREARM_CHECK
         /// health bit); None when not reported as present and not healthy
         /// (PX4 reports nothing until they pass).
@@ -239,6 +244,15 @@ pub enum Inbound {
         /// Text.
         text: String,
     },
+}
+
+/// The battery as SYS_STATUS reports it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BatteryState {
+    /// Voltage, volts (None if unknown).
+    pub voltage_v: Option<f64>,
+    /// Remaining charge, percent (None if unknown).
+    pub remaining_pct: Option<f64>,
 }
 
 /// A message the daemon sends (besides heartbeats and setpoints, which the
@@ -361,6 +375,16 @@ pub struct LinkStatus {
     pub reconnects: u64,
     /// Heartbeats of autopilots other than ours, ignored.
     pub foreign_heartbeats: u64,
+    /// The last of those: system id, component id, flavour.
+    pub last_foreign: Option<(u8, u8, Flavor)>,
+    /// UDP datagrams that held no valid frame (noise, a frame cut short or
+    /// with a broken CRC); on a stream transport such bytes are skipped
+    /// uncounted.
+    pub junk_datagrams: u64,
+    /// Telemetry refused by [`sanity::check`], by kind.
+    pub refused: sanity::TelemetryRefusals,
+    /// The latest refused sample of each kind ([`sanity::TelemetryKind`] order).
+    pub last_refused: [Option<sanity::BadTelemetry>; 4],
     /// Fraction of the vehicle's frames lost recently, from the gaps in
     /// their sequence numbers ([`seq::LossMeter`]).
     pub loss_fraction: f64,

@@ -303,6 +303,14 @@ pub struct SensorSection {
     /// Missing readings at one cell tolerated (holding and retrying) before
     /// the mission ends.
     pub retries: usize,
+    /// The most hits the sensor can physically count in one interval: a
+    /// reading above it is refused (one between the model's top bin and
+    /// this is clipped to that bin).
+    pub max_hits: f64,
+    /// A reading whose own timestamp says it is older than this, seconds,
+    /// is refused as late (0 = never; the floor is 0.2 wall seconds of
+    /// scheduling jitter).
+    pub max_delay_s: f64,
 }
 
 impl Default for SensorSection {
@@ -317,6 +325,8 @@ impl Default for SensorSection {
             sample_s: 1.0,
             grace_s: 2.0,
             retries: 2,
+            max_hits: 1000.0,
+            max_delay_s: 1.0,
         }
     }
 }
@@ -385,6 +395,9 @@ pub struct SurveySection {
     pub geofence_margin_m: f64,
     /// Geofence: maximum altitude above home during the survey, metres.
     pub max_altitude_m: f64,
+    /// No valid local position for this long in flight, seconds: the
+    /// "position invalid" failsafe (hold, then return).
+    pub position_timeout_s: f64,
     /// Return to launch when the battery falls below this, percent (0 = off).
     pub rtl_battery_pct: f64,
     /// ... or below this voltage, volts (0 = off).
@@ -434,6 +447,7 @@ impl Default for SurveySection {
             move_timeout_s: 60.0,
             geofence_margin_m: 10.0,
             max_altitude_m: 60.0,
+            position_timeout_s: 5.0,
             rtl_battery_pct: 25.0,
             rtl_battery_v: 0.0,
             resume_after_override: false,
@@ -487,6 +501,13 @@ pub fn validate(
     if !(sensor.grace_s.is_finite() && sensor.grace_s >= 0.0) {
         return Err(invalid("sensor.grace_s", sensor.grace_s, "must be finite and >= 0"));
     }
+    if !(sensor.max_hits.is_finite() && sensor.max_hits >= 1.0) {
+        return Err(invalid("sensor.max_hits", sensor.max_hits, "must be finite and >= 1"));
+    }
+    if !(sensor.max_delay_s.is_finite() && sensor.max_delay_s >= 0.0) {
+        return Err(invalid("sensor.max_delay_s", sensor.max_delay_s, "must be finite and >= 0"));
+    }
+    positive("survey.position_timeout_s", survey.position_timeout_s)?;
     positive("survey.cell_m", survey.cell_m)?;
     positive("survey.altitude_m", survey.altitude_m)?;
     positive("survey.acceptance_radius_m", survey.acceptance_radius_m)?;

@@ -12,6 +12,7 @@ impl Mission<'_> {
     /// The in-flight failsafes: link watchdog, operator override, geofence.
     /// `Ok(true)` when control was interrupted and then regained.
     pub(super) async fn guard(&mut self) -> Result<bool, Stop> {
+        self.note_refusals();
         if !self.flying {
             return Ok(false);
         }
@@ -24,6 +25,16 @@ impl Mission<'_> {
             && mode != FlightMode::External
         {
             return self.overridden(mode).await.map(|()| true);
+        }
+        // Refused samples leave the last valid position in place, so a
+        // glitch is not a breach; a position that stays invalid is its own failsafe.
+        let age_s = t.pos_m.map_or(f64::INFINITY, |(_, at)| self.vehicle.since_s(at));
+        if age_s > self.cfg.survey.position_timeout_s {
+            let n = self.vehicle.link().status().refused.position;
+            self.event(&format!(
+                "position invalid: no valid local position for {age_s:.1} s ({n} samples refused); holding, then returning"
+            ));
+            return Err(Stop::Return("position invalid".into()));
         }
         if let (Some(map), Some((p, _))) = (self.map, t.pos_m) {
             let s = &self.cfg.survey;

@@ -306,6 +306,7 @@ impl Mission<'_> {
                 r = tokio::time::timeout(slice, self.readings.recv()) => r,
             };
             match got {
+                Ok(Some(r)) if !self.admit(&r) => {}
                 Ok(Some(r)) if r.received >= earliest => {
                     let pos = self.vehicle.telemetry().pos_m.map_or([f64::NAN; 3], |p| p.0);
                     return Ok((r, pos));

@@ -153,6 +153,9 @@ pub enum LogRecord {
         /// In a fleet: what the fleet link did.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         fleet: Option<Box<crate::mission::fleet::FleetReport>>,
+        /// Every input refused during the mission, by kind.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        refused: Option<Box<crate::mission::refusals::Refused>>,
     },
 }
 

@@ -14,6 +14,7 @@ mod flight;
 pub mod flightlog;
 pub mod grid_map;
 mod open;
+pub mod refusals;
 mod resume;
 pub mod survey;
 pub mod wind;
@@ -79,6 +80,9 @@ pub struct MissionSummary {
     /// In a fleet: what the fleet link did.
     #[serde(default)]
     pub fleet: Option<fleet::FleetReport>,
+    /// Every input refused, by kind.
+    #[serde(default)]
+    pub refused: refusals::Refused,
 }
 
 /// The mission could not run.
@@ -198,6 +202,7 @@ pub async fn fly(
         keeper: None,
         airborne_at: None,
         fleet,
+        refusals: Default::default(),
     };
     let result = m.run(kernel, &spec, &mut on_step).await;
     if let Some(f) = m.fleet.take() {
@@ -249,6 +254,8 @@ struct Mission<'a> {
     airborne_at: Option<Instant>,
     /// The fleet link, in a fleet.
     fleet: Option<fleet::Fleet>,
+    /// What was refused, and noted when.
+    refusals: refusals::Watch,
 }
 
 /// How the mission ends, for the final safe state.
@@ -320,15 +327,30 @@ impl Mission<'_> {
 
     fn event(&mut self, what: &str) {
         let lower = what.to_ascii_lowercase();
-        let sev = if ["lost", "override", "geofence", "battery", "silent", "cannot", "not confirmed"]
-            .iter()
-            .any(|k| lower.contains(k))
+        let sev = if [
+            "lost",
+            "override",
+            "geofence",
+            "battery",
+            "silent",
+            "cannot",
+            "not confirmed",
+            "invalid",
+            "refused",
+        ]
+        .iter()
+        .any(|k| lower.contains(k))
         {
             crate::telemetry::severity::WARNING
         } else {
             crate::telemetry::severity::NOTICE
         };
         self.telemeter(crate::telemetry::status(sev, what));
+        self.record(what);
+    }
+
+    /// An event in the log (and the console), without a STATUSTEXT.
+    fn record(&mut self, what: &str) {
         tracing::info!(t_s = self.t_s(), "{what}");
         let rec = LogRecord::Event { t_s: self.t_s(), what: what.to_string() };
         if let Some(log) = &mut self.log
@@ -481,12 +503,19 @@ impl Mission<'_> {
             r.synced = f.synced();
             r
         });
+        // Readings still queued are on record too.
+        while let Ok(r) = self.readings.try_recv() {
+            self.admit(&r);
+        }
+        self.note_refusals();
+        let refused = self.refused();
         let end = LogRecord::End {
             t_s: self.t_s(),
             reason: reason.clone(),
             steps: survey.taken(),
             estimate: estimate.clone(),
             fleet: fleet.clone().map(Box::new),
+            refused: Some(Box::new(refused)),
         };
         if let Some(log) = &mut self.log {
             log.append(&end)?;
@@ -500,6 +529,7 @@ impl Mission<'_> {
             log: cfg.log.path.clone(),
             map,
             fleet,
+            refused,
         })
     }
 

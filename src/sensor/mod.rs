@@ -20,6 +20,10 @@ use tokio::sync::{broadcast, mpsc};
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 
+/// Readings queued for the mission: a chatty sensor's garbage between two
+/// samples must not crowd out the next good reading.
+const READING_QUEUE: usize = 256;
+
 /// One sensor reading.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Reading {
@@ -70,7 +74,7 @@ impl MavlinkNamedValue {
 impl GasSensor for MavlinkNamedValue {
     fn start(self: Box<Self>, cancel: CancellationToken) -> mpsc::Receiver<Reading> {
         let MavlinkNamedValue { mut inbound, name, system, component } = *self;
-        let (tx, rx) = mpsc::channel(64);
+        let (tx, rx) = mpsc::channel(READING_QUEUE);
         tokio::spawn(async move {
             loop {
                 let msg = tokio::select! {
@@ -120,7 +124,7 @@ impl SerialLine {
 impl GasSensor for SerialLine {
     fn start(self: Box<Self>, cancel: CancellationToken) -> mpsc::Receiver<Reading> {
         let port = self.port;
-        let (tx, rx) = mpsc::channel(64);
+        let (tx, rx) = mpsc::channel(READING_QUEUE);
         std::thread::spawn(move || {
             let mut reader = std::io::BufReader::new(port);
             let mut line = String::new();
@@ -128,16 +132,14 @@ impl GasSensor for SerialLine {
                 match reader.read_line(&mut line) {
                     Ok(0) => break,
                     Ok(_) if line.ends_with('\n') => {
-                        match line.trim().parse::<f64>() {
-                            Ok(hits) => {
-                                let r = Reading { hits, received: Instant::now(), sensor_time_ms: None };
-                                if tx.blocking_send(r).is_err() {
-                                    break;
-                                }
-                            }
-                            Err(_) => {
-                                tracing::warn!(line = line.trim(), "sensor line is not a number; skipped")
-                            }
+                        let hits = parse_line(&line);
+                        if hits.is_nan() {
+                            tracing::warn!(line = line.trim(), "sensor line is not a number");
+                        }
+                        // Garbage goes on as NaN, for the mission to refuse on record.
+                        let r = Reading { hits, received: Instant::now(), sensor_time_ms: None };
+                        if tx.blocking_send(r).is_err() {
+                            break;
                         }
                         line.clear();
                     }
@@ -152,6 +154,11 @@ impl GasSensor for SerialLine {
         });
         rx
     }
+}
+
+/// The reading on one line of a line sensor; NaN if it is not a number.
+pub fn parse_line(line: &str) -> f64 {
+    line.trim().parse::<f64>().unwrap_or(f64::NAN)
 }
 
 /// Readings pushed by another producer through a channel.

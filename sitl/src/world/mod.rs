@@ -3,6 +3,9 @@
 //! async driver in `lib.rs` owns the sockets and the clock.
 
 mod commands;
+mod hostile;
+
+pub use hostile::HostileCounts;
 
 use crate::config::SitlConfig;
 use crate::faults::{FaultEvent, LinkFaults, ScheduledFault};
@@ -57,6 +60,8 @@ pub struct Snapshot {
     pub rebooting: bool,
     /// Sensor readings published so far.
     pub readings: u64,
+    /// What the hostile mode sent so far.
+    pub hostile: HostileCounts,
 }
 
 struct Stream {
@@ -106,8 +111,12 @@ pub struct World {
     track_next_s: f64,
     low_battery_warned: bool,
     junk: f64,
-    /// Raw junk bytes to send (the junk fault).
+    /// Raw junk bytes to send (the junk and hostile faults).
     pub(crate) junk_out: Vec<Vec<u8>>,
+    /// Probability per step of a hostile item (the hostile fault).
+    hostile: f64,
+    hostile_rng: Pcg64,
+    hostile_sent: HostileCounts,
 }
 
 impl World {
@@ -154,6 +163,9 @@ impl World {
             low_battery_warned: false,
             junk: 0.0,
             junk_out: Vec::new(),
+            hostile: 0.0,
+            hostile_rng: Pcg64::seed_from_u64(seed ^ 0x66),
+            hostile_sent: HostileCounts::default(),
             cfg,
         };
         w.reset_streams();
@@ -220,6 +232,7 @@ impl World {
             position_valid: self.position_valid(),
             rebooting: self.rebooting(),
             readings: self.readings,
+            hostile: self.hostile_sent,
         }
     }
 
@@ -274,6 +287,7 @@ impl World {
             FaultEvent::LosePosition(d) => self.position_lost_until = self.t_s + d,
             FaultEvent::SensorSilence(d) => self.sensor_silent_until = self.t_s + d,
             FaultEvent::Junk(p) => self.junk = p,
+            FaultEvent::Hostile(p) => self.hostile = p,
             FaultEvent::Push(north_m) => {
                 self.vehicle.pos_m[0] += north_m;
                 // Position modes hold the new place, as after an estimator reset.
@@ -340,6 +354,7 @@ impl World {
         if self.junk > 0.0 && self.fault_rng.random::<f64>() < self.junk {
             self.make_junk();
         }
+        self.hostile_step();
         if self.t_s >= self.track_next_s {
             self.track_next_s = self.t_s + 0.1;
             self.record_track();

@@ -111,8 +111,11 @@ pub(super) fn to_inbound(h: &MavHeader, msg: MavMessage, our_sys: u8, our_comp: 
         MavMessage::SYS_STATUS(s) => {
             let prearm = MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK;
             Inbound::Battery {
-                voltage_v: f64::from(s.voltage_battery) / 1e3,
-                remaining_pct: (s.battery_remaining >= 0).then_some(f64::from(s.battery_remaining)),
+                // UINT16_MAX and -1 are the message's "unknown".
+                battery: super::super::sanity::battery(
+                    (s.voltage_battery != u16::MAX).then_some(f64::from(s.voltage_battery) / 1e3),
+                    (s.battery_remaining != -1).then_some(f64::from(s.battery_remaining)),
+                ),
                 // PX4 1.15 sets only the health bit, once its checks pass;
                 // ArduPilot marks the check present too.
                 prearm_ok: if s.onboard_control_sensors_present.contains(prearm) {
@@ -128,10 +131,8 @@ pub(super) fn to_inbound(h: &MavHeader, msg: MavMessage, our_sys: u8, our_comp: 
         }
         // PX4's WIND_COV gives the wind's velocity, NED: where it blows to.
         MavMessage::WIND_COV(w) => {
+            // Not finite: refused and counted by the link's sanity check.
             let (n, e) = (f64::from(w.wind_x), f64::from(w.wind_y));
-            if !(n.is_finite() && e.is_finite()) {
-                return None;
-            }
             Inbound::Wind { from_deg: (-e).atan2(-n).to_degrees().rem_euclid(360.0), speed_m_s: n.hypot(e) }
         }
         MavMessage::EXTENDED_SYS_STATE(e) => Inbound::Landed(match e.landed_state {

@@ -26,6 +26,43 @@ mod convert;
 pub mod tunnel;
 use convert::{heartbeat, severity_from, to_inbound, to_mav_cmd};
 
+/// What one datagram held.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Frames {
+    /// CRC-valid frames handed over.
+    pub good: u64,
+    /// Frames with a valid CRC that were refused (signature, length).
+    pub bad: u64,
+    /// The datagram held bytes but no valid frame (noise, a frame cut
+    /// short or with a broken CRC: the reader skips those to the next
+    /// start byte).
+    pub junk: bool,
+}
+
+/// Reads every MAVLink frame in one datagram, handing each CRC-valid one
+/// (signed where `signing` asks) to `each`.
+pub fn frames(
+    datagram: &[u8],
+    signing: Option<&mavlink::SigningData>,
+    mut each: impl FnMut(&mavlink::MAVLinkMessageRaw),
+) -> Frames {
+    let mut got = Frames::default();
+    let mut reader = mavlink::MavlinkReader::new(datagram);
+    for _ in 0..datagram.len() {
+        match reader.read_any_raw_message_signed::<MavMessage>(signing) {
+            Ok(raw) => {
+                got.good += 1;
+                each(&raw);
+            }
+            Err(mavlink::error::MessageReadError::Io(_)) => break,
+            Err(_) => got.bad += 1,
+        }
+    }
+    // Nothing usable in a non-empty datagram: noise or a truncated frame.
+    got.junk = !datagram.is_empty() && got.good == 0 && got.bad == 0;
+    got
+}
+
 /// A running link: typed messages in and out.
 pub struct Link {
     inbound: broadcast::Sender<Inbound>,
@@ -305,13 +342,12 @@ impl Supervisor {
             if *peer.borrow() != Some(from) {
                 peer.send_replace(Some(from));
             }
-            let mut reader = mavlink::MavlinkReader::new(&buf[..len]);
-            for _ in 0..len {
-                match reader.read_any_raw_message_signed::<MavMessage>(self.signing.as_deref()) {
-                    Ok(raw) => self.deliver_raw(&raw, &mut loss),
-                    Err(mavlink::error::MessageReadError::Io(_)) => break,
-                    Err(_) => self.status.send_modify(|s| s.bad_frames += 1),
-                }
+            let got = frames(&buf[..len], self.signing.as_deref(), |raw| self.deliver_raw(raw, &mut loss));
+            if got.bad > 0 || got.junk {
+                self.status.send_modify(|s| {
+                    s.bad_frames += got.bad;
+                    s.junk_datagrams += u64::from(got.junk);
+                });
             }
         }
     }
@@ -380,7 +416,10 @@ impl Supervisor {
                 };
                 if !ours {
                     let first = self.status.borrow().foreign_heartbeats == 0;
-                    self.status.send_modify(|s| s.foreign_heartbeats += 1);
+                    self.status.send_modify(|s| {
+                        s.foreign_heartbeats += 1;
+                        s.last_foreign = Some((system_id, component_id, flavor));
+                    });
                     if first {
                         tracing::warn!(
                             system_id,
@@ -402,6 +441,24 @@ impl Supervisor {
             _ if header.system_id != u32::from(our_sys) => return,
             _ => {}
         }
+        let inbound = match super::sanity::check(inbound) {
+            Ok(m) => m,
+            Err((kept, bad)) => {
+                let mut log = false;
+                self.status.send_modify(|s| {
+                    log = super::sanity::count(&mut s.refused, bad.kind);
+                    s.last_refused[bad.kind as usize] = Some(bad);
+                });
+                if log {
+                    let n = self.status.borrow().refused.get(bad.kind);
+                    tracing::warn!(refused = n, "telemetry refused: {bad}");
+                }
+                match kept {
+                    Some(m) => m,
+                    None => return,
+                }
+            }
+        };
         // No receiver yet is fine: nobody is listening.
         let _ = self.inbound.send(inbound);
     }

@@ -1,0 +1,121 @@
+//! The hostile autopilot: a normal flight with bad telemetry, bad sensor
+//! readings, junk bytes, stray ACKs and other autopilots' heartbeats mixed
+//! in (`plumepilot-sitl --hostile`, fault `hostile=P`), for both flight
+//! stacks. The survey completes; every bad item the world sent is counted
+//! in the end record by kind; and the observations and the estimate are
+//! those of the same seed without the bad data.
+//!
+//! On tokio's paused clock, as the fault matrix: the flights are in lockstep.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use plumepilot::demo::{DemoOptions, DemoResult, run};
+use plumepilot::mission::flightlog::{LogRecord, read_log};
+use plumepilot::mission::refusals::Refused;
+use plumepilot_sitl::{Autopilot, FaultEvent, HostileCounts, ScheduledFault};
+use std::time::Duration;
+use tokio_util::sync::CancellationToken;
+
+async fn fly(autopilot: Autopilot, seed: u64, hostile: f64) -> (DemoResult, Vec<LogRecord>) {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("flight.jsonl");
+    let faults = if hostile > 0.0 {
+        vec![ScheduledFault { at_s: 0.0, event: FaultEvent::Hostile(hostile) }]
+    } else {
+        Vec::new()
+    };
+    let opts =
+        DemoOptions { autopilot, seed, speedup: 25.0, log: log.clone(), faults, ..DemoOptions::default() };
+    let result = tokio::time::timeout(Duration::from_secs(150), run(&opts, CancellationToken::new(), |_| {}))
+        .await
+        .expect("flight ends in time")
+        .expect("flight runs");
+    (result, read_log(&log).unwrap())
+}
+
+/// What the survey learnt: each observation's cell and hits, and the estimate.
+fn learnt(records: &[LogRecord]) -> (Vec<([usize; 2], usize)>, String) {
+    let obs = records
+        .iter()
+        .filter_map(|r| match r {
+            LogRecord::Observation { cell, hits, .. } => Some((*cell, *hits)),
+            _ => None,
+        })
+        .collect();
+    let end = records.iter().rev().find_map(|r| match r {
+        LogRecord::End { estimate, .. } => Some(format!("{estimate:?}")),
+        _ => None,
+    });
+    (obs, end.expect("an end record"))
+}
+
+fn refused(records: &[LogRecord]) -> Refused {
+    records
+        .iter()
+        .rev()
+        .find_map(|r| match r {
+            LogRecord::End { refused, .. } => refused.as_deref().copied(),
+            _ => None,
+        })
+        .expect("the end record counts what was refused")
+}
+
+/// Every kind the world sent is counted by the daemon, item for item.
+fn assert_counted(sent: &HostileCounts, got: &Refused, ctx: &str) {
+    let r = &got.readings;
+    let t = &got.telemetry;
+    let pairs = [
+        ("position", sent.position, t.position),
+        ("global position", sent.global_position, t.global_position),
+        ("battery", sent.battery, t.battery),
+        ("wind", sent.wind, t.wind),
+        ("negative reading", sent.reading_negative, r.negative),
+        ("reading above the maximum", sent.reading_above_max, r.above_max),
+        ("NaN reading", sent.reading_not_finite, r.not_finite),
+        ("fractional reading", sent.reading_not_integral, r.not_integral),
+        ("late reading", sent.reading_late, r.late),
+        ("junk datagram", sent.junk_datagrams, got.junk_datagrams),
+        ("stray ACK", sent.stray_acks, got.stray_acks),
+        ("foreign heartbeat", sent.foreign_heartbeats, got.foreign_heartbeats),
+    ];
+    for (what, s, g) in pairs {
+        assert!(s > 0, "{ctx}: the world sent no {what}");
+        assert_eq!(g, s, "{ctx}: {what}: the world sent {s}, the daemon counted {g}");
+    }
+}
+
+async fn check(autopilot: Autopilot) {
+    for seed in [1, 2] {
+        let (clean, clean_log) = fly(autopilot, seed, 0.0).await;
+        let (bad, bad_log) = fly(autopilot, seed, 0.25).await;
+        let ctx = format!(
+            "{autopilot:?} seed {seed}: {} after {} observations; events:\n{}",
+            bad.mission.reason,
+            bad.mission.steps,
+            common::logged_events(&bad_log)
+        );
+        assert!(clean.mission.completed && bad.mission.completed, "{ctx}");
+        assert_eq!(refused(&clean_log), Refused::default(), "a clean flight refuses nothing");
+        assert_counted(&bad.hostile, &refused(&bad_log), &ctx);
+        assert_eq!(bad.mission.refused, refused(&bad_log), "{ctx}: the summary and the log agree");
+        assert_eq!(learnt(&bad_log), learnt(&clean_log), "{ctx}: the bad data changed what was learnt");
+        // Refused readings are logged one by one, with the value and the reason.
+        let events = common::logged_events(&bad_log);
+        assert!(events.contains("sensor reading -7 refused: negative"), "{ctx}");
+        assert!(events.contains("telemetry refused: 1 LOCAL_POSITION_NED"), "{ctx}");
+        assert!(events.contains("another autopilot on the link"), "{ctx}");
+        assert!(!events.contains("geofence"), "{ctx}: a NaN position is not a breach");
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn hostile_px4_is_refused_item_by_item_and_changes_nothing() {
+    check(Autopilot::Px4).await;
+}
+
+#[tokio::test(start_paused = true)]
+async fn hostile_ardupilot_is_refused_item_by_item_and_changes_nothing() {
+    check(Autopilot::Ardupilot).await;
+}
