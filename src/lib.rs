@@ -17,6 +17,7 @@
 //! - [`plot`]: the paper's figures (hit map, episode trace).
 //! - [`stop`]: the survey's answer (MAP cell, credible regions) and the
 //!   stop rule that says when it is sure.
+//! - [`inputs`]: every inbound path as a function of bytes, for the fuzzers.
 //!
 //! The core (`model`, `belief`, `policy`, `eval`) has no I/O and no async
 //! runtime: the evaluator, the trainer's parity tests and the flying daemon
@@ -35,6 +36,7 @@ pub mod demo;
 pub mod eval;
 pub mod flights;
 pub mod grid;
+pub mod inputs;
 pub mod link;
 pub mod mission;
 pub mod model;

@@ -244,7 +244,7 @@ impl Vehicle {
                 {
                     tx.send_modify(|t| t.stray_acks += 1);
                 }
-                tx.send_modify(|t| track(t, msg));
+                tx.send_modify(|t| t.apply(msg));
                 if tx.is_closed() {
                     break;
                 }
@@ -444,6 +444,13 @@ impl Vehicle {
         })
         .await
         .unwrap_or(false)
+    }
+}
+
+impl Telemetry {
+    /// Takes in one message from the autopilot.
+    pub fn apply(&mut self, msg: Inbound) {
+        track(self, msg);
     }
 }
 

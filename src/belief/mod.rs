@@ -35,6 +35,16 @@ pub enum BeliefError {
         /// Number of observable values.
         n_hits: usize,
     },
+    /// The cell is not on the grid.
+    #[error("cell ({i}, {j}) is outside the {n}x{n} grid")]
+    CellOutOfRange {
+        /// Cell, wind axis.
+        i: usize,
+        /// Cell, crosswind axis.
+        j: usize,
+        /// Cells per side.
+        n: usize,
+    },
     /// Every hypothesis gives this observation probability zero.
     #[error("observation of {hits} hits at cell ({i}, {j}) has probability zero under the belief")]
     Impossible {
@@ -150,6 +160,9 @@ impl Belief {
         let n_hits = kernel.n_hits();
         if hits >= n_hits {
             return Err(BeliefError::HitsOutOfRange { hits, n_hits });
+        }
+        if cell.i >= self.n || cell.j >= self.n {
+            return Err(BeliefError::CellOutOfRange { i: cell.i, j: cell.j, n: self.n });
         }
         let (plane, ln_plane) = kernel.update_planes(hits);
         let n = self.n;

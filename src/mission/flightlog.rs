@@ -247,6 +247,16 @@ pub fn read_log(path: &Path) -> Result<Vec<LogRecord>, LogError> {
         .lines()
         .collect::<Result<_, _>>()
         .map_err(|source| LogError::Io { path: name.clone(), source })?;
+    parse_lines(&lines, name)
+}
+
+/// Parses a log's text (`name` for errors), as [`read_log`] does a file's.
+pub fn parse_log(text: &str, name: &str) -> Result<Vec<LogRecord>, LogError> {
+    let lines: Vec<String> = text.lines().map(str::to_string).collect();
+    parse_lines(&lines, name.to_string())
+}
+
+fn parse_lines(lines: &[String], name: String) -> Result<Vec<LogRecord>, LogError> {
     let mut out = Vec::new();
     let last = lines.len().saturating_sub(1);
     for (k, line) in lines.iter().enumerate() {

@@ -163,60 +163,45 @@ impl ValueNet {
         batching: Batching,
         transforms: &[&str],
     ) -> Result<Self, ValueNetError> {
-        let load_err =
-            |e: &dyn std::fmt::Display| ValueNetError::Load { path: path.into(), message: e.to_string() };
-        let meta_err = |m: String| ValueNetError::Metadata { path: path.into(), message: m };
-        let onnx = tract_onnx::onnx();
-        let proto = onnx.proto_model_for_path(path).map_err(|e| load_err(&e))?;
-        let meta = meta_of(path, &proto)?;
-        if meta.format != META_FORMAT {
-            return Err(meta_err(format!("metadata format {}, this build reads {META_FORMAT}", meta.format)));
-        }
-        let obj = meta.objective;
-        let valid = obj.terminal_success_nats.is_finite()
-            && obj.terminal_success_nats >= 0.0
-            && obj.success_threshold > 0.0
-            && obj.success_threshold <= 1.0;
-        if !valid {
-            return Err(meta_err(format!(
-                "objective terminal_success_nats {} / success_threshold {} out of range",
-                obj.terminal_success_nats, obj.success_threshold
-            )));
-        }
-        let differences = meta.signature.differences(running);
-        if !differences.is_empty() {
-            return Err(ValueNetError::Mismatch { path: path.into(), differences });
-        }
+        let bytes = std::fs::read(path)
+            .map_err(|e| ValueNetError::Load { path: path.into(), message: e.to_string() })?;
+        Self::from_bytes_with(&bytes, path, running, batching, transforms)
+    }
+
+    /// An ONNX file's bytes (`name` for errors) for the running
+    /// configuration, with the default batch plans; as [`Self::load_with`].
+    pub fn from_bytes(bytes: &[u8], name: &str, running: &Signature) -> Result<Self, ValueNetError> {
+        Self::from_bytes_with(bytes, Path::new(name), running, Batching::Auto, &[])
+    }
+
+    /// Checks an ONNX file's bytes as far as the net would be built: it
+    /// decodes, its metadata is plumetrain's and fits `running`, its inputs
+    /// have the expected names and shapes.
+    pub fn check_bytes(bytes: &[u8], name: &str, running: &Signature) -> Result<(), ValueNetError> {
+        checked_proto(bytes, Path::new(name), running).map(|_| ())
+    }
+
+    fn from_bytes_with(
+        bytes: &[u8],
+        path: &Path,
+        running: &Signature,
+        batching: Batching,
+        transforms: &[&str],
+    ) -> Result<Self, ValueNetError> {
+        let load_err = |m: String| ValueNetError::Load { path: path.into(), message: m };
+        let (proto, meta) = checked_proto(bytes, path, running)?;
         let n_flux = running.fluxes.len();
         let side = 2 * running.grid_size - 1;
-        let graph = proto.graph.as_ref().ok_or_else(|| meta_err("no graph".into()))?;
-        let expected = [vec![None, Some(n_flux), Some(side), Some(side)], vec![None, Some(1)]];
-        let names = ["belief", "steps_left"];
-        if graph.input.len() != 2 {
-            return Err(meta_err(format!("{} inputs, expected 2 (belief, steps_left)", graph.input.len())));
-        }
-        for (k, input) in graph.input.iter().enumerate() {
-            let found = input_dims(input);
-            let ok = input.name == names[k]
-                && found.len() == expected[k].len()
-                && found.iter().zip(&expected[k]).all(|(f, e)| e.is_none() || f == e);
-            if !ok {
-                let show = |d: &[Option<usize>]| {
-                    let parts: Vec<String> =
-                        d.iter().map(|x| x.map_or("batch".to_string(), |v| v.to_string())).collect();
-                    format!("[{}]", parts.join(", "))
-                };
-                return Err(ValueNetError::Shape {
-                    path: path.into(),
-                    input: input.name.clone(),
-                    found: show(&found),
-                    expected: format!("{} named `{}`", show(&expected[k]), names[k]),
-                });
-            }
-        }
-        let model = onnx.model_for_proto_model(&proto).map_err(|e| load_err(&e))?;
-        let plans =
-            Plans::new(model, meta.arch(), n_flux, side, batching, transforms).map_err(|e| load_err(&e))?;
+        // tract's analysis of a graph it was never meant to see: a panic in
+        // there refuses the file, it does not bring the daemon down.
+        let built = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            let model = tract_onnx::onnx().model_for_proto_model(&proto).map_err(|e| e.to_string())?;
+            Plans::new(model, meta.arch(), n_flux, side, batching, transforms).map_err(|e| e.to_string())
+        }));
+        let plans = match built {
+            Ok(r) => r.map_err(load_err)?,
+            Err(_) => return Err(load_err("tract failed on this graph (a panic, caught)".into())),
+        };
         Ok(ValueNet { meta, path: path.into(), plans })
     }
 
@@ -285,6 +270,67 @@ impl ValueNet {
     pub fn session(&self) -> Session {
         Session::new(&self.plans)
     }
+}
+
+/// Decodes an ONNX file's bytes and checks its metadata and inputs against
+/// the running configuration, before anything is built from it.
+fn checked_proto(
+    bytes: &[u8],
+    path: &Path,
+    running: &Signature,
+) -> Result<(tract_onnx::pb::ModelProto, ModelMeta), ValueNetError> {
+    let load_err =
+        |e: &dyn std::fmt::Display| ValueNetError::Load { path: path.into(), message: e.to_string() };
+    let meta_err = |m: String| ValueNetError::Metadata { path: path.into(), message: m };
+    let onnx = tract_onnx::onnx();
+    let proto = onnx.proto_model_for_read(&mut &bytes[..]).map_err(|e| load_err(&e))?;
+    let meta = meta_of(path, &proto)?;
+    if meta.format != META_FORMAT {
+        return Err(meta_err(format!("metadata format {}, this build reads {META_FORMAT}", meta.format)));
+    }
+    let obj = meta.objective;
+    let valid = obj.terminal_success_nats.is_finite()
+        && obj.terminal_success_nats >= 0.0
+        && obj.success_threshold > 0.0
+        && obj.success_threshold <= 1.0;
+    if !valid {
+        return Err(meta_err(format!(
+            "objective terminal_success_nats {} / success_threshold {} out of range",
+            obj.terminal_success_nats, obj.success_threshold
+        )));
+    }
+    let differences = meta.signature.differences(running);
+    if !differences.is_empty() {
+        return Err(ValueNetError::Mismatch { path: path.into(), differences });
+    }
+    let n_flux = running.fluxes.len();
+    let side = 2 * running.grid_size - 1;
+    let graph = proto.graph.as_ref().ok_or_else(|| meta_err("no graph".into()))?;
+    let expected = [vec![None, Some(n_flux), Some(side), Some(side)], vec![None, Some(1)]];
+    let names = ["belief", "steps_left"];
+    if graph.input.len() != 2 {
+        return Err(meta_err(format!("{} inputs, expected 2 (belief, steps_left)", graph.input.len())));
+    }
+    for (k, input) in graph.input.iter().enumerate() {
+        let found = input_dims(input);
+        let ok = input.name == names[k]
+            && found.len() == expected[k].len()
+            && found.iter().zip(&expected[k]).all(|(f, e)| e.is_none() || f == e);
+        if !ok {
+            let show = |d: &[Option<usize>]| {
+                let parts: Vec<String> =
+                    d.iter().map(|x| x.map_or("batch".to_string(), |v| v.to_string())).collect();
+                format!("[{}]", parts.join(", "))
+            };
+            return Err(ValueNetError::Shape {
+                path: path.into(),
+                input: input.name.clone(),
+                found: show(&found),
+                expected: format!("{} named `{}`", show(&expected[k]), names[k]),
+            });
+        }
+    }
+    Ok((proto, meta))
 }
 
 /// The metadata of the model at `path`, without building the net (for

@@ -23,45 +23,10 @@ use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 
 mod convert;
+mod datagram;
 pub mod tunnel;
 use convert::{heartbeat, severity_from, to_inbound, to_mav_cmd};
-
-/// What one datagram held.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct Frames {
-    /// CRC-valid frames handed over.
-    pub good: u64,
-    /// Frames with a valid CRC that were refused (signature, length).
-    pub bad: u64,
-    /// The datagram held bytes but no valid frame (noise, a frame cut
-    /// short or with a broken CRC: the reader skips those to the next
-    /// start byte).
-    pub junk: bool,
-}
-
-/// Reads every MAVLink frame in one datagram, handing each CRC-valid one
-/// (signed where `signing` asks) to `each`.
-pub fn frames(
-    datagram: &[u8],
-    signing: Option<&mavlink::SigningData>,
-    mut each: impl FnMut(&mavlink::MAVLinkMessageRaw),
-) -> Frames {
-    let mut got = Frames::default();
-    let mut reader = mavlink::MavlinkReader::new(datagram);
-    for _ in 0..datagram.len() {
-        match reader.read_any_raw_message_signed::<MavMessage>(signing) {
-            Ok(raw) => {
-                got.good += 1;
-                each(&raw);
-            }
-            Err(mavlink::error::MessageReadError::Io(_)) => break,
-            Err(_) => got.bad += 1,
-        }
-    }
-    // Nothing usable in a non-empty datagram: noise or a truncated frame.
-    got.junk = !datagram.is_empty() && got.good == 0 && got.bad == 0;
-    got
-}
+pub use datagram::{Frames, decode_datagram, frames};
 
 /// A running link: typed messages in and out.
 pub struct Link {

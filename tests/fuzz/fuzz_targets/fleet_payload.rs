@@ -1,0 +1,6 @@
+//! `plumepilot::inputs::fleet_payload` under libFuzzer: any input may be refused, none may panic.
+#![no_main]
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| {
+    let _ = plumepilot::inputs::fleet_payload(data);
+});

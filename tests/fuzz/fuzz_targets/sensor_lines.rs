@@ -1,0 +1,6 @@
+//! `plumepilot::inputs::sensor_lines` under libFuzzer: any input may be refused, none may panic.
+#![no_main]
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| {
+    let _ = plumepilot::inputs::sensor_lines(data);
+});

@@ -1,0 +1,6 @@
+//! `plumepilot::inputs::tunnel_frame` under libFuzzer: any input may be refused, none may panic.
+#![no_main]
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| {
+    let _ = plumepilot::inputs::tunnel_frame(data);
+});
