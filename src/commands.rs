@@ -487,10 +487,15 @@ pub fn fly(args: &FlyArgs) -> Result<()> {
     if !(args.time_scale > 0.0 && args.time_scale <= 100.0) {
         bail!("invalid value for `--time-scale`: {} (must be in (0, 100])", args.time_scale);
     }
+    let resume = match (&args.resume, args.continue_log) {
+        (Some(log), _) => Some(log.clone()),
+        (None, true) => mission::continue_from(&cfg.log.path)?,
+        (None, false) => None,
+    };
     let rt = tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
     let summary = rt.block_on(async {
         let cancel = shutdown_token();
-        mission::fly(&cfg, args.time_scale, args.resume.as_deref(), cancel, print_step).await
+        mission::fly(&cfg, args.time_scale, resume.as_deref(), cancel, print_step).await
     })?;
     let e = &summary.estimate;
     println!("{}", answer_lines(e, &summary.map));

@@ -253,6 +253,11 @@ pub struct FlyArgs {
     /// appended to it.
     #[arg(long, value_name = "LOG")]
     pub resume: Option<PathBuf>,
+    /// Continue the config's flight log (`log.path`) if it holds an
+    /// unfinished survey, else start a new one, keeping a finished log
+    /// beside it as NAME.UNIXSECONDS.jsonl (the systemd unit's mode).
+    #[arg(long = "continue", conflicts_with = "resume")]
+    pub continue_log: bool,
     /// Logging.
     #[command(flatten)]
     pub logging: LogArgs,

@@ -29,7 +29,7 @@ use config::{FileConfig, SensorKind};
 use flightlog::{Estimate, FlightLog, LogError, LogRecord};
 use grid_map::GridMap;
 use resume::Resume;
-pub use resume::fleet_observations;
+pub use resume::{continue_from, fleet_observations};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::sync::Arc;

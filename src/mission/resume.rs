@@ -62,3 +62,33 @@ impl Resume {
         Ok(Resume { path: path.to_path_buf(), map, wind, records })
     }
 }
+
+/// What `fly --continue` does with the log at `path`: `Some(path)` to
+/// resume an unfinished survey; `None` to start afresh, after moving a
+/// finished (or unreadable) log aside as `NAME.UNIXSECONDS.jsonl`, so no
+/// observation ever taken is overwritten.
+pub fn continue_from(path: &std::path::Path) -> Result<Option<PathBuf>, super::flightlog::LogError> {
+    let io = |source| super::flightlog::LogError::Io { path: path.display().to_string(), source };
+    match std::fs::metadata(path) {
+        Ok(m) if m.len() > 0 => {}
+        Ok(_) => return Ok(None),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(io(e)),
+    }
+    let unfinished = match super::flightlog::read_log(path) {
+        Ok(records) => !matches!(records.last(), Some(LogRecord::End { .. })),
+        Err(e) => {
+            tracing::warn!(error = %e, "the flight log cannot be continued; keeping it aside");
+            false
+        }
+    };
+    if unfinished {
+        return Ok(Some(path.to_path_buf()));
+    }
+    let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+    let stem = path.file_stem().map_or_else(|| "flight".into(), |s| s.to_string_lossy().into_owned());
+    let aside = path.with_file_name(format!("{stem}.{stamp}.jsonl"));
+    std::fs::rename(path, &aside).map_err(io)?;
+    tracing::info!(kept = %aside.display(), "the last survey's log is kept; starting a new one");
+    Ok(None)
+}
