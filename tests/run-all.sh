@@ -18,6 +18,11 @@ fi
 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check \
   -r sitl/tests/python/requirements.txt -r models/requirements.txt
 export PLUMEPILOT_PYTHON="$PWD/$venv/bin/python"
+# cargo-deb, pinned, for the package test (tests/package.rs).
+deb_version=3.8.0
+if ! target/tools/bin/cargo-deb --version 2>/dev/null | grep -q "$deb_version"; then
+  cargo install cargo-deb --version "$deb_version" --locked --no-default-features --root target/tools --quiet
+fi
 # A real-SITL (or mavlink-router) test that cannot run here skips itself
 # and leaves a marker with the reason; its own message is captured with
 # its output, so the skips are listed at the end, on screen.
