@@ -119,3 +119,49 @@ async fn hostile_px4_is_refused_item_by_item_and_changes_nothing() {
 async fn hostile_ardupilot_is_refused_item_by_item_and_changes_nothing() {
     check(Autopilot::Ardupilot).await;
 }
+
+async fn fly_with(autopilot: Autopilot, seed: u64, faults: &[&str]) -> (DemoResult, Vec<LogRecord>) {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("flight.jsonl");
+    let faults = faults.iter().map(|f| ScheduledFault::parse(f).unwrap()).collect();
+    let opts =
+        DemoOptions { autopilot, seed, speedup: 25.0, log: log.clone(), faults, ..DemoOptions::default() };
+    let result = tokio::time::timeout(Duration::from_secs(150), run(&opts, CancellationToken::new(), |_| {}))
+        .await
+        .expect("flight ends in time")
+        .expect("flight runs");
+    (result, read_log(&log).unwrap())
+}
+
+/// An estimator that flies on but reports NaN for 60 s: refused sample by
+/// sample, then "position invalid" (hold, return), never a geofence breach.
+#[tokio::test(start_paused = true)]
+async fn a_position_that_stays_invalid_is_its_own_failsafe() {
+    for autopilot in [Autopilot::Px4, Autopilot::Ardupilot] {
+        let (r, records) = fly_with(autopilot, 1, &["40:nan-position/60"]).await;
+        let events = common::logged_events(&records);
+        let ctx = format!("{autopilot:?}: {}; events:\n{events}", r.mission.reason);
+        assert_eq!(r.mission.reason, "position invalid", "{ctx}");
+        assert!(events.contains("position invalid: no valid local position"), "{ctx}");
+        assert!(!events.contains("geofence"), "{ctx}");
+        assert!(refused(&records).telemetry.position > 10, "{ctx}");
+        assert_eq!(common::logged_steps(&records), (0..r.mission.steps).collect::<Vec<_>>(), "{ctx}");
+        let last = r.track.last().unwrap();
+        assert!(!last.armed && last.north_m.hypot(last.east_m) < 2.0, "{ctx}: returned home {last:?}");
+    }
+}
+
+/// A sensor that sends only garbage is silent, as a dead one is, and every
+/// piece of its garbage is on record.
+#[tokio::test(start_paused = true)]
+async fn a_sensor_that_sends_only_garbage_is_silent() {
+    let (r, records) = fly_with(Autopilot::Px4, 1, &["0:hostile=0.25", "40:sensor/1000"]).await;
+    let events = common::logged_events(&records);
+    let ctx = format!("{}; events:\n{events}", r.mission.reason);
+    assert_eq!(r.mission.reason, "sensor silent", "{ctx}");
+    assert!(events.contains("sensor silent at cell"), "{ctx}");
+    let after_silence = records.iter().any(|rec| {
+        matches!(rec, LogRecord::Event { t_s, what } if *t_s > 45.0 && what.starts_with("sensor reading"))
+    });
+    assert!(after_silence, "garbage after the sensor fell silent is refused on record: {ctx}");
+}

@@ -46,6 +46,9 @@ pub enum FaultEvent {
     Reboot(f64),
     /// The position estimate is lost for this long.
     LosePosition(f64),
+    /// For this long the autopilot flies on but its LOCAL_POSITION_NED
+    /// carries NaN north and -inf down (an estimator glitch).
+    NanPosition(f64),
     /// The gas sensor publishes nothing for this long.
     SensorSilence(f64),
     /// An operator switches the mode (PX4 POSCTL, ArduPilot LOITER).
@@ -119,6 +122,7 @@ impl ScheduledFault {
             "blackout" => FaultEvent::Blackout(dur(duration)?),
             "reboot" => FaultEvent::Reboot(dur(duration)?),
             "position" | "lose-position" => FaultEvent::LosePosition(dur(duration)?),
+            "nan-position" => FaultEvent::NanPosition(dur(duration)?),
             "sensor" | "sensor-silence" => FaultEvent::SensorSilence(dur(duration)?),
             "takeover" => FaultEvent::Takeover,
             "junk" => FaultEvent::Junk(prob(need(value, "P")?)?),

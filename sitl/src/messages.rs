@@ -212,6 +212,16 @@ impl World {
                     ..Default::default()
                 })
             }
+            // An estimator glitch: the autopilot flies on, its output is garbage.
+            32 if position && self.t_s < self.nan_position_until => {
+                MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+                    time_boot_ms: self.boot_ms(),
+                    x: f32::NAN,
+                    y: v.pos_m[1] as f32,
+                    z: f32::NEG_INFINITY,
+                    ..Default::default()
+                })
+            }
             32 if position => MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
                 time_boot_ms: self.boot_ms(),
                 x: v.pos_m[0] as f32,

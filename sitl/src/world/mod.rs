@@ -98,6 +98,8 @@ pub struct World {
     blackout_until: f64,
     reboot_until: f64,
     position_lost_until: f64,
+    /// Until then LOCAL_POSITION_NED carries NaN and -inf (the nan-position fault).
+    pub(crate) nan_position_until: f64,
     sensor_silent_until: f64,
     pending_acks: Vec<(f64, Option<usize>, MavMessage)>,
     out: Vec<(u8, Option<usize>, MavMessage)>,
@@ -150,6 +152,7 @@ impl World {
             blackout_until: 0.0,
             reboot_until: 0.0,
             position_lost_until: 0.0,
+            nan_position_until: 0.0,
             sensor_silent_until: 0.0,
             pending_acks: Vec::new(),
             out: Vec::new(),
@@ -285,6 +288,7 @@ impl World {
                 self.vehicle.set_mode(Mode::Hold);
             }
             FaultEvent::LosePosition(d) => self.position_lost_until = self.t_s + d,
+            FaultEvent::NanPosition(d) => self.nan_position_until = self.t_s + d,
             FaultEvent::SensorSilence(d) => self.sensor_silent_until = self.t_s + d,
             FaultEvent::Junk(p) => self.junk = p,
             FaultEvent::Hostile(p) => self.hostile = p,
