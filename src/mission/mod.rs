@@ -8,6 +8,7 @@
 //! the stream and PX4's own offboard failsafe engages.
 
 pub mod config;
+mod error;
 mod failsafe;
 pub mod fleet;
 mod flight;
@@ -23,10 +24,11 @@ use crate::grid::{Action, Cell};
 use crate::link::{self, Flavor, LinkConfig, LinkError, Outbound};
 use crate::model::HitKernel;
 use crate::policy::PolicySpec;
-use crate::sensor::{self, GasSensor, Reading, SensorError};
+use crate::sensor::{self, GasSensor, Reading};
 use crate::vehicle::{Telemetry, Vehicle};
 use config::{FileConfig, SensorKind};
-use flightlog::{Estimate, FlightLog, LogError, LogRecord};
+pub use error::MissionError;
+use flightlog::{Estimate, FlightLog, LogRecord};
 use grid_map::GridMap;
 use resume::Resume;
 pub use resume::{continue_from, fleet_observations};
@@ -83,38 +85,6 @@ pub struct MissionSummary {
     /// Every input refused, by kind.
     #[serde(default)]
     pub refused: refusals::Refused,
-}
-
-/// The mission could not run.
-#[derive(Debug, thiserror::Error)]
-pub enum MissionError {
-    /// The configuration's model cannot be built.
-    #[error(transparent)]
-    Kernel(#[from] crate::model::kernel::KernelError),
-    /// The link could not be opened.
-    #[error(transparent)]
-    Link(#[from] LinkError),
-    /// The sensor could not be opened.
-    #[error(transparent)]
-    Sensor(#[from] SensorError),
-    /// The flight log failed.
-    #[error(transparent)]
-    Log(#[from] LogError),
-    /// No autopilot heartbeat in time.
-    #[error("no autopilot heartbeat on {0} within {1} s")]
-    NoAutopilot(String, f64),
-    /// A configuration file referenced by the config cannot be used.
-    #[error(transparent)]
-    Config(crate::config::ConfigError),
-    /// The log to resume from does not fit this mission.
-    #[error("cannot resume: {0}")]
-    Resume(String),
-    /// The value net cannot be used with this configuration.
-    #[error(transparent)]
-    ValueNet(#[from] crate::valuenet::ValueNetError),
-    /// The autopilot is neither PX4 nor ArduPilot.
-    #[error("the autopilot is neither PX4 nor ArduPilot; refusing to fly")]
-    UnknownAutopilot,
 }
 
 /// Runs a mission with `cfg`; `time_scale` is the vehicle seconds per wall
