@@ -14,25 +14,14 @@ mod common;
 use plumepilot::demo::{DemoOptions, DemoResult, run};
 use plumepilot::mission::flightlog::{LogRecord, read_log};
 use plumepilot::mission::refusals::Refused;
-use plumepilot_sitl::{Autopilot, FaultEvent, HostileCounts, ScheduledFault};
+use plumepilot_sitl::{Autopilot, HostileCounts, ScheduledFault};
 use std::time::Duration;
 use tokio_util::sync::CancellationToken;
 
 async fn fly(autopilot: Autopilot, seed: u64, hostile: f64) -> (DemoResult, Vec<LogRecord>) {
-    let dir = tempfile::tempdir().unwrap();
-    let log = dir.path().join("flight.jsonl");
-    let faults = if hostile > 0.0 {
-        vec![ScheduledFault { at_s: 0.0, event: FaultEvent::Hostile(hostile) }]
-    } else {
-        Vec::new()
-    };
-    let opts =
-        DemoOptions { autopilot, seed, speedup: 25.0, log: log.clone(), faults, ..DemoOptions::default() };
-    let result = tokio::time::timeout(Duration::from_secs(150), run(&opts, CancellationToken::new(), |_| {}))
-        .await
-        .expect("flight ends in time")
-        .expect("flight runs");
-    (result, read_log(&log).unwrap())
+    let fault = format!("0:hostile={hostile}");
+    let faults: &[&str] = if hostile > 0.0 { &[&fault] } else { &[] };
+    fly_with(autopilot, seed, faults).await
 }
 
 /// What the survey learnt: each observation's cell and hits, and the estimate.
