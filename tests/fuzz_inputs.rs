@@ -330,3 +330,14 @@ fn onnx_files() {
     let accepted = fuzz("onnx model", 300, &seeds, false, inputs::onnx_model);
     assert!(accepted >= 1, "the shipped model loads");
 }
+
+/// Found by `cargo fuzz run onnx_model` (docs/testing.md): a CNN whose
+/// StridedSlice has a zero step makes tract-core 0.23.10 divide by zero
+/// while it analyses the graph. The file is refused, the daemon lives.
+#[test]
+fn a_model_that_panics_tract_is_refused() {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let bytes = std::fs::read(format!("{root}/tests/data/fuzz/onnx-strided-slice-zero-step.onnx")).unwrap();
+    let refusal = inputs::onnx_model(&bytes).expect_err("refused");
+    assert!(refusal.contains("tract failed on this graph"), "{refusal}");
+}
