@@ -6,7 +6,9 @@
 //! `replay` read them, and ONNX value nets.
 //!
 //! Each returns `Ok` with what it made of the input or the refusal as the
-//! typed error's message; none may panic or hang on any input.
+//! typed error's message; none may panic or hang on any input. An error
+//! that starts with [`BROKEN`] is not a refusal but a broken invariant:
+//! the fuzzers fail on it.
 
 use crate::link::mavlink_io::{decode_datagram, tunnel};
 use crate::mission::config::FileConfig;
@@ -15,6 +17,9 @@ use crate::mission::flightlog::{self, LogRecord};
 use crate::mission::refusals;
 use crate::vehicle::Telemetry;
 use std::sync::OnceLock;
+
+/// The prefix of an error that is a bug, not a refusal.
+pub const BROKEN: &str = "broken invariant: ";
 
 /// The system id the fuzzed link takes for its autopilot.
 pub const FUZZ_SYSTEM_ID: u8 = 1;
@@ -33,7 +38,7 @@ pub fn mavlink_datagram(bytes: &[u8]) -> Result<usize, String> {
     if let Some((p, _)) = t.pos_m
         && !p.iter().all(|x| x.is_finite())
     {
-        return Err(format!("a non-finite position reached the vehicle's state: {p:?}"));
+        return Err(format!("{BROKEN}a non-finite position reached the vehicle's state: {p:?}"));
     }
     Ok(delivered.len())
 }

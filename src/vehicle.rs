@@ -231,6 +231,8 @@ impl Vehicle {
         let mut inbound = link.subscribe();
         let pending = Arc::new(Pending::default());
         let waiting = pending.clone();
+        // An ACK within a vehicle second of its command's end is its own.
+        let grace = Duration::from_secs_f64(1.0 / time_scale.max(1e-6));
         tokio::spawn(async move {
             loop {
                 let msg = match inbound.recv().await {
@@ -238,7 +240,6 @@ impl Vehicle {
                     Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => continue,
                     Err(tokio::sync::broadcast::error::RecvError::Closed) => break,
                 };
-                let grace = Duration::from_secs_f64(1.0 / time_scale.max(1e-6));
                 if let Inbound::CommandAck { command, .. } = msg
                     && waiting.stray(command, grace)
                 {
@@ -450,42 +451,39 @@ impl Vehicle {
 impl Telemetry {
     /// Takes in one message from the autopilot.
     pub fn apply(&mut self, msg: Inbound) {
-        track(self, msg);
-    }
-}
-
-fn track(t: &mut Telemetry, msg: Inbound) {
-    let now = Instant::now();
-    if !matches!(msg, Inbound::NamedValue { .. }) {
-        t.heard_at = Some(now);
-    }
-    match msg {
-        Inbound::Heartbeat { flavor, custom_mode, armed, .. } => {
-            t.flavor = Some(flavor);
-            t.mode = Some(FlightMode::decode(flavor, custom_mode));
-            t.armed = armed;
-            t.heartbeat_at = Some(now);
+        let t = self;
+        let now = Instant::now();
+        if !matches!(msg, Inbound::NamedValue { .. }) {
+            t.heard_at = Some(now);
         }
-        Inbound::LocalPosition { pos_m, vel_m_s } => {
-            t.pos_m = Some((pos_m, now));
-            t.vel_m_s = vel_m_s;
-        }
-        Inbound::GlobalPosition { lat_deg, lon_deg, .. } => {
-            if let Some((p, _)) = t.pos_m {
-                t.global_deg = Some((lat_deg, lon_deg, p));
+        match msg {
+            Inbound::Heartbeat { flavor, custom_mode, armed, .. } => {
+                t.flavor = Some(flavor);
+                t.mode = Some(FlightMode::decode(flavor, custom_mode));
+                t.armed = armed;
+                t.heartbeat_at = Some(now);
             }
-        }
-        Inbound::Battery { battery, prearm_ok } => {
-            // A refused battery sample leaves the last good one in place.
-            if let Some(b) = battery {
-                t.battery_v = b.voltage_v;
-                t.battery_pct = b.remaining_pct;
+            Inbound::LocalPosition { pos_m, vel_m_s } => {
+                t.pos_m = Some((pos_m, now));
+                t.vel_m_s = vel_m_s;
             }
-            t.prearm_ok = prearm_ok;
+            Inbound::GlobalPosition { lat_deg, lon_deg, .. } => {
+                if let Some((p, _)) = t.pos_m {
+                    t.global_deg = Some((lat_deg, lon_deg, p));
+                }
+            }
+            Inbound::Battery { battery, prearm_ok } => {
+                // A refused battery sample leaves the last good one in place.
+                if let Some(b) = battery {
+                    t.battery_v = b.voltage_v;
+                    t.battery_pct = b.remaining_pct;
+                }
+                t.prearm_ok = prearm_ok;
+            }
+            Inbound::Landed(l) => t.landed = l,
+            Inbound::Wind { from_deg, speed_m_s } => t.wind = Some((from_deg, speed_m_s, now)),
+            Inbound::CommandAck { .. } | Inbound::NamedValue { .. } | Inbound::StatusText { .. } => {}
         }
-        Inbound::Landed(l) => t.landed = l,
-        Inbound::Wind { from_deg, speed_m_s } => t.wind = Some((from_deg, speed_m_s, now)),
-        Inbound::CommandAck { .. } | Inbound::NamedValue { .. } | Inbound::StatusText { .. } => {}
     }
 }
 

@@ -149,6 +149,10 @@ fn fuzz(
         };
         match std::panic::catch_unwind(|| handler(&input)) {
             Ok(Ok(_)) => accepted += 1,
+            Ok(Err(e)) if e.starts_with(inputs::BROKEN) => panic!(
+                "{name}: input {k}: {e}: {:?}",
+                String::from_utf8_lossy(&input).chars().take(2000).collect::<String>()
+            ),
             Ok(Err(_refusal)) => {}
             Err(_) => panic!(
                 "{name}: input {k} panicked: {:?}",

@@ -409,13 +409,13 @@ impl Supervisor {
         let inbound = match super::sanity::check(inbound) {
             Ok(m) => m,
             Err((kept, bad)) => {
-                let mut log = false;
+                let (mut log, mut n) = (false, 0);
                 self.status.send_modify(|s| {
                     log = super::sanity::count(&mut s.refused, bad.kind);
+                    n = s.refused.get(bad.kind);
                     s.last_refused[bad.kind as usize] = Some(bad);
                 });
                 if log {
-                    let n = self.status.borrow().refused.get(bad.kind);
                     tracing::warn!(refused = n, "telemetry refused: {bad}");
                 }
                 match kept {

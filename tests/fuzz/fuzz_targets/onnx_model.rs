@@ -9,6 +9,8 @@ libfuzzer_sys::fuzz_target!(
         std::panic::set_hook(Box::new(|_| {}));
     },
     |data: &[u8]| {
-        let _ = plumepilot::inputs::onnx_model(data);
+        if let Err(e) = plumepilot::inputs::onnx_model(data) {
+        assert!(!e.starts_with(plumepilot::inputs::BROKEN), "{e}");
+    }
     }
 );

@@ -2,5 +2,7 @@
 #![no_main]
 
 libfuzzer_sys::fuzz_target!(|data: &[u8]| {
-    let _ = plumepilot::inputs::sensor_lines(data);
+    if let Err(e) = plumepilot::inputs::sensor_lines(data) {
+        assert!(!e.starts_with(plumepilot::inputs::BROKEN), "{e}");
+    }
 });
