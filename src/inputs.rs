@@ -64,14 +64,14 @@ fn fleet_payload_from(bytes: &[u8], sender: u8) -> Result<usize, String> {
 /// reading; how many were accepted.
 pub fn sensor_lines(bytes: &[u8]) -> Result<usize, String> {
     let text = String::from_utf8_lossy(bytes);
-    let mut clock = refusals::SensorClock::default();
+    let mut clock = crate::mission::timing::SensorClock::default();
     let mut ok = 0;
     for (k, line) in text.lines().enumerate() {
         let hits = crate::sensor::parse_line(line);
         let fine = refusals::check_value(hits, 1000.0).is_ok();
         // A stamp of sorts: the line number against a clock that drifts.
-        let late = clock.late(k as f64 * 1.1, hits.abs().min(1e9), 1.0, 1.0);
-        ok += usize::from(fine && !late);
+        let ahead = clock.stamp(k as f64 * 1.1, hits.abs().min(1e9), 1.0, 1.0).is_err();
+        ok += usize::from(fine && !ahead);
     }
     Ok(ok)
 }

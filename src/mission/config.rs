@@ -307,9 +307,12 @@ pub struct SensorSection {
     /// reading above it is refused (one between the model's top bin and
     /// this is clipped to that bin).
     pub max_hits: f64,
-    /// A reading whose own timestamp says it is older than this, seconds,
-    /// is refused as late (0 = never; the floor is 0.2 wall seconds of
-    /// scheduling jitter).
+    /// How far a reading's stamp may stray from the sensor's learnt clock,
+    /// seconds, and still teach it; one stamped further ahead is refused
+    /// (a clock that makes no sense). Readings are placed by their stamped
+    /// interval, however late they arrive (`mission::readings`); 0 ignores
+    /// the stamps and uses arrival times. The floor is 0.2 wall seconds of
+    /// scheduling jitter.
     pub max_delay_s: f64,
 }
 

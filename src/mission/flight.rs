@@ -34,6 +34,7 @@ impl Mission<'_> {
         self.event("control retaken after restart");
         self.flying = true;
         self.airborne_at.get_or_insert(Instant::now());
+        self.refusals.track.moving(self.t_s());
         Ok(())
     }
 
@@ -69,7 +70,10 @@ impl Mission<'_> {
                     return Ok(());
                 }
                 match self.sample().await {
-                    Ok(got) => break got,
+                    Ok(got) => {
+                        self.refusals.track.observed();
+                        break got;
+                    }
                     // The link dropped while sampling: the reading is discarded, never invented.
                     Err(Stop::Retry) => continue,
                     Err(Stop::SensorSilent) if silent < self.silence_retries() => {
@@ -239,6 +243,7 @@ impl Mission<'_> {
         self.event("armed; climbing to survey altitude");
         self.flying = true;
         self.airborne_at.get_or_insert(Instant::now());
+        self.refusals.track.moving(self.t_s());
         let alt = map.altitude_m;
         let climbed = self.wait(60.0, |t| t.pos_m.is_some_and(|(p, _)| -p[2] > alt - 1.0)).await?;
         if !climbed {
@@ -275,23 +280,35 @@ impl Mission<'_> {
         let radius = self.cfg.survey.acceptance_radius_m;
         let settle = self.cfg.survey.settle_speed_m_s;
         let target = [f64::from(sp.north_m), f64::from(sp.east_m), f64::from(sp.down_m)];
-        let arrived = self
-            .wait(self.cfg.survey.move_timeout_s, |t| {
-                t.pos_m.is_some_and(|(p, _)| {
-                    (p[0] - target[0]).hypot(p[1] - target[1]) < radius
-                        && (p[2] - target[2]).abs() < 1.0
-                        && t.vel_m_s[0].hypot(t.vel_m_s[1]) < settle
-                })
+        let there = move |t: &crate::vehicle::Telemetry| {
+            t.pos_m.is_some_and(|(p, _)| {
+                (p[0] - target[0]).hypot(p[1] - target[1]) < radius
+                    && (p[2] - target[2]).abs() < 1.0
+                    && t.vel_m_s[0].hypot(t.vel_m_s[1]) < settle
             })
-            .await?;
-        if arrived { Ok(()) } else { Err(Stop::Failed(format!("cell ({}, {}) not reached", cell.i, cell.j))) }
+        };
+        // Holding at the cell for its reading (a silent window) is still the
+        // same hover; anything else is a move.
+        let holding =
+            self.refusals.track.awaiting_observation_at((cell.i, cell.j)) && there(&self.vehicle.telemetry());
+        if !holding {
+            self.refusals.track.moving(self.t_s());
+            self.refusals.hover_since = None;
+        }
+        let arrived = self.wait(self.cfg.survey.move_timeout_s, there).await?;
+        if !arrived {
+            return Err(Stop::Failed(format!("cell ({}, {}) not reached", cell.i, cell.j)));
+        }
+        self.refusals.track.hover(self.t_s(), (cell.i, cell.j));
+        self.refusals.hover_since.get_or_insert(Instant::now());
+        Ok(())
     }
 
-    /// The first reading whose sampling window began after arrival.
+    /// The first reading taken in this hover (see `readings`), waiting at
+    /// most a sampling interval and the grace period.
     pub(super) async fn sample(&mut self) -> Result<(Reading, [f64; 3]), Stop> {
         let dt = self.cfg.sensor.sample_s;
         let arrived = Instant::now();
-        let earliest = arrived + self.vehicle.wall(dt * 0.98);
         let limit = self.vehicle.wall(dt + self.cfg.sensor.grace_s);
         loop {
             self.alive();
@@ -306,8 +323,7 @@ impl Mission<'_> {
                 r = tokio::time::timeout(slice, self.readings.recv()) => r,
             };
             match got {
-                Ok(Some(r)) if !self.admit(&r) => {}
-                Ok(Some(r)) if r.received >= earliest => {
+                Ok(Some(r)) if self.take(&r) => {
                     let pos = self.vehicle.telemetry().pos_m.map_or([f64::NAN; 3], |p| p.0);
                     return Ok((r, pos));
                 }

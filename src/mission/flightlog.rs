@@ -156,6 +156,9 @@ pub enum LogRecord {
         /// Every input refused during the mission, by kind.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         refused: Option<Box<crate::mission::refusals::Refused>>,
+        /// Good readings that were not observations, by why (not faults).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        set_aside: Option<crate::mission::refusals::SetAside>,
     },
 }
 

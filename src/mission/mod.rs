@@ -15,9 +15,11 @@ mod flight;
 pub mod flightlog;
 pub mod grid_map;
 mod open;
+pub mod readings;
 pub mod refusals;
 mod resume;
 pub mod survey;
+pub mod timing;
 pub mod wind;
 
 use crate::grid::{Action, Cell};
@@ -85,6 +87,9 @@ pub struct MissionSummary {
     /// Every input refused, by kind.
     #[serde(default)]
     pub refused: refusals::Refused,
+    /// Good readings that were not observations, by why (not faults).
+    #[serde(default)]
+    pub set_aside: refusals::SetAside,
 }
 
 /// Runs a mission with `cfg`; `time_scale` is the vehicle seconds per wall
@@ -423,6 +428,8 @@ impl Mission<'_> {
             Some(next) => self.preflight_and_survey(flavor, start, next, &mut survey, on_step).await,
             None => Ok(()),
         };
+        // From here on the vehicle returns, lands or holds: no more hovers.
+        self.refusals.track.moving(self.t_s());
         let (reason, completed) = match &outcome {
             Ok(()) => (survey.end_reason().to_string(), true),
             Err(Stop::Cancelled) => ("cancelled".to_string(), false),
@@ -474,8 +481,9 @@ impl Mission<'_> {
             r
         });
         // Readings still queued are on record too.
+        self.refusals.track.observed();
         while let Ok(r) = self.readings.try_recv() {
-            self.admit(&r);
+            self.take(&r);
         }
         self.note_refusals();
         let refused = self.refused();
@@ -486,6 +494,7 @@ impl Mission<'_> {
             estimate: estimate.clone(),
             fleet: fleet.clone().map(Box::new),
             refused: Some(Box::new(refused)),
+            set_aside: Some(self.refusals.set_aside),
         };
         if let Some(log) = &mut self.log {
             log.append(&end)?;
@@ -500,6 +509,7 @@ impl Mission<'_> {
             map,
             fleet,
             refused,
+            set_aside: self.refusals.set_aside,
         })
     }
 

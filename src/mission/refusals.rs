@@ -1,13 +1,13 @@
 //! Every input the daemon refuses is on record: sensor readings that are
-//! not counts (or are late), telemetry the link refused, frames that held
+//! not counts (or too old to use, or off the sensor's clock), telemetry the link refused, frames that held
 //! nothing, another autopilot, stray ACKs. Each kind is counted for the end
 //! record ([`Refused`]); readings are logged one by one, the rest the first
 //! time and then at most every [`NOTE_EVERY_S`] with the count since; a
 //! STATUSTEXT goes out at most every [`STATUSTEXT_EVERY_S`].
 
 use super::Mission;
+use super::timing::{SensorClock, Track};
 use crate::link::sanity::{TelemetryKind, TelemetryRefusals};
-use crate::sensor::Reading;
 use serde::{Deserialize, Serialize};
 use tokio::time::Instant;
 
@@ -15,12 +15,10 @@ use tokio::time::Instant;
 pub const NOTE_EVERY_S: f64 = 10.0;
 /// At most one STATUSTEXT about refused input this often, vehicle seconds.
 pub const STATUSTEXT_EVERY_S: f64 = 5.0;
-/// Scheduling jitter a reading's delay may show, wall seconds (times the
-/// time scale in a sped-up simulation).
+/// Scheduling jitter a reading's stamp may show against the sensor's
+/// learnt clock, wall seconds (times the time scale in a sped-up
+/// simulation).
 pub const JITTER_WALL_S: f64 = 0.2;
-/// Sampling intervals without an on-time reading after which readings
-/// that are all delayed alike mean the sensor's clock restarted.
-pub const RELEARN_INTERVALS: f64 = 3.0;
 
 /// Why a sensor reading was refused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -34,8 +32,12 @@ pub enum ReadingFault {
     NotIntegral,
     /// Above the sensor's physical maximum (`sensor.max_hits`).
     AboveMax,
-    /// Its own timestamp says it is older than `sensor.max_delay_s`.
+    /// Its interval ended before the hover before the current one began:
+    /// older than anything the survey can still use.
     Late,
+    /// Its stamp is ahead of the sensor's learnt clock by more than
+    /// `sensor.max_delay_s`: a clock that makes no sense.
+    ClockAhead,
 }
 
 impl ReadingFault {
@@ -46,7 +48,8 @@ impl ReadingFault {
             ReadingFault::Negative => "negative",
             ReadingFault::NotIntegral => "not a whole count",
             ReadingFault::AboveMax => "above the sensor's maximum",
-            ReadingFault::Late => "late",
+            ReadingFault::Late => "late (taken before the previous cell's hover)",
+            ReadingFault::ClockAhead => "stamped ahead of the sensor's clock",
         }
     }
 }
@@ -62,8 +65,11 @@ pub struct ReadingRefusals {
     pub not_integral: u64,
     /// Above `sensor.max_hits`.
     pub above_max: u64,
-    /// Older than `sensor.max_delay_s`.
+    /// Taken before the previous cell's hover.
     pub late: u64,
+    /// Stamped ahead of the sensor's learnt clock.
+    #[serde(default)]
+    pub clock_ahead: u64,
 }
 
 impl ReadingRefusals {
@@ -74,13 +80,29 @@ impl ReadingRefusals {
             ReadingFault::NotIntegral => &mut self.not_integral,
             ReadingFault::AboveMax => &mut self.above_max,
             ReadingFault::Late => &mut self.late,
+            ReadingFault::ClockAhead => &mut self.clock_ahead,
         } += 1;
     }
 
     /// All reasons together.
     pub fn total(&self) -> u64 {
-        self.not_finite + self.negative + self.not_integral + self.above_max + self.late
+        self.not_finite + self.negative + self.not_integral + self.above_max + self.late + self.clock_ahead
     }
+}
+
+/// Good readings that were not this survey's observations, by why: not
+/// faults, but on record (each one in the log, but those before take-off).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SetAside {
+    /// Taken while moving (between cells, climbing, returning).
+    pub moving: u64,
+    /// Taken at a cell after its observation (or after the survey's last).
+    pub after_observation: u64,
+    /// Arrived before take-off.
+    pub before_takeoff: u64,
+    /// From another component than the sensor's (PX4 relays each
+    /// NAMED_VALUE_INT it hears as a NAMED_VALUE_FLOAT of its own).
+    pub other_source: u64,
 }
 
 /// Everything refused during a mission, in the end record.
@@ -116,52 +138,20 @@ pub fn check_value(hits: f64, max_hits: f64) -> Result<(), ReadingFault> {
     }
 }
 
-/// The sensor's clock against ours: the smallest delay seen is the link's
-/// own latency; a reading that took more than the limit longer is late. A
-/// sensor whose clock restarted (a reboot) sends only "late" readings, all
-/// delayed alike: after [`RELEARN_INTERVALS`] sampling intervals without an
-/// on-time reading, two readings that agree set the clock anew.
-#[derive(Debug, Clone, Default)]
-pub struct SensorClock {
-    /// Least (our time − sensor time) seen, seconds.
-    best_offset_s: Option<f64>,
-    /// Our time of the last on-time reading.
-    on_time_s: f64,
-    /// The offset of the last late reading.
-    late_offset_s: Option<f64>,
-}
-
-impl SensorClock {
-    /// Whether a reading stamped `sensor_s` (its clock) that arrived at
-    /// `local_s` (ours, same units) is late by more than `limit_s`;
-    /// `interval_s` is the sensor's sampling interval.
-    pub fn late(&mut self, local_s: f64, sensor_s: f64, limit_s: f64, interval_s: f64) -> bool {
-        let offset = local_s - sensor_s;
-        let best = *self.best_offset_s.get_or_insert(offset);
-        if offset - best <= limit_s {
-            self.best_offset_s = Some(best.min(offset));
-            self.on_time_s = local_s;
-            self.late_offset_s = None;
-            return false;
-        }
-        let alike = self.late_offset_s.is_some_and(|o| (offset - o).abs() <= limit_s);
-        self.late_offset_s = Some(offset);
-        if alike && local_s - self.on_time_s > RELEARN_INTERVALS * interval_s {
-            self.best_offset_s = Some(offset);
-            self.on_time_s = local_s;
-            self.late_offset_s = None;
-            return false;
-        }
-        true
-    }
-}
-
 /// The mission's side of the record: counts, what was noted when, the
 /// sensor's clock.
 #[derive(Debug, Clone, Default)]
 pub(super) struct Watch {
-    readings: ReadingRefusals,
-    clock: SensorClock,
+    pub(super) readings: ReadingRefusals,
+    pub(super) set_aside: SetAside,
+    /// The sensor's clock against ours.
+    pub(super) clock: SensorClock,
+    /// What the drone did lately, on our clock.
+    pub(super) track: Track,
+    /// When the current hover began (the arrival rule's start).
+    pub(super) hover_since: Option<Instant>,
+    /// The component whose readings count (MAVLink sensors).
+    pub(super) source: Option<u8>,
     /// Per telemetry kind: the count at the last note, and when.
     noted: [(u64, Option<Instant>); 4],
     foreign_noted: u64,
@@ -174,27 +164,12 @@ const KINDS: [TelemetryKind; 4] =
     [TelemetryKind::Position, TelemetryKind::GlobalPosition, TelemetryKind::Battery, TelemetryKind::Wind];
 
 impl Mission<'_> {
-    /// Classifies one reading; a refused one is logged with its value and
-    /// reason and counted.
-    pub(super) fn admit(&mut self, r: &Reading) -> bool {
-        let s = &self.cfg.sensor;
-        let mut verdict = check_value(r.hits, s.max_hits);
-        if let (Ok(()), Some(ms)) = (verdict, r.sensor_time_ms)
-            && s.max_delay_s > 0.0
-        {
-            let rate = self.vehicle_rate();
-            let local_s = r.received.saturating_duration_since(self.t0).as_secs_f64() * rate;
-            let limit_s = s.max_delay_s.max(JITTER_WALL_S * rate);
-            if self.refusals.clock.late(local_s, f64::from(ms) / 1e3, limit_s, s.sample_s) {
-                verdict = Err(ReadingFault::Late);
-            }
-        }
-        let Err(fault) = verdict else { return true };
+    /// Counts a refused reading and logs it with its value and reason.
+    pub(super) fn refuse(&mut self, hits: f64, fault: ReadingFault) {
         self.refusals.readings.bump(fault);
         let n = self.refusals.readings.total();
-        let what = format!("sensor reading {} refused: {} ({n} refused so far)", r.hits, fault.reason());
+        let what = format!("sensor reading {hits} refused: {} ({n} refused so far)", fault.reason());
         self.note(&what);
-        false
     }
 
     /// Notes what the link and the vehicle refused since the last look.
@@ -249,7 +224,7 @@ impl Mission<'_> {
     }
 
     /// A log event, shown as a STATUSTEXT at most every [`STATUSTEXT_EVERY_S`].
-    fn note(&mut self, what: &str) {
+    pub(super) fn note(&mut self, what: &str) {
         let quiet =
             self.refusals.last_statustext.is_some_and(|t| self.vehicle.since_s(t) < STATUSTEXT_EVERY_S);
         if quiet {
@@ -274,26 +249,5 @@ mod tests {
         assert_eq!(check_value(f64::NAN, 1000.0), Err(ReadingFault::NotFinite));
         assert_eq!(check_value(f64::NEG_INFINITY, 1000.0), Err(ReadingFault::NotFinite));
         assert_eq!(check_value(2.5, 1000.0), Err(ReadingFault::NotIntegral));
-    }
-
-    #[test]
-    fn late_readings_are_caught_and_a_restarted_clock_is_learnt() {
-        let mut c = SensorClock::default();
-        // Every second, 0.1 s of link latency, some jitter.
-        for k in 0..10 {
-            let t = f64::from(k);
-            assert!(!c.late(t + 0.1 + 0.05 * (t % 2.0), t, 1.0, 1.0), "reading {k}");
-        }
-        // Readings replayed 30 s after they were taken, between on-time ones.
-        for k in 10..20 {
-            let t = f64::from(k);
-            for _ in 0..3 {
-                assert!(c.late(t + 0.1, t - 30.0, 1.0, 1.0), "replay at {k}");
-            }
-            assert!(!c.late(t + 0.6, t + 0.5, 1.0, 1.0));
-        }
-        // The sensor reboots: its clock starts at 0 again, 20 s behind.
-        let after: Vec<bool> = (0..6).map(|k| c.late(21.1 + f64::from(k), f64::from(k), 1.0, 1.0)).collect();
-        assert_eq!(after, [true, true, false, false, false, false]);
     }
 }

@@ -34,6 +34,8 @@ pub struct Reading {
     pub received: Instant,
     /// The sensor's own timestamp of the interval's end, ms, when it has one.
     pub sensor_time_ms: Option<u32>,
+    /// The MAVLink component that sent it (`None` for a serial sensor).
+    pub component_id: Option<u8>,
 }
 
 /// A sensor could not be started.
@@ -86,10 +88,12 @@ impl GasSensor for MavlinkNamedValue {
                         let from_source = system.is_none_or(|s| s == system_id)
                             && component.is_none_or(|c| c == component_id);
                         if n == name && from_source {
+                            tracing::debug!(value, system_id, component_id, time_boot_ms, "reading arrived");
                             let r = Reading {
                                 hits: value,
                                 received: Instant::now(),
                                 sensor_time_ms: Some(time_boot_ms),
+                                component_id: Some(component_id),
                             };
                             if tx.send(r).await.is_err() {
                                 break;
@@ -137,7 +141,12 @@ impl GasSensor for SerialLine {
                             tracing::warn!(line = line.trim(), "sensor line is not a number");
                         }
                         // Garbage goes on as NaN, for the mission to refuse on record.
-                        let r = Reading { hits, received: Instant::now(), sensor_time_ms: None };
+                        let r = Reading {
+                            hits,
+                            received: Instant::now(),
+                            sensor_time_ms: None,
+                            component_id: None,
+                        };
                         if tx.blocking_send(r).is_err() {
                             break;
                         }
