@@ -308,7 +308,11 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
         fleet_turn_wait_s: args.sim.fleet_turn_wait_s,
         fleet_slot_spacing_cells: args.sim.fleet_slot_spacing_cells.map(usize::from),
         reboot_member: None,
+        autopilot_uptime_s: args.autopilot_uptime_s,
     };
+    if !(args.autopilot_uptime_s.is_finite() && args.autopilot_uptime_s >= 0.0) {
+        bail!("invalid value for `--autopilot-uptime-s`: {} (must be >= 0)", args.autopilot_uptime_s);
+    }
     let rt = if args.virtual_clock {
         // A paused clock needs the single-threaded runtime: time advances
         // only when its one thread has nothing to do.

@@ -38,6 +38,11 @@ pub struct SensorConfig {
     /// Also write each reading as a text line on a new pseudo-terminal
     /// (Unix), for the serial-sensor path.
     pub pty: bool,
+    /// The PX4 personality republishes each reading as a NAMED_VALUE_FLOAT
+    /// of the autopilot's own component, stamped with its boot clock, as
+    /// real PX4 does with a NAMED_VALUE_INT it hears (measured against
+    /// PX4 1.15.4 SITL; docs/flying.md). ArduPilot routes, never republishes.
+    pub px4_relay: bool,
 }
 
 impl Default for SensorConfig {
@@ -49,6 +54,7 @@ impl Default for SensorConfig {
             component_id: 158,
             interval_s: 1.0,
             pty: false,
+            px4_relay: true,
         }
     }
 }
@@ -111,6 +117,11 @@ pub struct SitlConfig {
     pub wind_error_sd_m_s: f64,
     /// Seed of every random draw (hits, noise, faults).
     pub seed: u64,
+    /// The autopilot has been up this long when the world starts, simulated
+    /// seconds: its boot clock (its telemetry's stamps, PX4's relay of the
+    /// readings) runs that far ahead of the sensor's, as when a sensor is
+    /// switched on once the autopilot is ready (PX4 SITL: about 38 s).
+    pub uptime_s: f64,
     /// Seed of the plume alone (default: `seed`): vehicles of one fleet
     /// each run a world of their own, with one plume seed and one source
     /// in the world's frame, so they fly through the same puffs.
@@ -147,6 +158,7 @@ impl Default for SitlConfig {
             wind_speed_m_s: 3.0,
             wind_error_sd_m_s: 0.3,
             seed: 1,
+            uptime_s: 0.0,
             plume_seed: None,
             faults: Vec::new(),
             forward: true,

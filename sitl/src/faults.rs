@@ -51,6 +51,10 @@ pub enum FaultEvent {
     NanPosition(f64),
     /// The gas sensor publishes nothing for this long.
     SensorSilence(f64),
+    /// The sensor's path holds its readings and lets them through in bursts
+    /// this many simulated seconds apart (0 ends it): late, bunched
+    /// readings, each with its own stamp.
+    SensorDelay(f64),
     /// An operator switches the mode (PX4 POSCTL, ArduPilot LOITER).
     Takeover,
     /// The vehicle is displaced this many metres north at once (a gust, an
@@ -124,6 +128,7 @@ impl ScheduledFault {
             "position" | "lose-position" => FaultEvent::LosePosition(dur(duration)?),
             "nan-position" => FaultEvent::NanPosition(dur(duration)?),
             "sensor" | "sensor-silence" => FaultEvent::SensorSilence(dur(duration)?),
+            "sensor-delay" => FaultEvent::SensorDelay(need(value, "SECONDS")?.max(0.0)),
             "takeover" => FaultEvent::Takeover,
             "junk" => FaultEvent::Junk(prob(need(value, "P")?)?),
             "hostile" => FaultEvent::Hostile(prob(need(value, "P")?)?),
@@ -147,6 +152,7 @@ mod tests {
         assert_eq!(ScheduledFault::parse("10:loss=0.2").unwrap().event, FaultEvent::Loss(0.2));
         assert_eq!(ScheduledFault::parse("0:deny-arm").unwrap().event, FaultEvent::DenyArm(true));
         assert_eq!(ScheduledFault::parse("45:takeover").unwrap().event, FaultEvent::Takeover);
+        assert_eq!(ScheduledFault::parse("0:sensor-delay=4").unwrap().event, FaultEvent::SensorDelay(4.0));
         for bad in ["blackout/5", "x:takeover", "3:loss=2", "3:reboot", "3:warp"] {
             assert!(ScheduledFault::parse(bad).is_err(), "{bad}");
         }

@@ -80,6 +80,10 @@ struct PlumeArgs {
     /// path is printed at start-up (for the daemon's serial-sensor path).
     #[arg(long)]
     sensor_pty: bool,
+    /// The mock PX4 does not republish the readings as its own
+    /// NAMED_VALUE_FLOAT (real PX4 does).
+    #[arg(long)]
+    no_px4_relay: bool,
 }
 
 impl PlumeArgs {
@@ -111,6 +115,7 @@ impl PlumeArgs {
             component_id: self.sensor_component,
             interval_s: self.sample_s,
             pty: self.sensor_pty,
+            px4_relay: !self.no_px4_relay,
         }
     }
 }
@@ -213,6 +218,11 @@ struct Args {
     /// into the normal traffic, with this chance per simulation step.
     #[arg(long, value_name = "P", num_args = 0..=1, default_missing_value = "0.05")]
     hostile: Option<f64>,
+    /// The autopilot has been up this many simulated seconds at start: its
+    /// boot clock runs that far ahead of the sensor's (PX4 SITL is ready
+    /// about 38 s after boot, when a sensor is usually switched on).
+    #[arg(long, default_value_t = 0.0)]
+    uptime_s: f64,
     /// Write the ground-truth track as JSON lines here on exit.
     #[arg(long, value_name = "FILE")]
     track: Option<PathBuf>,
@@ -283,6 +293,7 @@ fn config(a: &Args) -> Result<SitlConfig> {
         offboard_loss_mode,
         wind_speed_m_s: a.wind_speed_m_s,
         seed: a.seed,
+        uptime_s: a.uptime_s,
         faults,
         forward: !a.no_forward,
         ..SitlConfig::default()

@@ -233,6 +233,11 @@ pub struct DemoArgs {
     /// in simulated seconds (see `plumepilot-sitl --help`), e.g. 40:blackout/5.
     #[arg(long = "fault-at", value_name = "T:NAME")]
     pub faults: Vec<String>,
+    /// The mock autopilot has been up this many simulated seconds when the
+    /// survey starts (its clock ahead of the sensor's, as when the sensor
+    /// is switched on once the autopilot is ready).
+    #[arg(long, default_value_t = 0.0)]
+    pub autopilot_uptime_s: f64,
     /// Logging.
     #[command(flatten)]
     pub logging: LogArgs,

@@ -58,6 +58,10 @@ pub struct DemoOptions {
     /// In a fleet: member `.0`'s companion loses power after observation
     /// `.1` and its daemon comes back with `--resume` 5 s later.
     pub reboot_member: Option<(u8, usize)>,
+    /// The mock autopilot has been up this long when the world starts,
+    /// simulated seconds: its boot clock runs that far ahead of the
+    /// sensor's (a sensor switched on once the autopilot was ready).
+    pub autopilot_uptime_s: f64,
 }
 
 impl DemoOptions {
@@ -84,6 +88,7 @@ impl Default for DemoOptions {
             fleet_turn_wait_s: None,
             fleet_slot_spacing_cells: None,
             reboot_member: None,
+            autopilot_uptime_s: 0.0,
         }
     }
 }
@@ -192,6 +197,7 @@ fn world_config(
             ..Default::default()
         },
         seed: opts.seed,
+        uptime_s: opts.autopilot_uptime_s,
         // The autopilot's wind estimate is the plume's wind, in m/s.
         wind_speed_m_s: wind_speed * opts.survey.cell_m / opts.base.sensor.sample_s,
         faults: opts.faults.clone(),

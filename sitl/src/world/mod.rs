@@ -101,6 +101,11 @@ pub struct World {
     /// Until then LOCAL_POSITION_NED carries NaN and -inf (the nan-position fault).
     pub(crate) nan_position_until: f64,
     sensor_silent_until: f64,
+    /// The sensor-delay fault: bursts this far apart (0: none).
+    sensor_delay_s: f64,
+    /// Readings held by the sensor-delay fault, and when the next burst goes.
+    held_readings: Vec<MavMessage>,
+    next_burst_s: f64,
     pending_acks: Vec<(f64, Option<usize>, MavMessage)>,
     out: Vec<(u8, Option<usize>, MavMessage)>,
     sensor_window_s: f64,
@@ -134,7 +139,7 @@ impl World {
                 cfg.sensor.interval_s,
                 cfg.plume_seed.unwrap_or(seed) ^ 0x44,
             ),
-            t_boot_s: 0.0,
+            t_boot_s: cfg.uptime_s,
             t_s: 0.0,
             rng: Pcg64::seed_from_u64(seed ^ 0x11),
             sensor_rng: Pcg64::seed_from_u64(seed ^ 0x22),
@@ -154,6 +159,9 @@ impl World {
             position_lost_until: 0.0,
             nan_position_until: 0.0,
             sensor_silent_until: 0.0,
+            sensor_delay_s: 0.0,
+            held_readings: Vec::new(),
+            next_burst_s: 0.0,
             pending_acks: Vec::new(),
             out: Vec::new(),
             sensor_window_s: 0.0,
@@ -290,6 +298,10 @@ impl World {
             FaultEvent::LosePosition(d) => self.position_lost_until = self.t_s + d,
             FaultEvent::NanPosition(d) => self.nan_position_until = self.t_s + d,
             FaultEvent::SensorSilence(d) => self.sensor_silent_until = self.t_s + d,
+            FaultEvent::SensorDelay(d) => {
+                self.sensor_delay_s = d;
+                self.next_burst_s = self.t_s + d;
+            }
             FaultEvent::Junk(p) => self.junk = p,
             FaultEvent::Hostile(p) => self.hostile = p,
             FaultEvent::Push(north_m) => {
@@ -461,7 +473,43 @@ impl World {
                     self.new_readings.push(hits);
                 }
                 let msg = crate::messages::named_value_int(&self.cfg.sensor.name, self.t_s, hits as i32);
-                self.out.push((self.cfg.sensor.component_id, None, msg));
+                if self.sensor_delay_s > 0.0 {
+                    self.held_readings.push(msg);
+                } else {
+                    self.deliver_reading(msg);
+                }
+            }
+        }
+        // After this step's reading: a burst carries one reading just taken.
+        self.release_readings();
+    }
+
+    /// A reading reaches the autopilot's links: PX4 sends its own copy
+    /// first (its NAMED_VALUE_FLOAT stream runs ahead of the forwarding),
+    /// stamped with its boot clock.
+    fn deliver_reading(&mut self, msg: MavMessage) {
+        if self.cfg.autopilot == Autopilot::Px4
+            && self.cfg.sensor.px4_relay
+            && let MavMessage::NAMED_VALUE_INT(v) = &msg
+        {
+            let copy =
+                MavMessage::NAMED_VALUE_FLOAT(mavlink::dialects::ardupilotmega::NAMED_VALUE_FLOAT_DATA {
+                    time_boot_ms: (self.t_boot_s * 1000.0).round() as u32,
+                    value: v.value as f32,
+                    name: v.name,
+                });
+            self.out.push((AUTOPILOT_COMPONENT, None, copy));
+        }
+        self.out.push((self.cfg.sensor.component_id, None, msg));
+    }
+
+    /// The sensor-delay fault lets its held readings through in a burst.
+    fn release_readings(&mut self) {
+        let ended = self.sensor_delay_s <= 0.0 && !self.held_readings.is_empty();
+        if ended || (self.sensor_delay_s > 0.0 && self.t_s >= self.next_burst_s) {
+            self.next_burst_s = self.t_s + self.sensor_delay_s;
+            for msg in std::mem::take(&mut self.held_readings) {
+                self.deliver_reading(msg);
             }
         }
     }
