@@ -44,7 +44,12 @@ fn assert_complete(dir: &Path, fly: &str, reasons: &[&str]) -> usize {
     let n = logged_steps(&records).len();
     assert_eq!(logged_steps(&records), (0..n).collect::<Vec<_>>(), "{events}");
     assert!(has_event(&records, "landed and disarmed"), "{events}");
-    eprintln!("{fly}: {reason} after {n} observations");
+    // ArduPilot routes the sensor's readings unchanged: none refused, and
+    // no second source.
+    let (refused, aside) = end_counts(&records);
+    assert_eq!(refused.readings.total(), 0, "{refused:?}\n{events}");
+    assert_eq!(aside.other_source, 0, "{aside:?}");
+    eprintln!("{fly}: {reason} after {n} observations; set aside {aside:?}");
     n
 }
 
@@ -202,6 +207,25 @@ fn real_arducopter_tcp_link_cut_and_back() {
     assert!(tail(dir, "relay", 20).contains("cut"), "the relay cut the link:\n{}", tail(dir, "relay", 20));
     let out = std::fs::read_to_string(dir.join("fly.log")).unwrap();
     assert!(out.contains("link reopened"), "{}", tail(dir, "fly", 30));
+    assert_complete(dir, "fly", OWN_END);
+}
+
+/// As a user starts things: the autopilot, then the sensor (its own clock,
+/// waiting for SERIAL1 to open), then the daemon; a short survey (12 moves)
+/// to its own end with no reading refused.
+#[test]
+fn real_arducopter_sensor_started_before_the_daemon() {
+    let test = "real_arducopter_sensor_started_before_the_daemon";
+    let Some(bench) = Bench::new(test, false, false) else { return };
+    let (ns, dir) = (&bench.ns, bench.dir());
+    let _ap = start_arducopter(ns, dir);
+    let _sensor = start_sensor(ns, dir, "tcpout:127.0.0.1:5762", SOURCE_NE);
+    // Up and waiting: SERIAL1 opens once SERIAL0 (the daemon) has a client.
+    wait_log_line(dir, "sensor", "retrying every second", Duration::from_secs(10));
+    let cfg = ardupilot_config(dir, "tcpout:127.0.0.1:5760", &[("max_steps = 60", "max_steps = 12")]);
+    let mut fly = start_fly(ns, dir, &cfg, &[], "fly");
+    let status = wait_exit(&mut fly, FLIGHT, dir, "fly");
+    assert!(status.success(), "fly failed:\n{}", tail(dir, "fly", 30));
     assert_complete(dir, "fly", OWN_END);
 }
 

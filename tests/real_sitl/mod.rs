@@ -152,12 +152,17 @@ pub fn start_arducopter(ns: &Netns, dir: &Path) -> Proc {
 /// PX4 SITL with SIH in `dir`, inside `ns`: the onboard link to 14540, the
 /// ground-station link to 14550.
 pub fn start_px4(ns: &Netns, dir: &Path) -> Proc {
+    start_px4_at(ns, dir, SPEEDUP)
+}
+
+/// [`start_px4`] at `speedup` simulated seconds per wall second.
+pub fn start_px4_at(ns: &Netns, dir: &Path, speedup: f64) -> Proc {
     let mut c = ns.command(px4_workdir(dir));
     c.arg("-d")
         .env("PX4_SIM_MODEL", "sihsim_quadx")
         .env("PX4_SIMULATOR", "sihsim")
         .env("HEADLESS", "1")
-        .env("PX4_SIM_SPEED_FACTOR", SPEEDUP.to_string());
+        .env("PX4_SIM_SPEED_FACTOR", speedup.to_string());
     spawn_logged(c, dir, "px4")
 }
 
@@ -183,10 +188,15 @@ fn px4_workdir(dir: &Path) -> PathBuf {
 
 /// The simulated gas sensor on `endpoint`, source at `source_ne` metres.
 pub fn start_sensor(ns: &Netns, dir: &Path, endpoint: &str, source_ne: [f64; 2]) -> Proc {
+    start_sensor_at(ns, dir, endpoint, source_ne, SPEEDUP)
+}
+
+/// [`start_sensor`] at `speedup`.
+pub fn start_sensor_at(ns: &Netns, dir: &Path, endpoint: &str, source_ne: [f64; 2], speedup: f64) -> Proc {
     let bin = Path::new(env!("CARGO_BIN_EXE_plumepilot")).with_file_name("plumepilot-sitl");
     assert!(bin.exists(), "build plumepilot-sitl first (cargo build --workspace)");
     let mut c = ns.command(bin);
-    c.args(["sensor", "--mavlink", endpoint, "--speedup", &SPEEDUP.to_string()])
+    c.args(["sensor", "--mavlink", endpoint, "--speedup", &speedup.to_string()])
         .arg(format!("--source-ned={},{}", source_ne[0], source_ne[1]))
         .args(["--flux", "3"]);
     spawn_logged(c, dir, "sensor")
@@ -207,8 +217,13 @@ pub fn config_from_docs(doc: &str, dir: &Path, name: &str, replace: &[(&str, &st
 
 /// `plumepilot fly` with `config` (and `extra` arguments) inside `ns`.
 pub fn start_fly(ns: &Netns, dir: &Path, config: &Path, extra: &[&str], name: &str) -> Proc {
+    start_fly_at(ns, dir, config, extra, name, SPEEDUP)
+}
+
+/// [`start_fly`] at time scale `speedup`.
+pub fn start_fly_at(ns: &Netns, dir: &Path, config: &Path, extra: &[&str], name: &str, speedup: f64) -> Proc {
     let mut c = ns.command(env!("CARGO_BIN_EXE_plumepilot"));
-    c.args(["fly", "--time-scale", &SPEEDUP.to_string(), "--config"]).arg(config).args(extra);
+    c.args(["fly", "--time-scale", &speedup.to_string(), "--config"]).arg(config).args(extra);
     spawn_logged(c, dir, name)
 }
 
@@ -260,6 +275,20 @@ pub fn records(log: &Path) -> Vec<LogRecord> {
 /// Whether the log's events include one containing `what`.
 pub fn has_event(records: &[LogRecord], what: &str) -> bool {
     records.iter().any(|r| matches!(r, LogRecord::Event { what: w, .. } if w.contains(what)))
+}
+
+/// The end record's refused and set-aside counts.
+pub fn end_counts(
+    records: &[LogRecord],
+) -> (plumepilot::mission::refusals::Refused, plumepilot::mission::refusals::SetAside) {
+    records
+        .iter()
+        .rev()
+        .find_map(|r| match r {
+            LogRecord::End { refused, set_aside, .. } => Some((**refused.as_ref()?, (*set_aside)?)),
+            _ => None,
+        })
+        .expect("an end record with its counts")
 }
 
 /// The end record's reason.
