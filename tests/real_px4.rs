@@ -11,7 +11,7 @@
 mod common;
 mod real_sitl;
 
-use common::{logged_events, logged_steps};
+use common::{end_counts, logged_events, logged_steps};
 use real_sitl::*;
 use std::time::Duration;
 

@@ -12,9 +12,10 @@
 
 mod common;
 
+use common::end_counts;
 use plumepilot::demo::{DemoOptions, DemoResult, run};
 use plumepilot::mission::flightlog::{LogRecord, read_log};
-use plumepilot::mission::refusals::{Refused, SetAside};
+use plumepilot::mission::refusals::Refused;
 use plumepilot_sitl::{Autopilot, ScheduledFault};
 use std::time::Duration;
 use tokio_util::sync::CancellationToken;
@@ -42,17 +43,6 @@ async fn fly(
         .expect("flight ends in time")
         .expect("flight runs");
     (result, read_log(&log).unwrap())
-}
-
-fn end_counts(records: &[LogRecord]) -> (Refused, SetAside) {
-    records
-        .iter()
-        .rev()
-        .find_map(|r| match r {
-            LogRecord::End { refused, set_aside, .. } => Some((**refused.as_ref()?, (*set_aside)?)),
-            _ => None,
-        })
-        .expect("the end record counts what was refused and set aside")
 }
 
 /// The setup on the mock: PX4 up 38 s when the sensor is switched

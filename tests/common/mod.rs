@@ -66,3 +66,17 @@ pub fn run(cmd: &mut std::process::Command) -> String {
     assert!(out.status.success(), "{cmd:?} failed:\n{text}");
     text
 }
+
+/// The end record's refused and set-aside counts.
+pub fn end_counts(
+    records: &[LogRecord],
+) -> (plumepilot::mission::refusals::Refused, plumepilot::mission::refusals::SetAside) {
+    records
+        .iter()
+        .rev()
+        .find_map(|r| match r {
+            LogRecord::End { refused, set_aside, .. } => Some((**refused.as_ref()?, (*set_aside)?)),
+            _ => None,
+        })
+        .expect("an end record with its counts")
+}

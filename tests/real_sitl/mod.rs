@@ -277,20 +277,6 @@ pub fn has_event(records: &[LogRecord], what: &str) -> bool {
     records.iter().any(|r| matches!(r, LogRecord::Event { what: w, .. } if w.contains(what)))
 }
 
-/// The end record's refused and set-aside counts.
-pub fn end_counts(
-    records: &[LogRecord],
-) -> (plumepilot::mission::refusals::Refused, plumepilot::mission::refusals::SetAside) {
-    records
-        .iter()
-        .rev()
-        .find_map(|r| match r {
-            LogRecord::End { refused, set_aside, .. } => Some((**refused.as_ref()?, (*set_aside)?)),
-            _ => None,
-        })
-        .expect("an end record with its counts")
-}
-
 /// The end record's reason.
 pub fn end_reason(records: &[LogRecord]) -> String {
     records
