@@ -83,6 +83,19 @@ fn answer_lines(
         cells(&e.region_50),
         cells(&e.region_90),
         e.region_90.len()
+    ) + &position_line(e)
+}
+
+/// The answer in metres, a line (empty for a log written before it).
+fn position_line(e: &plumepilot::mission::flightlog::Estimate) -> String {
+    let Some(p) = &e.position else { return String::new() };
+    let global = match (p.lat_deg, p.lon_deg) {
+        (Some(lat), Some(lon)) => format!(" ({lat:.6}, {lon:.6})"),
+        _ => String::new(),
+    };
+    format!(
+        "\nposition: N {:.1} m E {:.1} m{global}, within {:.1} / {:.1} / {:.1} m at 50/90/95%; flux 90%: {}-{}",
+        p.north_m, p.east_m, p.radius_50_m, p.radius_90_m, p.radius_95_m, p.flux_90[0], p.flux_90[1]
     )
 }
 
@@ -361,6 +374,10 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
             "truth": {"i": t.i, "j": t.j, "flux": t.flux, "north_m": t.north_m, "east_m": t.east_m},
             "steps": result.mission.steps,
             "log": result.mission.log,
+            "position": e.position,
+            "position_error_m": e.position.as_ref().map(|p| (p.north_m - t.north_m).hypot(p.east_m - t.east_m)),
+            "refused": result.mission.refused,
+            "set_aside": result.mission.set_aside,
         });
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {

@@ -54,6 +54,11 @@ pub struct Estimate {
     /// ... 90%.
     #[serde(default)]
     pub region_90: Vec<[usize; 2]>,
+    /// The answer in metres: a point, the radii around it that hold 50, 90
+    /// and 95% of the posterior over positions, and the flux's 90% interval
+    /// (absent in logs written before it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub position: Option<Box<crate::mission::position::PositionAnswer>>,
 }
 
 impl Estimate {
@@ -61,8 +66,22 @@ impl Estimate {
     /// placement in a vehicle's own frame (north, east, latitude, longitude)
     /// is equal, bit for bit.
     pub fn same_belief(&self, other: &Estimate) -> bool {
-        let placed =
-            |e: &Estimate| Estimate { north_m: 0.0, east_m: 0.0, lat_deg: None, lon_deg: None, ..e.clone() };
+        let placed = |e: &Estimate| Estimate {
+            north_m: 0.0,
+            east_m: 0.0,
+            lat_deg: None,
+            lon_deg: None,
+            position: e.position.clone().map(|p| {
+                Box::new(crate::mission::position::PositionAnswer {
+                    north_m: 0.0,
+                    east_m: 0.0,
+                    lat_deg: None,
+                    lon_deg: None,
+                    ..*p
+                })
+            }),
+            ..e.clone()
+        };
         placed(self) == placed(other)
     }
 }

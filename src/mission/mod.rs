@@ -15,6 +15,7 @@ mod flight;
 pub mod flightlog;
 pub mod grid_map;
 mod open;
+pub mod position;
 pub mod readings;
 pub mod refusals;
 mod resume;
@@ -327,12 +328,7 @@ impl Mission<'_> {
     /// An event in the log (and the console), without a STATUSTEXT.
     fn record(&mut self, what: &str) {
         tracing::info!(t_s = self.t_s(), "{what}");
-        let rec = LogRecord::Event { t_s: self.t_s(), what: what.to_string() };
-        if let Some(log) = &mut self.log
-            && let Err(e) = log.append(&rec)
-        {
-            tracing::error!(error = %e, "cannot write the flight log");
-        }
+        self.log_only(what);
     }
 
     /// Waits up to `limit_s` vehicle seconds for `pred`, keeping the planner

@@ -79,7 +79,7 @@ impl Mission<'_> {
             Some(Place::Hover) => true,
             Some(Place::Moving) => {
                 self.refusals.set_aside.moving += 1;
-                self.record(&format!("sensor reading {} set aside: taken while moving ({span})", r.hits));
+                self.log_only(&format!("sensor reading {} set aside: taken while moving ({span})", r.hits));
                 false
             }
             Some(Place::AfterObservation((i, j))) => {
@@ -88,7 +88,7 @@ impl Mission<'_> {
                     "sensor reading {} set aside: taken at cell ({i}, {j}) outside the hover observed ({span})",
                     r.hits
                 );
-                self.record(&what);
+                self.log_only(&what);
                 false
             }
             Some(Place::Late) | None => {
@@ -131,6 +131,18 @@ impl Mission<'_> {
                 }
                 false
             }
+        }
+    }
+
+    /// A flight-log event that the console shows only at debug level (one
+    /// per reading set aside, several a step).
+    pub(super) fn log_only(&mut self, what: &str) {
+        tracing::debug!(t_s = self.t_s(), "{what}");
+        let rec = super::flightlog::LogRecord::Event { t_s: self.t_s(), what: what.to_string() };
+        if let Some(log) = &mut self.log
+            && let Err(e) = log.append(&rec)
+        {
+            tracing::error!(error = %e, "cannot write the flight log");
         }
     }
 }

@@ -287,6 +287,7 @@ impl Survey {
             cell_p: a.cell_p,
             region_50: a.region_50.clone(),
             region_90: a.region_90.clone(),
+            position: Some(Box::new(super::position::answer(&self.belief, &self.kernel, map, global))),
         }
     }
 
