@@ -40,6 +40,16 @@ async fn survey(autopilot: Autopilot, seed: u64) {
         assert!(a.cell_p >= 0.95 && steps.len() >= 2, "{a:?}");
         // A sure cell holds the 50% region alone, and lies in the 90% one.
         assert!(a.region_50 == vec![a.cell] && a.region_90.contains(&a.cell), "{a:?}");
+        // In metres: a point in that cell, half its mass within a disk of
+        // about half the cell's area, the radii in order.
+        let p = a.position.as_ref().expect("a position answer");
+        let centre = m.map.cell_ne_m(Cell::new(a.cell[0], a.cell[1]));
+        assert!((p.north_m - centre[0]).hypot(p.east_m - centre[1]) < 0.5 * opts.survey.cell_m, "{p:?}");
+        assert!(
+            p.radius_50_m > 2.0 && p.radius_50_m < p.radius_90_m && p.radius_90_m <= p.radius_95_m,
+            "{p:?}"
+        );
+        assert!(p.area_50_m2 < p.area_90_m2 && p.flux_90[0] <= a.flux && a.flux <= p.flux_90[1], "{p:?}");
     }
 
     // The vehicle came home and disarmed.
@@ -78,6 +88,10 @@ async fn survey(autopilot: Autopilot, seed: u64) {
         (m.estimate.cell, &m.estimate.region_50, &m.estimate.region_90)
     );
     assert!((e.p - m.estimate.p).abs() < 1e-12);
+    assert_eq!(
+        e.position.as_ref().map(|p| p.radius_95_m),
+        m.estimate.position.as_ref().map(|p| p.radius_95_m)
+    );
     // ... and a bare belief fed the same hits gives the same posterior.
     let mut b = Belief::uniform(&kernel);
     for (cell, hits, entropy, map) in &obs {

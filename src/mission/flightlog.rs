@@ -63,23 +63,17 @@ pub struct Estimate {
 
 impl Estimate {
     /// Whether `other` comes from the same belief: every field but the
-    /// placement in a vehicle's own frame (north, east, latitude, longitude)
-    /// is equal, bit for bit.
+    /// placement in a vehicle's own frame (north, east, latitude, longitude,
+    /// the position answer) is equal, bit for bit.
     pub fn same_belief(&self, other: &Estimate) -> bool {
         let placed = |e: &Estimate| Estimate {
             north_m: 0.0,
             east_m: 0.0,
             lat_deg: None,
             lon_deg: None,
-            position: e.position.clone().map(|p| {
-                Box::new(crate::mission::position::PositionAnswer {
-                    north_m: 0.0,
-                    east_m: 0.0,
-                    lat_deg: None,
-                    lon_deg: None,
-                    ..*p
-                })
-            }),
+            // Derived from the belief and the vehicle's own frame: its
+            // metres differ in the last bits between frames.
+            position: None,
             ..e.clone()
         };
         placed(self) == placed(other)
