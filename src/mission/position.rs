@@ -56,15 +56,7 @@ pub fn answer(
     global: Option<(f64, f64, [f64; 3])>,
 ) -> PositionAnswer {
     let s = summarise(&lattice(belief, kernel, map), map.cell_m);
-    let (lat_deg, lon_deg) = match global {
-        Some((lat, lon, pos)) => {
-            let r = 6_378_137.0;
-            let lat2 = lat + ((s.ne_m[0] - pos[0]) / r).to_degrees();
-            let lon2 = lon + ((s.ne_m[1] - pos[1]) / (r * lat.to_radians().cos())).to_degrees();
-            (Some(lat2), Some(lon2))
-        }
-        None => (None, None),
-    };
+    let (lat_deg, lon_deg) = lat_lon(s.ne_m, global);
     PositionAnswer {
         north_m: s.ne_m[0],
         east_m: s.ne_m[1],
@@ -77,6 +69,16 @@ pub fn answer(
         area_90_m2: s.area_m2[1],
         flux_90: flux_interval(&belief.marginal_flux(), kernel.fluxes(), 0.9),
     }
+}
+
+/// Latitude and longitude of the local NED point `ne_m`, from the vehicle's
+/// latest (lat, lon, local NED) fix (a flat earth over the survey's extent).
+pub fn lat_lon(ne_m: [f64; 2], global: Option<(f64, f64, [f64; 3])>) -> (Option<f64>, Option<f64>) {
+    let Some((lat, lon, pos)) = global else { return (None, None) };
+    let r = 6_378_137.0;
+    let lat2 = lat + ((ne_m[0] - pos[0]) / r).to_degrees();
+    let lon2 = lon + ((ne_m[1] - pos[1]) / (r * lat.to_radians().cos())).to_degrees();
+    (Some(lat2), Some(lon2))
 }
 
 /// The geometry of a posterior over positions.

@@ -261,15 +261,7 @@ impl Survey {
         let h = self.belief.map();
         let a = &self.answer;
         let ne = map.cell_ne_m(Cell::new(h.i, h.j));
-        let (lat_deg, lon_deg) = match global {
-            Some((lat, lon, pos)) => {
-                let r = 6_378_137.0;
-                let lat2 = lat + ((ne[0] - pos[0]) / r).to_degrees();
-                let lon2 = lon + ((ne[1] - pos[1]) / (r * lat.to_radians().cos())).to_degrees();
-                (Some(lat2), Some(lon2))
-            }
-            None => (None, None),
-        };
+        let (lat_deg, lon_deg) = super::position::lat_lon(ne, global);
         Estimate {
             i: h.i,
             j: h.j,
