@@ -18,6 +18,8 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 ORDER = ["PP_STEP", "PP_HITS", "PP_ENTROPY", "PP_EST_N", "PP_EST_E", "PP_FLUX", "PP_PROB"]
+# Sent once, at the end: the answer in metres and its 95% radius.
+ANSWER = ["PP_POS_N", "PP_POS_E", "PP_R95"]
 
 
 def main():
@@ -30,6 +32,7 @@ def main():
     host, port = conn.port.getsockname()[:2]
     print(f"listening {host}:{port}", flush=True)
     values = {}
+    answer = {}
     deadline = time.monotonic() + args.timeout if args.timeout > 0 else None
     while deadline is None or time.monotonic() < deadline:
         msg = conn.recv_match(type=["NAMED_VALUE_FLOAT", "STATUSTEXT"], blocking=True, timeout=0.5)
@@ -37,7 +40,11 @@ def main():
             continue
         if msg.get_type() == "NAMED_VALUE_FLOAT":
             name = msg.name.rstrip("\x00") if isinstance(msg.name, str) else msg.name.decode().rstrip("\x00")
-            if name in ORDER:
+            if name in ANSWER:
+                answer[name] = msg.value
+                if name == "PP_R95" and all(k in answer for k in ANSWER):
+                    print("answer N {:.1f} E {:.1f} within {:.1f} m (95%)".format(*(answer[k] for k in ANSWER)), flush=True)
+            elif name in ORDER:
                 values[name] = msg.value
                 if name == "PP_PROB" and all(k in values for k in ORDER):
                     print(

@@ -35,6 +35,12 @@ pub mod names {
     pub const FLUX: &str = "PP_FLUX";
     /// Its posterior probability.
     pub const PROB: &str = "PP_PROB";
+    /// At the end: the answer in metres, north of home.
+    pub const POS_NORTH: &str = "PP_POS_N";
+    /// At the end: the answer in metres, east of home.
+    pub const POS_EAST: &str = "PP_POS_E";
+    /// At the end: the radius around it holding 95% of the posterior, m.
+    pub const RADIUS_95: &str = "PP_R95";
 }
 
 /// STATUSTEXT messages for `text`: prefixed `PP: ` and cut into pieces that
@@ -47,7 +53,9 @@ pub fn status(severity: u8, text: &str) -> Vec<Outbound> {
 
 /// The end of a survey as STATUSTEXTs, in order: the reason, the answer
 /// (its cell at `answer_ne_m` north/east of home, its probability, the 90%
-/// region's size), and last the estimate (a monitor may stop there).
+/// region's size), the answer in metres with its 95% radius and the flux's
+/// 90% interval (also as NAMED_VALUE_FLOATs), and last the estimate (a
+/// monitor may stop there).
 pub fn survey_end(
     reason: &str,
     e: &crate::mission::flightlog::Estimate,
@@ -64,9 +72,25 @@ pub fn survey_end(
             answer_ne_m[1],
             e.region_90.len()
         ),
-        format!("estimate {},{} flux {} p={:.2} N{:.0} E{:.0}", e.i, e.j, e.flux, e.p, e.north_m, e.east_m),
+        e.position.as_ref().map_or(String::new(), |p| {
+            format!(
+                "position N{:.1} E{:.1} r95 {:.1} m flux {}-{}",
+                p.north_m, p.east_m, p.radius_95_m, p.flux_90[0], p.flux_90[1]
+            )
+        }),
     ];
-    texts.iter().flat_map(|t| status(severity::NOTICE, t)).collect()
+    let mut out: Vec<Outbound> =
+        texts.iter().filter(|t| !t.is_empty()).flat_map(|t| status(severity::NOTICE, t)).collect();
+    if let Some(p) = &e.position {
+        let values =
+            [(names::POS_NORTH, p.north_m), (names::POS_EAST, p.east_m), (names::RADIUS_95, p.radius_95_m)];
+        out.extend(values.map(|(name, v)| Outbound::NamedFloat { name: name.to_string(), value: v as f32 }));
+    }
+    // Last, where a monitor may stop.
+    let estimate =
+        format!("estimate {},{} flux {} p={:.2} N{:.0} E{:.0}", e.i, e.j, e.flux, e.p, e.north_m, e.east_m);
+    out.extend(status(severity::NOTICE, &estimate));
+    out
 }
 
 /// The live estimate after an observation, as NAMED_VALUE_FLOATs.

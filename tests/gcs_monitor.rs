@@ -66,6 +66,15 @@ fn pymavlink_monitor_prints_the_live_estimate() {
     let answer = format!("PP: answer {},{} p=", summary["answer"]["cell"][0], summary["answer"]["cell"][1]);
     let at = |s: &str| printed.find(s).unwrap_or_else(|| panic!("{s} not in:\n{printed}"));
     assert!(at(&end) < at(&answer) && at(&answer) < at("PP: estimate"), "{printed}");
+    // The answer in metres, as text and as values, before the estimate.
+    assert!(at(&answer) < at("PP: position N") && at("PP: position N") < at("PP: estimate"), "{printed}");
+    let want_r95 = summary["position"]["radius_95_m"].as_f64().unwrap();
+    let line = printed.lines().find(|l| l.starts_with("answer N")).unwrap_or_else(|| panic!("{printed}"));
+    let r95: f64 = line.split("within ").nth(1).and_then(|r| r.split(' ').next()).unwrap().parse().unwrap();
+    assert!(
+        (r95 - want_r95).abs() < 0.06 && at(line) < at("PP: estimate"),
+        "{line} against {want_r95}:\n{printed}"
+    );
     let e = &summary["estimate"];
     let want = format!("PP: estimate {},{} flux {}", e["i"], e["j"], e["flux"].as_f64().unwrap());
     assert!(printed.contains(&want), "{want} not in:\n{printed}");
