@@ -11,8 +11,10 @@
 //! Readings come from one component: PX4 republishes every NAMED_VALUE_INT
 //! it hears as a NAMED_VALUE_FLOAT of the autopilot's own, stamped with its
 //! boot clock, so a sensor on PX4's ground-station link arrives twice on
-//! the companion's link, on two clocks. The mission keeps to the first
-//! component heard, and to a sensor's own component over the autopilot's.
+//! the companion's link, on two clocks. The mission keeps to a sensor's own
+//! component while it keeps arriving, and to the autopilot's relay while it
+//! does not (PX4 behind a router does not always forward the sensor's own
+//! frames to the onboard link); a switch resets the learnt clock.
 
 use super::Mission;
 use super::refusals::{JITTER_WALL_S, ReadingFault, check_value};
@@ -26,15 +28,29 @@ pub const EDGE_INTERVALS: f64 = 0.05;
 pub const ARRIVAL_INTERVALS: f64 = 0.98;
 /// MAV_COMP_ID_AUTOPILOT1, when the link has not named the autopilot's.
 const AUTOPILOT_COMPONENT: u8 = 1;
+/// Sampling intervals without a reading from the sensor's own component
+/// after which the autopilot's relay of it is used instead: longer than a
+/// burst of late readings, shorter than the silent windows a cell allows.
+pub const FALLBACK_INTERVALS: f64 = 5.0;
 
 impl Mission<'_> {
     /// Whether `r` is the current hover's observation; anything else is
     /// counted, and logged one by one (but readings before take-off).
     pub(super) fn take(&mut self, r: &Reading) -> bool {
-        if !self.of_the_sensor(r) {
+        let Some((relay, used)) = self.of_the_sensor(r) else { return false };
+        let s = &self.cfg.sensor;
+        let rate = self.vehicle_rate();
+        let local_s = r.received.saturating_duration_since(self.t0).as_secs_f64() * rate;
+        let tolerance_s = s.max_delay_s.max(JITTER_WALL_S * rate);
+        let (interval_s, edge_s) = (s.sample_s, EDGE_INTERVALS * s.sample_s);
+        if !used {
+            // The relay's copy while the sensor's own arrive: it only keeps
+            // the relay's clock current (each stream has its own clock).
+            if let Some(ms) = r.sensor_time_ms.filter(|_| r.hits.is_finite()) {
+                let _ = self.refusals.clocks[1].stamp(local_s, f64::from(ms) / 1e3, tolerance_s, interval_s);
+            }
             return false;
         }
-        let s = &self.cfg.sensor;
         if let Err(fault) = check_value(r.hits, s.max_hits) {
             self.refuse(r.hits, fault);
             return false;
@@ -50,12 +66,14 @@ impl Mission<'_> {
             let due = self.refusals.hover_since.is_some_and(|h| r.received >= h + after);
             return due && self.refusals.track.awaiting_observation();
         };
-        let rate = self.vehicle_rate();
-        let local_s = r.received.saturating_duration_since(self.t0).as_secs_f64() * rate;
         let sensor_s = f64::from(ms) / 1e3;
-        let tolerance_s = s.max_delay_s.max(JITTER_WALL_S * rate);
-        let (interval_s, edge_s) = (s.sample_s, EDGE_INTERVALS * s.sample_s);
-        let stamp = match self.refusals.clock.stamp(local_s, sensor_s, tolerance_s, interval_s) {
+        // Each stream keeps its own clock: the sensor's, and the relay's.
+        let stamp = match self.refusals.clocks[usize::from(relay)].stamp(
+            local_s,
+            sensor_s,
+            tolerance_s,
+            interval_s,
+        ) {
             Ok(stamp) => stamp,
             Err(_) => {
                 self.refuse(r.hits, ReadingFault::ClockAhead);
@@ -98,39 +116,72 @@ impl Mission<'_> {
         }
     }
 
-    /// Whether `r` comes from the sensor's component: the first heard, or
-    /// a sensor's own component over the autopilot's relay of it.
-    fn of_the_sensor(&mut self, r: &Reading) -> bool {
+    /// Which stream `r` belongs to (`true`: the autopilot's relay) and
+    /// whether it counts: the sensor's own component (or none: serial)
+    /// always, the relay only while the sensor's own frames do not arrive
+    /// (PX4 behind a router does not always forward them to every link);
+    /// `None` for another sensor component.
+    fn of_the_sensor(&mut self, r: &Reading) -> Option<(bool, bool)> {
         // A configured component is filtered by the sensor itself.
         let Some(c) = r.component_id.filter(|_| self.cfg.sensor.source_component.is_none()) else {
-            return true;
+            return Some((false, true));
         };
         let autopilot = self.vehicle.link().status().vehicle.map_or(AUTOPILOT_COMPONENT, |v| v.1);
-        match self.refusals.source {
-            Some(s) if s == c => true,
-            None => {
-                self.refusals.source = Some(c);
-                true
-            }
-            Some(s) if s == autopilot => {
-                // The sensor's own readings: its clock, not the relay's.
-                self.refusals.source = Some(c);
-                self.refusals.clock = Default::default();
-                self.note(&format!(
-                    "sensor readings from component {c}: keeping to them, not to the autopilot's relay (component {s})"
-                ));
-                true
-            }
-            Some(s) => {
-                self.refusals.set_aside.other_source += 1;
-                if self.refusals.set_aside.other_source == 1 {
-                    let relay = if c == autopilot { ", the autopilot's relay of them" } else { "" };
+        let now_s = r.received.saturating_duration_since(self.t0).as_secs_f64() * self.vehicle_rate();
+        let w = &mut self.refusals;
+        if c != autopilot {
+            if let Some(s) = w.sensor_component.filter(|s| *s != c) {
+                w.set_aside.other_source += 1;
+                if w.set_aside.other_source == 1 {
                     self.note(&format!(
-                        "sensor readings also from component {c}{relay}: ignored, keeping to component {s}"
+                        "sensor readings also from component {c}: ignored, keeping to component {s}"
                     ));
                 }
-                false
+                return None;
             }
+            w.sensor_component = Some(c);
+            w.sensor_heard_s = Some(now_s);
+            if w.on_relay != Some(false) {
+                let first = w.on_relay.is_none();
+                w.on_relay = Some(false);
+                if !first {
+                    self.switched(&format!(
+                        "sensor readings from component {c}: keeping to them, not to the autopilot's relay (component {autopilot})"
+                    ));
+                }
+            }
+            return Some((false, true));
+        }
+        let quiet_s = w.sensor_heard_s.map_or(f64::INFINITY, |t| now_s - t);
+        if quiet_s <= FALLBACK_INTERVALS * self.cfg.sensor.sample_s {
+            w.set_aside.other_source += 1;
+            if !w.relay_noted {
+                w.relay_noted = true;
+                self.note(&format!(
+                    "sensor readings also from component {c}, the autopilot's relay of them: ignored while the sensor's own arrive"
+                ));
+            }
+            return Some((true, false));
+        }
+        if w.on_relay != Some(true) {
+            w.on_relay = Some(true);
+            if let Some(s) = w.sensor_component {
+                self.switched(&format!(
+                    "no sensor reading from component {s} for {quiet_s:.1} s: using the autopilot's relay (component {c})"
+                ));
+            }
+        }
+        Some((true, true))
+    }
+
+    /// A switch between the sensor's own readings and the relay's: an event
+    /// the first two times, then in the log only.
+    fn switched(&mut self, what: &str) {
+        self.refusals.switches += 1;
+        if self.refusals.switches <= 2 {
+            self.note(what);
+        } else {
+            self.log_only(what);
         }
     }
 

@@ -144,14 +144,22 @@ pub fn check_value(hits: f64, max_hits: f64) -> Result<(), ReadingFault> {
 pub(super) struct Watch {
     pub(super) readings: ReadingRefusals,
     pub(super) set_aside: SetAside,
-    /// The sensor's clock against ours.
-    pub(super) clock: SensorClock,
+    /// The sensor's clock against ours, and the autopilot relay's.
+    pub(super) clocks: [SensorClock; 2],
     /// What the drone did lately, on our clock.
     pub(super) track: Track,
     /// When the current hover began (the arrival rule's start).
     pub(super) hover_since: Option<Instant>,
-    /// The component whose readings count (MAVLink sensors).
-    pub(super) source: Option<u8>,
+    /// The sensor's own component, once heard (MAVLink sensors).
+    pub(super) sensor_component: Option<u8>,
+    /// When it was last heard, vehicle seconds.
+    pub(super) sensor_heard_s: Option<f64>,
+    /// Whether the readings used now are the autopilot's relay.
+    pub(super) on_relay: Option<bool>,
+    /// Whether the relay was noted as ignored.
+    pub(super) relay_noted: bool,
+    /// Switches between the sensor's readings and the relay's.
+    pub(super) switches: u32,
     /// Per telemetry kind: the count at the last note, and when.
     noted: [(u64, Option<Instant>); 4],
     foreign_noted: u64,
