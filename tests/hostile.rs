@@ -11,12 +11,10 @@
 
 mod common;
 
-use plumepilot::demo::{DemoOptions, DemoResult, run};
-use plumepilot::mission::flightlog::{LogRecord, read_log};
+use plumepilot::demo::{DemoOptions, DemoResult};
+use plumepilot::mission::flightlog::LogRecord;
 use plumepilot::mission::refusals::Refused;
 use plumepilot_sitl::{Autopilot, HostileCounts, ScheduledFault};
-use std::time::Duration;
-use tokio_util::sync::CancellationToken;
 
 async fn fly(autopilot: Autopilot, seed: u64, hostile: f64) -> (DemoResult, Vec<LogRecord>) {
     let fault = format!("0:hostile={hostile}");
@@ -110,16 +108,8 @@ async fn hostile_ardupilot_is_refused_item_by_item_and_changes_nothing() {
 }
 
 async fn fly_with(autopilot: Autopilot, seed: u64, faults: &[&str]) -> (DemoResult, Vec<LogRecord>) {
-    let dir = tempfile::tempdir().unwrap();
-    let log = dir.path().join("flight.jsonl");
     let faults = faults.iter().map(|f| ScheduledFault::parse(f).unwrap()).collect();
-    let opts =
-        DemoOptions { autopilot, seed, speedup: 25.0, log: log.clone(), faults, ..DemoOptions::default() };
-    let result = tokio::time::timeout(Duration::from_secs(150), run(&opts, CancellationToken::new(), |_| {}))
-        .await
-        .expect("flight ends in time")
-        .expect("flight runs");
-    (result, read_log(&log).unwrap())
+    common::fly_demo(DemoOptions { autopilot, seed, speedup: 25.0, faults, ..DemoOptions::default() }).await
 }
 
 /// An estimator that flies on but reports NaN for 60 s: refused sample by

@@ -13,12 +13,10 @@
 mod common;
 
 use common::end_counts;
-use plumepilot::demo::{DemoOptions, DemoResult, run};
-use plumepilot::mission::flightlog::{LogRecord, read_log};
+use plumepilot::demo::{DemoOptions, DemoResult};
+use plumepilot::mission::flightlog::LogRecord;
 use plumepilot::mission::refusals::Refused;
 use plumepilot_sitl::{Autopilot, ScheduledFault};
-use std::time::Duration;
-use tokio_util::sync::CancellationToken;
 
 async fn fly(
     autopilot: Autopilot,
@@ -26,23 +24,16 @@ async fn fly(
     uptime_s: f64,
     faults: &[&str],
 ) -> (DemoResult, Vec<LogRecord>) {
-    let dir = tempfile::tempdir().unwrap();
-    let log = dir.path().join("flight.jsonl");
     let faults = faults.iter().map(|f| ScheduledFault::parse(f).unwrap()).collect();
     let opts = DemoOptions {
         autopilot,
         seed,
         speedup: 25.0,
-        log: log.clone(),
         faults,
         autopilot_uptime_s: uptime_s,
         ..DemoOptions::default()
     };
-    let result = tokio::time::timeout(Duration::from_secs(150), run(&opts, CancellationToken::new(), |_| {}))
-        .await
-        .expect("flight ends in time")
-        .expect("flight runs");
-    (result, read_log(&log).unwrap())
+    common::fly_demo(opts).await
 }
 
 /// The setup on the mock: PX4 up 38 s when the sensor is switched

@@ -80,3 +80,18 @@ pub fn end_counts(
         })
         .expect("an end record with its counts")
 }
+
+/// Flies `opts` on the mock (the paused clock's lockstep) with its flight
+/// log in a temporary folder: the result and the log's records.
+pub async fn fly_demo(opts: plumepilot::demo::DemoOptions) -> (plumepilot::demo::DemoResult, Vec<LogRecord>) {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("flight.jsonl");
+    let opts = plumepilot::demo::DemoOptions { log: log.clone(), ..opts };
+    let cancel = tokio_util::sync::CancellationToken::new();
+    let flight = plumepilot::demo::run(&opts, cancel, |_| {});
+    let result = tokio::time::timeout(std::time::Duration::from_secs(150), flight)
+        .await
+        .expect("flight ends in time")
+        .expect("flight runs");
+    (result, plumepilot::mission::flightlog::read_log(&log).unwrap())
+}
