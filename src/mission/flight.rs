@@ -293,14 +293,12 @@ impl Mission<'_> {
             self.refusals.track.awaiting_observation_at((cell.i, cell.j)) && there(&self.vehicle.telemetry());
         if !holding {
             self.refusals.track.moving(self.t_s());
-            self.refusals.hover_since = None;
         }
         let arrived = self.wait(self.cfg.survey.move_timeout_s, there).await?;
         if !arrived {
             return Err(Stop::Failed(format!("cell ({}, {}) not reached", cell.i, cell.j)));
         }
         self.refusals.track.hover(self.t_s(), (cell.i, cell.j));
-        self.refusals.hover_since.get_or_insert(Instant::now());
         Ok(())
     }
 

@@ -62,9 +62,8 @@ impl Mission<'_> {
                 self.refusals.set_aside.before_takeoff += 1;
                 return false;
             }
-            let after = self.vehicle.wall(ARRIVAL_INTERVALS * s.sample_s);
-            let due = self.refusals.hover_since.is_some_and(|h| r.received >= h + after);
-            return due && self.refusals.track.awaiting_observation();
+            let since_s = self.refusals.track.awaiting_since_s();
+            return since_s.is_some_and(|h| local_s >= h + ARRIVAL_INTERVALS * interval_s);
         };
         let sensor_s = f64::from(ms) / 1e3;
         // Each stream keeps its own clock: the sensor's, and the relay's.

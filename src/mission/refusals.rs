@@ -148,8 +148,6 @@ pub(super) struct Watch {
     pub(super) clocks: [SensorClock; 2],
     /// What the drone did lately, on our clock.
     pub(super) track: Track,
-    /// When the current hover began (the arrival rule's start).
-    pub(super) hover_since: Option<Instant>,
     /// The sensor's own component, once heard (MAVLink sensors).
     pub(super) sensor_component: Option<u8>,
     /// When it was last heard, vehicle seconds.

@@ -215,9 +215,12 @@ impl Track {
         }
     }
 
-    /// Whether the drone hovers at a cell whose observation is still to come.
-    pub fn awaiting_observation(&self) -> bool {
-        matches!(self.segments.back(), Some((_, Activity::Hover { observed: false, .. })))
+    /// When the current hover began, while its observation is still to come.
+    pub fn awaiting_since_s(&self) -> Option<f64> {
+        match self.segments.back() {
+            Some(&(at_s, Activity::Hover { observed: false, .. })) => Some(at_s),
+            _ => None,
+        }
     }
 
     fn push(&mut self, at_s: f64, a: Activity) {
