@@ -10,7 +10,7 @@
 
 use crate::config::StopRule;
 use crate::demo::{self, DemoOptions};
-use crate::eval::calibration::{AnswerReport, Outcome};
+use crate::eval::calibration::{AnswerReport, Outcome, PositionOutcome};
 use crate::eval::stats;
 use crate::stop::SurveyEnd;
 use rayon::prelude::*;
@@ -52,6 +52,19 @@ pub struct FlightResult {
     pub right_location: bool,
     /// The answer's cell and flux are the truth's.
     pub right_source: bool,
+    /// Distance from the position estimate to the true source, metres
+    /// (NaN when the flight gave no answer).
+    #[serde(default = "nan")]
+    pub position_error_m: f64,
+    /// The source lies within the stop rule's `radius_m` of the estimate.
+    #[serde(default)]
+    pub right_position: bool,
+    /// The posterior mass within `radius_m` of the estimate.
+    #[serde(default)]
+    pub position_p: f64,
+    /// Radii around the estimate holding 50, 90 and 95%, metres.
+    #[serde(default)]
+    pub position_radii_m: [f64; 3],
     /// Cells in the 50% credible region, and whether it held the truth.
     pub region_50: (usize, bool),
     /// Cells in the 90% credible region, and whether it held the truth.
@@ -74,6 +87,9 @@ pub struct FlightResult {
 
 fn one() -> usize {
     1
+}
+fn nan() -> f64 {
+    f64::NAN
 }
 fn yes() -> bool {
     true
@@ -145,6 +161,7 @@ fn one_f() -> f64 {
 pub fn fly_one(template: &DemoOptions, seed: u64, log_dir: &std::path::Path) -> FlightResult {
     let mut opts = template.clone();
     opts.seed = seed;
+    let radius_m = opts.survey.stop.radius_m;
     opts.log = log_dir.join(format!("flight-{seed}.jsonl"));
     let failed = |reason: String| FlightResult {
         seed,
@@ -161,6 +178,10 @@ pub fn fly_one(template: &DemoOptions, seed: u64, log_dir: &std::path::Path) -> 
         cell_p: 0.0,
         right_location: false,
         right_source: false,
+        position_error_m: f64::NAN,
+        right_position: false,
+        position_p: 0.0,
+        position_radii_m: [f64::NAN; 3],
         region_50: (0, false),
         region_90: (0, false),
         drones: opts.drones.max(1),
@@ -190,7 +211,7 @@ pub fn fly_one(template: &DemoOptions, seed: u64, log_dir: &std::path::Path) -> 
                         lost: f.lost,
                         beliefs_equal: f.beliefs_equal,
                         fleet_bytes_per_s: bytes.sum::<f64>() / members as f64,
-                        ..result_of(seed, lead)
+                        ..result_of(seed, lead, radius_m)
                     }
                 }
             },
@@ -199,13 +220,16 @@ pub fn fly_one(template: &DemoOptions, seed: u64, log_dir: &std::path::Path) -> 
     let result = rt.block_on(demo::run(&opts, CancellationToken::new(), |_| {}));
     match result {
         Err(e) => failed(format!("error: {e}")),
-        Ok(r) => result_of(seed, &r),
+        Ok(r) => result_of(seed, &r, radius_m),
     }
 }
 
-/// One survey's result against its truth.
-fn result_of(seed: u64, r: &demo::DemoResult) -> FlightResult {
+/// One survey's result against its truth, the position judged within
+/// `radius_m`.
+fn result_of(seed: u64, r: &demo::DemoResult, radius_m: f64) -> FlightResult {
     let (e, t) = (&r.mission.estimate, &r.truth);
+    let pos = e.position.as_deref();
+    let position_error_m = pos.map_or(f64::NAN, |p| (p.north_m - t.north_m).hypot(p.east_m - t.east_m));
     let right = e.i == t.i && e.j == t.j && (e.flux - t.flux).abs() < 1e-12;
     let truth_cell = [t.i, t.j];
     FlightResult {
@@ -214,6 +238,10 @@ fn result_of(seed: u64, r: &demo::DemoResult) -> FlightResult {
         cell_p: e.cell_p,
         right_location: e.cell == truth_cell,
         right_source: right,
+        position_error_m,
+        right_position: position_error_m <= radius_m,
+        position_p: pos.map_or(0.0, |p| p.within_radius_p),
+        position_radii_m: pos.map_or([f64::NAN; 3], |p| [p.radius_50_m, p.radius_90_m, p.radius_95_m]),
         region_50: (e.region_50.len(), e.region_50.contains(&truth_cell)),
         region_90: (e.region_90.len(), e.region_90.contains(&truth_cell)),
         seed,
@@ -276,7 +304,8 @@ pub fn summarise(
     let outcomes: Vec<Outcome> = results
         .iter()
         .map(|r| Outcome {
-            sure: r.completed && stop.counts_as_sure(r.reason == SurveyEnd::Sure.reason(), r.cell_p, r.p),
+            sure: r.completed
+                && stop.counts_as_sure(r.reason == SurveyEnd::Sure.reason(), [r.position_p, r.cell_p, r.p]),
             location_p: r.cell_p,
             right_location: r.right_location,
             source_p: r.p,
@@ -285,6 +314,12 @@ pub fn summarise(
             in_region_90: r.region_90.1,
             region_50_cells: r.region_50.0,
             region_90_cells: r.region_90.0,
+            position: PositionOutcome {
+                p: r.position_p,
+                error_m: r.position_error_m,
+                right: r.right_position,
+                radii_m: r.position_radii_m,
+            },
             steps: r.steps.saturating_sub(r.drones),
             flight_s: Some(r.flight_s),
         })

@@ -17,6 +17,8 @@
 //! - [`plot`]: the paper's figures (hit map, episode trace).
 //! - [`stop`]: the survey's answer (MAP cell, credible regions) and the
 //!   stop rule that says when it is sure.
+//! - [`locate`]: the belief's mass over source positions finer than a
+//!   cell, the estimate and the mass within a radius of it.
 //! - [`inputs`]: every inbound path as a function of bytes, for the fuzzers.
 //!
 //! The core (`model`, `belief`, `policy`, `eval`) has no I/O and no async
@@ -38,6 +40,7 @@ pub mod flights;
 pub mod grid;
 pub mod inputs;
 pub mod link;
+pub mod locate;
 pub mod mission;
 pub mod model;
 pub mod plot;

@@ -250,15 +250,18 @@ pub fn trace_plot(trace: &Trace, episode: usize, out: &Path) -> Result<(), PlotE
         Some((belief, cell_m)) => HitKernel::for_belief(&trace.model, belief, *cell_m)?,
         None => HitKernel::new(&trace.model)?,
     };
-    trace_plot_with(trace, &kernel, episode, out)
+    trace_plot_with(trace, &kernel, episode, crate::config::StopRule::default().radius_m, out)
 }
 
 /// [`trace_plot`] with the posterior of `kernel`'s belief (a flight log's
-/// own, e.g. the field belief), its 50% and 90% credible regions outlined.
+/// own, e.g. the field belief), its 50% and 90% credible regions outlined,
+/// and the position estimate for a radius of `radius_m` with the disk
+/// that holds 95% of the posterior.
 pub fn trace_plot_with(
     trace: &Trace,
     kernel: &HitKernel,
     episode: usize,
+    radius_m: f64,
     out: &Path,
 ) -> Result<(), PlotError> {
     let steps = trace.episode_steps(episode);
@@ -287,7 +290,9 @@ pub fn trace_plot_with(
         })
         .collect();
     let steps: Vec<&&crate::eval::StepRecord> = steps.iter().filter(|s| s.origin.is_none()).collect();
-    let answer = crate::stop::Answer::of(&belief);
+    let answer = crate::stop::Answer::of(&belief, kernel, radius_m);
+    let radius_95 = crate::locate::PositionMass::of(&belief, kernel).radii(answer.position_ij, &[0.95])[0];
+    let position = (answer.position_ij, radius_95, kernel.cell_m());
     let post = belief.marginal_cell();
     let pmax = post.iter().copied().fold(0.0, f64::max);
     let map = belief.map();
@@ -311,6 +316,7 @@ pub fn trace_plot_with(
         hmax,
         last_step,
         regions,
+        position,
     };
     render(out, (1200, 560), &fig)
 }
@@ -330,6 +336,9 @@ struct TraceFigure {
     last_step: f64,
     /// The 50% and 90% credible regions.
     regions: [Vec<[usize; 2]>; 2],
+    /// The position estimate `[i, j]` (cells), the radius holding 95%
+    /// (cells) and the cell's side (m).
+    position: ([f64; 2], f64, f64),
 }
 
 impl Figure for TraceFigure {
@@ -347,6 +356,7 @@ impl Figure for TraceFigure {
             hmax,
             last_step,
             regions,
+            position,
         } = self;
         let (n, pmax, hmax, last_step) = (*n, *pmax, *hmax, *last_step);
         let (left, right) = root.split_horizontally(root.dim_in_pixel().0 / 2);
@@ -413,6 +423,21 @@ impl Figure for TraceFigure {
             .map_err(draw_err)?
             .label(format!("MAP (flux {}, p={:.2})", map.flux, map.p))
             .legend(|(x, y)| TriangleMarker::new((x + 7, y), 5, MAGENTA.filled()));
+        let ([pi, pj], r95, cell_m) = *position;
+        let disk: Vec<(f64, f64)> = (0..=72)
+            .map(|k| {
+                let a = k as f64 * std::f64::consts::TAU / 72.0;
+                (pj + 0.5 + r95 * a.cos(), pi + 0.5 + r95 * a.sin())
+            })
+            .collect();
+        chart
+            .draw_series(LineSeries::new(disk, WHITE.stroke_width(2)))
+            .map_err(draw_err)?
+            .label(format!("estimate, 95% within {:.1} m", r95 * cell_m))
+            .legend(|(x, y)| Circle::new((x + 7, y), 5, BLACK.stroke_width(2)));
+        chart
+            .draw_series(std::iter::once(Circle::new((pj + 0.5, pi + 0.5), 4, WHITE.filled())))
+            .map_err(draw_err)?;
         chart
             .configure_series_labels()
             .background_style(WHITE.mix(0.8))

@@ -1,14 +1,18 @@
 //! The survey's answer and when it is sure: what a user acts on.
 //!
-//! The answer is the most probable source cell (marginal over flux and the
-//! atmosphere) with its probability, the most probable (cell, flux) with
-//! its own, and the smallest sets of cells that hold 50% and 90% of the
-//! location posterior (credible regions). [`StopTracker`] applies a
+//! The answer is the source position finer than a cell (the estimate of
+//! [`crate::locate`] and the posterior mass within the rule's radius of it),
+//! the most probable source cell (marginal over flux and the atmosphere)
+//! with its probability, the most probable (cell, flux) with its own, and
+//! the smallest sets of cells that hold 50% and 90% of the location
+//! posterior (credible regions). [`StopTracker`] applies a
 //! [`StopRule`] to the answers of successive updates. Pure: the evaluator,
 //! the flying mission and `replay` share it.
 
 use crate::belief::Belief;
 use crate::config::{StopOn, StopRule};
+use crate::locate::PositionMass;
+use crate::model::HitKernel;
 use serde::{Deserialize, Serialize};
 
 /// Why a survey ended, when it ended on its own terms.
@@ -36,6 +40,15 @@ impl SurveyEnd {
 /// The survey's answer after an update.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Answer {
+    /// The position estimate `[i, j]`, cells (cell centres at integers).
+    #[serde(default)]
+    pub position_ij: [f64; 2],
+    /// The radius the position was asked about, cells.
+    #[serde(default)]
+    pub radius_cells: f64,
+    /// The posterior mass within `radius_cells` of `position_ij`.
+    #[serde(default)]
+    pub position_p: f64,
     /// The most probable source cell `[i, j]`, marginal over the flux.
     pub cell: [usize; 2],
     /// Its probability.
@@ -54,14 +67,19 @@ pub struct Answer {
 }
 
 impl Answer {
-    /// The answer of `belief`.
-    pub fn of(belief: &Belief) -> Self {
+    /// The answer of `belief` (over `kernel`'s hypotheses), its position
+    /// for a radius of `radius_m`.
+    pub fn of(belief: &Belief, kernel: &HitKernel, radius_m: f64) -> Self {
+        let at = PositionMass::of(belief, kernel).locate(radius_m / kernel.cell_m());
         let n = belief.grid_size();
         let cells = belief.marginal_cell();
         let order = ranked(&cells);
         let best = order.first().copied().unwrap_or(0);
         let h = belief.map();
         Answer {
+            position_ij: at.ij,
+            radius_cells: at.radius_cells,
+            position_p: at.within_p,
             cell: [best / n, best % n],
             cell_p: cells.get(best).copied().unwrap_or(0.0),
             source_cell: [h.i, h.j],
@@ -75,16 +93,21 @@ impl Answer {
     /// The stated probability of the answer `on` asks for.
     pub fn stated_p(&self, on: StopOn) -> f64 {
         match on {
+            StopOn::Position => self.position_p,
             StopOn::Location => self.cell_p,
             StopOn::Source => self.source_p,
         }
     }
 
-    /// The answer `on` asks for as a key that changes when the answer does.
-    fn key(&self, on: StopOn) -> (usize, usize, usize) {
+    /// Whether the answer `on` asks for is the same as `last`'s: the same
+    /// cell (and flux), or a position that moved less than the radius.
+    fn same_as(&self, last: &Answer, on: StopOn) -> bool {
         match on {
-            StopOn::Location => (self.cell[0], self.cell[1], usize::MAX),
-            StopOn::Source => (self.source_cell[0], self.source_cell[1], self.source_flux_index),
+            StopOn::Position => crate::locate::dist(self.position_ij, last.position_ij) < self.radius_cells,
+            StopOn::Location => self.cell == last.cell,
+            StopOn::Source => {
+                (self.source_cell, self.source_flux_index) == (last.source_cell, last.source_flux_index)
+            }
         }
     }
 }
@@ -116,7 +139,7 @@ fn region(p: &[f64], order: &[usize], mass: f64, n: usize) -> Vec<[usize; 2]> {
 #[derive(Debug, Clone)]
 pub struct StopTracker {
     rule: StopRule,
-    last: Option<(usize, usize, usize)>,
+    last: Option<Answer>,
     held: usize,
 }
 
@@ -129,14 +152,15 @@ impl StopTracker {
     /// Takes the answer after an update; true once it is sure (always false
     /// when the rule is off).
     pub fn update(&mut self, answer: &Answer) -> bool {
-        let key = answer.key(self.rule.on);
-        let confident = answer.stated_p(self.rule.on) >= self.rule.confidence;
-        self.held = match (confident, self.last == Some(key)) {
+        let on = self.rule.on;
+        let confident = answer.stated_p(on) >= self.rule.confidence;
+        let same = self.last.as_ref().is_some_and(|last| answer.same_as(last, on));
+        self.held = match (confident, same) {
             (false, _) => 0,
             (true, true) => self.held + 1,
             (true, false) => 1,
         };
-        self.last = Some(key);
+        self.last = Some(answer.clone());
         self.rule.enabled && self.held >= self.rule.hold_steps
     }
 }
@@ -150,6 +174,9 @@ mod tests {
 
     fn answer(cell: [usize; 2], p: f64, flux: usize, sp: f64) -> Answer {
         Answer {
+            position_ij: [cell[0] as f64, cell[1] as f64],
+            radius_cells: 0.5,
+            position_p: p,
             cell,
             cell_p: p,
             source_cell: cell,
@@ -162,7 +189,7 @@ mod tests {
 
     #[test]
     fn sure_needs_the_same_answer_held_for_hold_steps() {
-        let rule = StopRule { hold_steps: 2, ..StopRule::default() };
+        let rule = StopRule { hold_steps: 2, on: StopOn::Location, ..StopRule::default() };
         let mut t = StopTracker::new(rule);
         assert!(!t.update(&answer([1, 1], 0.96, 0, 0.5)));
         // Another cell at the same confidence starts the count again.
@@ -183,12 +210,31 @@ mod tests {
     }
 
     #[test]
+    fn the_position_rule_holds_while_the_estimate_stays_within_the_radius() {
+        let rule = StopRule { hold_steps: 2, ..StopRule::default() };
+        assert_eq!(rule.on, StopOn::Position);
+        let at =
+            |ij: [f64; 2], p: f64| Answer { position_ij: ij, position_p: p, ..answer([0, 0], 0.1, 0, 0.1) };
+        let mut t = StopTracker::new(rule);
+        assert!(!t.update(&at([3.0, 2.0], 0.96)));
+        // Moved a whole cell: a new answer, the count starts again.
+        assert!(!t.update(&at([4.0, 2.0], 0.97)));
+        // Moved a fifth of a cell (2 m of a 5 m radius): the same answer.
+        assert!(t.update(&at([4.2, 2.0], 0.97)));
+        assert!(!t.update(&at([4.2, 2.0], 0.94)));
+        // The cell's probability is not what the position rule reads.
+        let mut u = StopTracker::new(rule);
+        let sure_cell = Answer { position_p: 0.5, ..answer([1, 1], 0.99, 0, 0.99) };
+        assert!(!u.update(&sure_cell) && !u.update(&sure_cell));
+    }
+
+    #[test]
     fn regions_are_the_smallest_sets_holding_their_mass() {
         let cfg = ModelConfig::default();
         let k = HitKernel::for_belief(&cfg, &BeliefConfig::default(), 10.0).unwrap();
         let (mut b, _) = Belief::replayed(&k, &[[5, 5, 0], [4, 5, 2], [3, 5, 3]]).unwrap();
         b.update(&k, Cell::new(3, 6), 1).unwrap();
-        let a = Answer::of(&b);
+        let a = Answer::of(&b, &k, 5.0);
         let cells = b.marginal_cell();
         let mass = |r: &[[usize; 2]]| r.iter().map(|c| cells[c[0] * 11 + c[1]]).sum::<f64>();
         for (r, m) in [(&a.region_50, 0.5), (&a.region_90, 0.9)] {
@@ -201,7 +247,7 @@ mod tests {
         assert!((a.cell_p - cells[a.cell[0] * 11 + a.cell[1]]).abs() < 1e-15);
         assert!(cells.iter().all(|&q| q <= a.cell_p));
         // The uniform prior's 90% region is 90% of the cells (109 of 121).
-        let u = Answer::of(&Belief::uniform(&k));
+        let u = Answer::of(&Belief::uniform(&k), &k, 5.0);
         assert_eq!(u.region_90.len(), 109);
     }
 }

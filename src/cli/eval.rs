@@ -75,7 +75,7 @@ pub struct EvalArgs {
     /// Field belief: what infotaxis minimises, joint (the whole belief's
     /// entropy) or source (the (cell, flux) marginal's); default: the
     /// config's `belief.objective`.
-    #[arg(long, value_parser = ["joint", "source"])]
+    #[arg(long, value_parser = ["joint", "source", "position"])]
     pub objective: Option<String>,
     /// The true world (default: the config's `[world]`, else the paper's,
     /// the belief's own model).
@@ -104,9 +104,13 @@ pub struct StopArgs {
     /// ... for this many consecutive updates.
     #[arg(long)]
     pub hold_steps: Option<usize>,
-    /// What must be sure: location (the source cell) or source (cell and flux).
-    #[arg(long, value_parser = ["location", "source"])]
+    /// What must be sure: position (the source within --radius-m of the
+    /// estimate), location (the source cell) or source (cell and flux).
+    #[arg(long, value_parser = ["position", "location", "source"])]
     pub stop_on: Option<String>,
+    /// The position rule's radius, metres (default 5).
+    #[arg(long)]
+    pub radius_m: Option<f64>,
     /// The budget: at most this many actions.
     #[arg(long)]
     pub max_steps: Option<usize>,
@@ -126,6 +130,7 @@ impl StopArgs {
         if let Some(on) = &self.stop_on {
             r.on = StopOn::parse(on).unwrap_or_default();
         }
+        r.radius_m = self.radius_m.unwrap_or(r.radius_m);
         r.max_steps = self.max_steps.unwrap_or(r.max_steps);
         r.max_flight_s = self.max_flight_s.unwrap_or(r.max_flight_s);
         r.validate()?;
@@ -229,7 +234,11 @@ impl EvalArgs {
         let mut b = file.belief.clone();
         b.kind = BeliefKind::parse(&self.belief).unwrap_or(BeliefKind::Paper);
         if let Some(o) = &self.objective {
-            b.objective = if o == "source" { Objective::Source } else { Objective::Joint };
+            b.objective = match o.as_str() {
+                "source" => Objective::Source,
+                "position" => Objective::Position,
+                _ => Objective::Joint,
+            };
         }
         b.validate()?;
         Ok(b)

@@ -7,6 +7,30 @@
 use crate::config::{StopOn, StopRule};
 use serde::{Deserialize, Serialize};
 
+/// One survey's position answer against the truth.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PositionOutcome {
+    /// The posterior mass within the rule's radius of the estimate.
+    pub p: f64,
+    /// Distance from the estimate to the true source, metres.
+    pub error_m: f64,
+    /// The source lies within the rule's radius of the estimate.
+    pub right: bool,
+    /// The radii around the estimate holding 50, 90 and 95% of the
+    /// posterior, metres.
+    pub radii_m: [f64; 3],
+}
+
+impl PositionOutcome {
+    /// Whether each of the 50, 90 and 95% disks holds the source.
+    pub fn covered(&self) -> [bool; 3] {
+        self.radii_m.map(|r| self.error_m <= r)
+    }
+}
+
+/// The levels of the position answer's radii.
+pub const RADIUS_LEVELS: [f64; 3] = [0.5, 0.9, 0.95];
+
 /// One survey's answer against the truth.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Outcome {
@@ -29,6 +53,8 @@ pub struct Outcome {
     pub region_50_cells: usize,
     /// Cells in the 90% region.
     pub region_90_cells: usize,
+    /// The position answer.
+    pub position: PositionOutcome,
     /// Actions flown.
     pub steps: usize,
     /// Simulated flight seconds from the first observation to the end, in
@@ -69,6 +95,24 @@ pub struct AnswerReport {
     pub sure_wrong_ci95: [f64; 2],
     /// Right among the answered surveys.
     pub right_among_answered: f64,
+    /// Position answers (the mass within the rule's radius) by stated
+    /// probability.
+    #[serde(default)]
+    pub position_calibration: Vec<StatedBin>,
+    /// Fractions of surveys whose 50, 90 and 95% disks around the estimate
+    /// held the source.
+    #[serde(default)]
+    pub radius_coverage: [f64; 3],
+    /// Mean radii of those disks, metres.
+    #[serde(default)]
+    pub radius_mean_m: [f64; 3],
+    /// Distance from the position estimate to the source at the end, every
+    /// survey, metres.
+    #[serde(default)]
+    pub position_error_m: super::Quantiles,
+    /// ... the answered surveys only (at the stop).
+    #[serde(default)]
+    pub position_error_sure_m: super::Quantiles,
     /// Location answers (the most probable cell) by stated probability.
     pub location_calibration: Vec<StatedBin>,
     /// (cell, flux) answers by stated probability.
@@ -115,6 +159,7 @@ impl AnswerReport {
         let n = outcomes.len();
         let frac = |k: usize| k as f64 / n.max(1) as f64;
         let right = |o: &Outcome| match stop.on {
+            StopOn::Position => o.position.right,
             StopOn::Location => o.right_location,
             StopOn::Source => o.right_source,
         };
@@ -124,6 +169,20 @@ impl AnswerReport {
         let sure_wrong = answered - sure_right;
         let mean = |f: &dyn Fn(&Outcome) -> f64| outcomes.iter().map(f).sum::<f64>() / n.max(1) as f64;
         let flights: Vec<f64> = outcomes.iter().filter_map(|o| o.flight_s).collect();
+        let quantiles = |sure_only: bool| {
+            let mut e: Vec<f64> = outcomes
+                .iter()
+                .filter(|o| o.sure || !sure_only)
+                .map(|o| o.position.error_m)
+                .filter(|x| x.is_finite())
+                .collect();
+            super::Quantiles {
+                median: super::stats::quantile(&mut e, 0.5),
+                p90: super::stats::quantile(&mut e, 0.9),
+            }
+        };
+        let covered = |k: usize| frac(count(&|o| o.position.covered()[k]));
+        let radius = |k: usize| mean(&|o| o.position.radii_m[k]);
         AnswerReport {
             stop,
             answered: frac(answered),
@@ -132,6 +191,11 @@ impl AnswerReport {
             sure_right_ci95: super::stats::wilson95(sure_right, n),
             sure_wrong_ci95: super::stats::wilson95(sure_wrong, n),
             right_among_answered: sure_right as f64 / answered.max(1) as f64,
+            position_calibration: bins(outcomes, |o| (o.position.p, o.position.right)),
+            radius_coverage: [covered(0), covered(1), covered(2)],
+            radius_mean_m: [radius(0), radius(1), radius(2)],
+            position_error_m: quantiles(false),
+            position_error_sure_m: quantiles(true),
             location_calibration: bins(outcomes, |o| (o.location_p, o.right_location)),
             source_calibration: bins(outcomes, |o| (o.source_p, o.right_source)),
             coverage_50: frac(count(&|o| o.in_region_50)),
@@ -146,14 +210,16 @@ impl AnswerReport {
     /// The bins of the rule's answer (location or source).
     pub fn calibration(&self) -> &[StatedBin] {
         match self.stop.on {
+            StopOn::Position => &self.position_calibration,
             StopOn::Location => &self.location_calibration,
             StopOn::Source => &self.source_calibration,
         }
     }
 
-    /// Two lines for a terminal: the answered, right and wrong rates, then
-    /// the calibration bins and the regions' coverage.
-    pub fn lines(&self) -> [String; 2] {
+    /// Three lines for a terminal: the answered, right and wrong rates,
+    /// the calibration bins and the regions' coverage, the position's
+    /// error and its disks' coverage.
+    pub fn lines(&self) -> [String; 3] {
         let bins: Vec<String> = self
             .calibration()
             .iter()
@@ -192,6 +258,20 @@ impl AnswerReport {
                 100.0 * self.coverage_90,
                 self.region_90_cells_mean,
             ),
+            format!(
+                "position (within {} m): error median {:.1} m, p90 {:.1} m at the end ({:.1} m, {:.1} m when sure); 50/90/95% disks hold the source in {:.1}/{:.1}/{:.1}% (mean radii {:.1}/{:.1}/{:.1} m)",
+                s.radius_m,
+                self.position_error_m.median,
+                self.position_error_m.p90,
+                self.position_error_sure_m.median,
+                self.position_error_sure_m.p90,
+                100.0 * self.radius_coverage[0],
+                100.0 * self.radius_coverage[1],
+                100.0 * self.radius_coverage[2],
+                self.radius_mean_m[0],
+                self.radius_mean_m[1],
+                self.radius_mean_m[2],
+            ),
         ]
     }
 }
@@ -211,6 +291,7 @@ mod tests {
             in_region_90: true,
             region_50_cells: 1,
             region_90_cells: 3,
+            position: PositionOutcome { p: p * 0.9, error_m: 3.0, right, radii_m: [2.0, 4.0, 5.0] },
             steps: 10,
             flight_s: None,
         }
@@ -222,7 +303,7 @@ mod tests {
         // must show it (they count right answers whatever the threshold).
         let mut v = vec![outcome(false, 0.3, true); 4];
         v.extend([outcome(true, 0.97, true), outcome(true, 0.96, false), outcome(true, 0.995, true)]);
-        let r = AnswerReport::new(StopRule::default(), &v);
+        let r = AnswerReport::new(StopRule { on: StopOn::Location, ..StopRule::default() }, &v);
         let b = &r.location_calibration;
         assert_eq!((b[0].surveys, b[0].right), (4, 1.0));
         assert!((b[0].stated_p - 0.3).abs() < 1e-12);
@@ -237,5 +318,12 @@ mod tests {
         let s = AnswerReport::new(StopRule { on: StopOn::Source, ..StopRule::default() }, &v);
         assert_eq!((s.sure_right, s.right_among_answered), (0.0, 0.0));
         assert!(std::ptr::eq(s.calibration(), &s.source_calibration[..]));
+        // On the position: the bins read the mass within the radius.
+        let p = AnswerReport::new(StopRule::default(), &v);
+        assert!(std::ptr::eq(p.calibration(), &p.position_calibration[..]));
+        assert_eq!(p.position_calibration[0].surveys, 4);
+        assert_eq!(p.position_calibration[2].surveys, 3);
+        assert_eq!(p.radius_coverage, [0.0, 1.0, 1.0]);
+        assert!((p.position_error_m.median - 3.0).abs() < 1e-12);
     }
 }

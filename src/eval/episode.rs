@@ -78,6 +78,8 @@ pub struct EpisodeResult {
     pub in_region_50: bool,
     /// The 90% credible region holds the true cell.
     pub in_region_90: bool,
+    /// The position answer against the true source.
+    pub position: crate::eval::calibration::PositionOutcome,
 }
 
 /// The episode could not run to its end.
@@ -89,6 +91,26 @@ pub enum EpisodeError {
     /// A Bayes update was refused.
     #[error("belief update failed: {0}")]
     Belief(#[from] BeliefError),
+}
+
+/// The position answer of `belief` against a source at `src` (cells).
+fn position_outcome(
+    belief: &Belief,
+    kernel: &HitKernel,
+    answer: &Answer,
+    src: [f64; 2],
+    cell_m: f64,
+    radius_m: f64,
+) -> crate::eval::calibration::PositionOutcome {
+    let pm = crate::locate::PositionMass::of(belief, kernel);
+    let radii = pm.radii(answer.position_ij, &crate::eval::calibration::RADIUS_LEVELS);
+    let error_m = crate::locate::dist(answer.position_ij, src) * cell_m;
+    crate::eval::calibration::PositionOutcome {
+        p: answer.position_p,
+        error_m,
+        right: error_m <= radius_m,
+        radii_m: [radii[0] * cell_m, radii[1] * cell_m, radii[2] * cell_m],
+    }
 }
 
 /// Draws a hit count from a hit distribution with one uniform number.
@@ -181,7 +203,8 @@ pub fn run_episode_in(
     observe(&mut belief, cell, 0, None, rng)?;
     let budget = stop.budget_steps(cfg.steps);
     let mut tracker = StopTracker::new(*stop);
-    let mut sure = stop.enabled && tracker.update(&Answer::of(&belief));
+    let radius_m = stop.radius_m;
+    let mut sure = stop.enabled && tracker.update(&Answer::of(&belief, kernel, radius_m));
     let mut cumulative = 0.0;
     let mut taken = 0;
     while !sure && taken < budget {
@@ -193,15 +216,16 @@ pub fn run_episode_in(
         observe(&mut belief, cell, step, Some(action), rng)?;
         cumulative += belief.entropy();
         taken = step;
-        sure = stop.enabled && tracker.update(&Answer::of(&belief));
+        sure = stop.enabled && tracker.update(&Answer::of(&belief, kernel, radius_m));
     }
-    let answer = Answer::of(&belief);
+    let answer = Answer::of(&belief, kernel, radius_m);
     let truth_cell = [truth_hyp.i, truth_hyp.j];
     let map = belief.map();
     let right = (map.i, map.j, map.flux_index) == (truth_hyp.i, truth_hyp.j, truth_hyp.flux_index);
     let success = map.p >= cfg.success_threshold && right;
     let src = source.position();
     let location_error_m = (map.i as f64 - src[0]).hypot(map.j as f64 - src[1]) * world.cell_m;
+    let position = position_outcome(&belief, kernel, &answer, src, world.cell_m, radius_m);
     let fluxes = kernel.fluxes();
     Ok(EpisodeResult {
         map_p: map.p,
@@ -214,6 +238,7 @@ pub fn run_episode_in(
         right_source: right,
         in_region_50: answer.region_50.contains(&truth_cell),
         in_region_90: answer.region_90.contains(&truth_cell),
+        position,
         answer,
         truth_eliminated: belief.hypothesis(truth).p <= 0.0,
         atmosphere_posterior: belief.atmosphere_posterior(),

@@ -225,7 +225,10 @@ fn answers(stop: &StopRule, results: &[EpisodeResult]) -> calibration::AnswerRep
         .map(|r| {
             let a = &r.answer;
             calibration::Outcome {
-                sure: stop.counts_as_sure(r.end == crate::stop::SurveyEnd::Sure, a.cell_p, a.source_p),
+                sure: stop.counts_as_sure(
+                    r.end == crate::stop::SurveyEnd::Sure,
+                    [a.position_p, a.cell_p, a.source_p],
+                ),
                 location_p: a.cell_p,
                 right_location: r.right_location,
                 source_p: a.source_p,
@@ -234,6 +237,7 @@ fn answers(stop: &StopRule, results: &[EpisodeResult]) -> calibration::AnswerRep
                 in_region_90: r.in_region_90,
                 region_50_cells: a.region_50.len(),
                 region_90_cells: a.region_90.len(),
+                position: r.position,
                 steps: r.steps_taken,
                 flight_s: None,
             }

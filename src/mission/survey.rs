@@ -37,6 +37,8 @@ pub struct Survey {
     /// Actions the survey may take.
     budget: usize,
     tracker: StopTracker,
+    /// The position rule's radius, metres (the answer's position is for it).
+    radius_m: f64,
     answer: Answer,
     end: Option<SurveyEnd>,
     taken: usize,
@@ -76,7 +78,8 @@ impl Survey {
         let belief = Belief::uniform(&kernel);
         let policy = spec.build(kernel.grid_size(), start, seed);
         Survey {
-            answer: Answer::of(&belief),
+            answer: Answer::of(&belief, &kernel, plan.stop.radius_m),
+            radius_m: plan.stop.radius_m,
             kernel,
             belief,
             policy,
@@ -119,7 +122,7 @@ impl Survey {
         if merged == Merge::Duplicate {
             return Ok(false);
         }
-        self.answer = Answer::of(&self.belief);
+        self.answer = Answer::of(&self.belief, &self.kernel, self.radius_m);
         self.unsettled = true;
         Ok(true)
     }
@@ -138,7 +141,7 @@ impl Survey {
             return false;
         }
         self.belief = Belief::uniform(&kernel);
-        self.answer = Answer::of(&self.belief);
+        self.answer = Answer::of(&self.belief, &self.kernel, self.radius_m);
         self.kernel = kernel;
         true
     }
@@ -191,14 +194,14 @@ impl Survey {
         if let Some((me, set)) = &mut self.shared {
             set.insert(&self.kernel, &mut self.belief, *me, self.taken as u32, cell, hits)?;
             self.taken += 1;
-            self.answer = Answer::of(&self.belief);
+            self.answer = Answer::of(&self.belief, &self.kernel, self.radius_m);
             self.unsettled = true;
             let (entropy, map) = (self.belief.entropy(), self.belief.map());
             return Ok(Observed { hits, clipped: rounded > top, entropy, map });
         }
         self.belief.update(&self.kernel, cell, hits)?;
         self.taken += 1;
-        self.answer = Answer::of(&self.belief);
+        self.answer = Answer::of(&self.belief, &self.kernel, self.radius_m);
         if self.end.is_none() {
             if self.tracker.update(&self.answer) {
                 self.end = Some(SurveyEnd::Sure);
@@ -279,7 +282,13 @@ impl Survey {
             cell_p: a.cell_p,
             region_50: a.region_50.clone(),
             region_90: a.region_90.clone(),
-            position: Some(Box::new(super::position::answer(&self.belief, &self.kernel, map, global))),
+            position: Some(Box::new(super::position::answer(
+                &self.belief,
+                &self.kernel,
+                map,
+                self.radius_m,
+                global,
+            ))),
         }
     }
 

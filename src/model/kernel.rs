@@ -69,6 +69,16 @@ pub struct HitKernel {
     tempered: Option<(Vec<f64>, Vec<f64>)>,
     /// With a meandering plume: how its state moves between readings.
     meander: Option<Meander>,
+    /// The cell's side in metres (what a radius in metres is measured in).
+    cell_m: f64,
+    /// The power every reading's likelihood enters the update with (1 =
+    /// plain Bayes).
+    temper_t: f64,
+    /// The correlation of readings taken at one cell (0 = independent).
+    repeat_rho: f64,
+    /// Over how many of the latest readings a cell's readings count as
+    /// correlated (0 = the whole survey).
+    repeat_window: usize,
 }
 
 /// The meander's Markov chain: between two readings its state stays with
@@ -81,6 +91,10 @@ pub struct Meander {
     /// are consecutive atmospheres).
     pub prior: Vec<f64>,
 }
+
+/// The cell side a kernel made without a survey assumes, metres (the
+/// survey's default `cell_m`).
+pub const DEFAULT_CELL_M: f64 = 10.0;
 
 /// Capped-Poisson probabilities of `0..=cap` hits for mean `mu`, written to
 /// `out[..=cap]` (entries above the cap are set to zero). `mu = inf` puts
@@ -141,8 +155,8 @@ impl HitKernel {
     /// the field belief's with the sensor's position error converted to
     /// cells with `cell_m`, the cell size in metres.
     pub fn for_belief(cfg: &ModelConfig, belief: &BeliefConfig, cell_m: f64) -> Result<Self, KernelError> {
-        match belief.kind {
-            BeliefKind::Paper => Self::new(cfg),
+        let mut k = match belief.kind {
+            BeliefKind::Paper => Self::new(cfg)?,
             BeliefKind::Field => {
                 let caps = auto_caps(cfg)?;
                 let field = FieldLaws::new(cfg, belief, cell_m, &caps);
@@ -152,13 +166,18 @@ impl HitKernel {
                 let law = |p, di, dj, c, col: &mut [f64]| field.law(p, di, dj, c, col);
                 let mut k = Self::build(cfg, vec![top; cfg.fluxes.len()], caps, atmospheres, false, law);
                 k.temper(belief.temper);
+                k.temper_t = belief.temper;
+                k.repeat_rho = belief.repeat_correlation;
+                k.repeat_window = belief.repeat_window;
                 let prior = crate::model::field::meander_prior(belief);
                 if prior.len() > 1 && belief.meander_stay < 1.0 {
                     k.meander = Some(Meander { stay: belief.meander_stay, prior });
                 }
-                Ok(k)
+                k
             }
-        }
+        };
+        k.cell_m = cell_m;
+        Ok(k)
     }
 
     /// Lays out the kernel from `law(plane, di, dj, cap, out)`, which writes
@@ -242,7 +261,41 @@ impl HitKernel {
             packed,
             tempered: None,
             meander: None,
+            cell_m: DEFAULT_CELL_M,
+            temper_t: 1.0,
+            repeat_rho: 0.0,
+            repeat_window: 0,
         }
+    }
+
+    /// Over how many of the latest readings (every member's, in a fleet)
+    /// a cell's earlier readings count for [`Self::repeat_power`]; 0 = the
+    /// whole survey.
+    pub fn repeat_window(&self) -> usize {
+        self.repeat_window
+    }
+
+    /// The power the likelihood of a reading at a cell already sampled
+    /// `earlier` times (within the window) enters the update with, when it differs from the
+    /// first reading's (`temper`): readings at one place share the plume's
+    /// puffs and the model's error there, so with correlation `rho` the
+    /// `n` readings of a cell count as `n / (1 + (n - 1) rho)` independent
+    /// ones and the next adds the difference (an equicorrelated effective
+    /// sample size; it never exceeds `1 / rho` per cell).
+    pub fn repeat_power(&self, earlier: usize) -> Option<f64> {
+        if earlier == 0 || self.repeat_rho <= 0.0 {
+            return None;
+        }
+        let rho = self.repeat_rho;
+        let eff = |n: f64| n / (1.0 + (n - 1.0) * rho);
+        let m = earlier as f64;
+        Some(self.temper_t * (eff(m + 1.0) - eff(m)))
+    }
+
+    /// The cell's side in metres: the survey's `cell_m` for a kernel made
+    /// by [`Self::for_belief`], [`DEFAULT_CELL_M`] for [`Self::new`].
+    pub fn cell_m(&self) -> f64 {
+        self.cell_m
     }
 
     /// The meander's chain, if the belief has one.
