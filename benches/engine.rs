@@ -1,7 +1,9 @@
 //! Criterion benchmarks of the engine's hot paths: kernel build, one Bayes
 //! update, one infotaxis decision, one n-step decision, and a whole episode,
-//! with the paper's belief; and the kernel build, one update and one
-//! infotaxis decision (both objectives) with the default field belief.
+//! with the paper's belief; and the kernel build, one update (first and
+//! repeated reading of a cell), the answer and one infotaxis decision (each
+//! objective) with the default field belief, beside the cell-averaged
+//! field belief that was the default before it.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -9,6 +11,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use plumepilot::config::{BeliefConfig, Objective};
 use plumepilot::eval::{episode_rng, run_episode};
 use plumepilot::policy::{DecisionContext, Infotaxis, NStepInfotaxis, Policy};
+use plumepilot::stop::Answer;
 use plumepilot::{Belief, Cell, HitKernel, ModelConfig};
 use std::hint::black_box;
 
@@ -57,10 +60,11 @@ fn field(c: &mut Criterion) {
     });
     let k = HitKernel::for_belief(&cfg, &bc, 10.0).unwrap();
     let belief = mid_episode(&k);
+    // A cell not sampled before.
     c.bench_function("field_bayes_update", |b| {
         b.iter_batched_ref(
             || belief.clone(),
-            |bel| bel.update(&k, black_box(Cell::new(4, 6)), 3).unwrap(),
+            |bel| bel.update(&k, black_box(Cell::new(4, 7)), 3).unwrap(),
             criterion::BatchSize::SmallInput,
         )
     });
@@ -68,36 +72,44 @@ fn field(c: &mut Criterion) {
     for (name, objective) in [
         ("field_infotaxis_decision", Objective::Joint),
         ("field_source_infotaxis_decision", Objective::Source),
+        ("field_position_infotaxis_decision", Objective::Position),
     ] {
         let mut policy = Infotaxis { objective, ..Infotaxis::default() };
         c.bench_function(name, |b| b.iter(|| policy.decide(black_box(&ctx)).unwrap()));
     }
-    // The field belief before the calibration knobs (Poisson laws, plain
-    // Bayes): the default's negative-binomial laws and tempered update
-    // should cost the same.
-    let plain = BeliefConfig { dispersion: 0.0, temper: 1.0, ..BeliefConfig::default() };
-    let kp = HitKernel::for_belief(&cfg, &plain, 10.0).unwrap();
-    let bp = mid_episode(&kp);
-    c.bench_function("field_plain_bayes_update", |b| {
+    // A repeated reading (the belief sampled (4, 6) once): the powered
+    // likelihood is computed for the update's rows.
+    c.bench_function("field_bayes_update_repeat", |b| {
         b.iter_batched_ref(
-            || bp.clone(),
-            |bel| bel.update(&kp, black_box(Cell::new(4, 6)), 3).unwrap(),
+            || belief.clone(),
+            |bel| bel.update(&k, black_box(Cell::new(4, 6)), 3).unwrap(),
             criterion::BatchSize::SmallInput,
         )
     });
-    let ctx_plain = DecisionContext { kernel: &kp, belief: &bp, cell: Cell::new(4, 6), steps_left: 15 };
-    let mut policy = Infotaxis::default();
-    c.bench_function("field_plain_infotaxis_decision", |b| {
-        b.iter(|| policy.decide(black_box(&ctx_plain)).unwrap())
+    // The answer after each update: the position estimate and its mass
+    // within 5 m, the cell answer and its regions.
+    c.bench_function("field_answer", |b| b.iter(|| Answer::of(black_box(&belief), &k, 5.0)));
+    // The default before the position belief: the cell-averaged field
+    // belief (one hypothesis a cell), 0.8-tempered.
+    let cell = BeliefConfig {
+        source_hypotheses: 1,
+        temper: 0.8,
+        repeat_correlation: 0.0,
+        ..BeliefConfig::default()
+    };
+    let kc = HitKernel::for_belief(&cfg, &cell, 10.0).unwrap();
+    let bcell = mid_episode(&kc);
+    c.bench_function("field_cell_bayes_update", |b| {
+        b.iter_batched_ref(
+            || bcell.clone(),
+            |bel| bel.update(&kc, black_box(Cell::new(4, 6)), 3).unwrap(),
+            criterion::BatchSize::SmallInput,
+        )
     });
-    // 3 x 3 sub-cell source hypotheses: 9 times the hypotheses.
-    let sub = BeliefConfig { source_hypotheses: 3, ..BeliefConfig::default() };
-    let k = HitKernel::for_belief(&cfg, &sub, 10.0).unwrap();
-    let belief = mid_episode(&k);
-    let ctx = DecisionContext { kernel: &k, belief: &belief, cell: Cell::new(4, 6), steps_left: 15 };
+    let ctx_cell = DecisionContext { kernel: &kc, belief: &bcell, cell: Cell::new(4, 6), steps_left: 15 };
     let mut policy = Infotaxis::default();
-    c.bench_function("field_subcell3_infotaxis_decision", |b| {
-        b.iter(|| policy.decide(black_box(&ctx)).unwrap())
+    c.bench_function("field_cell_infotaxis_decision", |b| {
+        b.iter(|| policy.decide(black_box(&ctx_cell)).unwrap())
     });
 }
 

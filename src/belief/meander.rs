@@ -53,6 +53,7 @@ mod tests {
             zero_p: vec![0.0],
             meander_deg: vec![-20.0, 0.0, 20.0],
             meander_stay: stay,
+            source_hypotheses: 1,
             ..BeliefConfig::default()
         };
         HitKernel::for_belief(&ModelConfig::default(), &belief, 10.0).unwrap()

@@ -22,7 +22,12 @@ use serde::{Deserialize, Serialize};
 use wide::f64x4;
 
 mod meander;
+mod repeat;
+mod score;
 mod source;
+mod tensor;
+
+pub use score::drps;
 
 /// A Bayes update that cannot be applied.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -94,6 +99,9 @@ pub struct Belief {
     /// Probability mass of each grid row of each plane (`[plane][i]`).
     row_mass: Vec<f64>,
     entropy: f64,
+    /// The cells (`i * N + j`) of every reading so far, in order, for the
+    /// kernel's [`HitKernel::repeat_power`].
+    visits: Vec<u32>,
 }
 
 /// Rows of hypotheses whose total probability is below this are skipped by
@@ -123,6 +131,7 @@ impl Belief {
             p,
             ln_p,
             row_mass,
+            visits: Vec::new(),
         }
     }
 
@@ -164,14 +173,44 @@ impl Belief {
         if cell.i >= self.n || cell.j >= self.n {
             return Err(BeliefError::CellOutOfRange { i: cell.i, j: cell.j, n: self.n });
         }
-        let (plane, ln_plane) = kernel.update_planes(hits);
+        let visit = (cell.i * self.n + cell.j) as u32;
+        let z = match kernel.repeat_power(repeat::earlier_readings(
+            &self.visits,
+            visit,
+            kernel.repeat_window(),
+        )) {
+            None => {
+                let (plane, ln_plane) = kernel.update_planes(hits);
+                self.apply(kernel, cell, hits, |_, w0, n| (&plane[w0..w0 + n], &ln_plane[w0..w0 + n]))?
+            }
+            Some(power) => {
+                let (plane, ln_plane) = repeat::powered_rows(kernel, cell, hits, power, self.p.len());
+                self.apply(kernel, cell, hits, |b0, _, n| (&plane[b0..b0 + n], &ln_plane[b0..b0 + n]))?
+            }
+        };
+        self.visits.push(visit);
+        self.drift(kernel);
+        Ok(z)
+    }
+
+    /// The two passes of a Bayes update: the normaliser, then the posterior
+    /// with its logarithms, row masses and entropy. `rows(b0, w0, n)` gives
+    /// the likelihood and its logarithm of the belief row starting at `b0`
+    /// (kernel window offset `w0`).
+    fn apply<'k>(
+        &mut self,
+        kernel: &HitKernel,
+        cell: Cell,
+        hits: usize,
+        rows: impl Fn(usize, usize, usize) -> (&'k [f64], &'k [f64]),
+    ) -> Result<f64, BeliefError> {
         let n = self.n;
         // Vector partial sums: a single running sum would make each addition
         // wait for the previous one.
         let mut zv = f64x4::ZERO;
         let mut z_tail = 0.0;
         kernel.for_each_row(cell, |b0, w0| {
-            let (bs, ks) = (&self.p[b0..b0 + n], &plane[w0..w0 + n]);
+            let (bs, ks) = (&self.p[b0..b0 + n], rows(b0, w0, n).0);
             for (b, k) in bs.chunks_exact(4).zip(ks.chunks_exact(4)) {
                 zv = load4(b).mul_add(load4(k), zv);
             }
@@ -192,7 +231,7 @@ impl Belief {
             let mut mass = f64x4::ZERO;
             let mut mass_tail = 0.0;
             let (ps, ls) = (&mut p[b0..b0 + n], &mut ln_p[b0..b0 + n]);
-            let (ks, lks) = (&plane[w0..w0 + n], &ln_plane[w0..w0 + n]);
+            let (ks, lks) = rows(b0, w0, n);
             let quads = ps
                 .chunks_exact_mut(4)
                 .zip(ls.chunks_exact_mut(4))
@@ -218,7 +257,6 @@ impl Belief {
         });
         let cross = cv.reduce_add() + c_tail;
         self.entropy = (-cross).max(0.0);
-        self.drift(kernel);
         Ok(z)
     }
 
@@ -439,32 +477,6 @@ impl Belief {
         m
     }
 
-    /// DRPS per axis against the true hypothesis `truth` (flat index).
-    pub fn drps(&self, truth: usize) -> Drps {
-        let t = self.hypothesis(truth);
-        Drps {
-            i: drps(&self.marginal_i(), t.i),
-            j: drps(&self.marginal_j(), t.j),
-            flux: drps(&self.marginal_flux(), t.flux_index),
-        }
-    }
-
-    /// DRPS per axis divided by the uniform prior's score for the same truth;
-    /// an axis with a single value (nothing to learn) scores 0.
-    pub fn drps_relative(&self, truth: usize) -> Drps {
-        let t = self.hypothesis(truth);
-        let abs = self.drps(truth);
-        let rel = |score: f64, len: usize, idx: usize| {
-            let prior = drps(&vec![1.0 / len as f64; len], idx);
-            if prior > 0.0 { score / prior } else { 0.0 }
-        };
-        Drps {
-            i: rel(abs.i, self.n, t.i),
-            j: rel(abs.j, self.n, t.j),
-            flux: rel(abs.flux, self.fluxes.len(), t.flux_index),
-        }
-    }
-
     /// Expected Manhattan distance, in cells, from `cell` to the source.
     pub fn mean_distance(&self, cell: Cell) -> f64 {
         let n2 = self.n * self.n;
@@ -473,35 +485,6 @@ impl Belief {
             .enumerate()
             .map(|(k, &q)| q * Cell::new((k % n2) / self.n, k % self.n).manhattan(cell) as f64)
             .sum()
-    }
-
-    /// The belief re-centred on the agent in `cell`: `[Nflux][2N-1][2N-1]`
-    /// flat, agent at the centre `(N-1, N-1)`, zeros outside the domain.
-    /// Entry `(f, ci, cj)` is the source `(ci - (N-1) + i, cj - (N-1) + j)`.
-    pub fn centred_tensor(&self, cell: Cell) -> Vec<f64> {
-        let mut out = Vec::new();
-        self.centred_into(cell, &mut out, |p| p);
-        out
-    }
-
-    /// [`Self::centred_tensor`] appended to `out`, each probability passed
-    /// through `convert` (the value net takes `f32`).
-    pub fn centred_into<T: Copy + Default>(&self, cell: Cell, out: &mut Vec<T>, convert: impl Fn(f64) -> T) {
-        let n = self.n;
-        let m = 2 * n - 1;
-        let base = out.len();
-        let probs = self.source_probs();
-        out.resize(base + self.fluxes.len() * m * m, T::default());
-        for f in 0..self.fluxes.len() {
-            for i in 0..n {
-                let ci = i + (n - 1) - cell.i;
-                let src = &probs[(f * n + i) * n..(f * n + i + 1) * n];
-                let start = base + (f * m + ci) * m + (n - 1) - cell.j;
-                for (o, &x) in out[start..start + n].iter_mut().zip(src) {
-                    *o = convert(x);
-                }
-            }
-        }
     }
 }
 
@@ -524,20 +507,6 @@ pub fn entropy_of(p: &[f64]) -> f64 {
 #[inline(always)]
 fn load4(s: &[f64]) -> f64x4 {
     f64x4::from([s[0], s[1], s[2], s[3]])
-}
-
-/// `sum_k (CDF_post(k) - CDF_true(k))^2` for a marginal and the true index.
-pub fn drps(marginal: &[f64], truth: usize) -> f64 {
-    let mut cdf = 0.0;
-    marginal
-        .iter()
-        .enumerate()
-        .map(|(k, &q)| {
-            cdf += q;
-            let step = if k >= truth { 1.0 } else { 0.0 };
-            (cdf - step) * (cdf - step)
-        })
-        .sum()
 }
 
 #[cfg(test)]

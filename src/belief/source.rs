@@ -64,11 +64,54 @@ impl Belief {
         total
     }
 
+    /// Expected entropy of the position marginal (sub-cell and cell; flux
+    /// and the rest of the atmosphere summed out) after sampling from
+    /// `cell`: what the position stop rule asks about.
+    pub fn expected_position_entropy(&self, kernel: &HitKernel, cell: Cell) -> f64 {
+        let n2 = self.n * self.n;
+        let nf = self.fluxes.len();
+        let mut offsets: Vec<[f64; 2]> = Vec::new();
+        let slot: Vec<usize> = kernel
+            .atmospheres()
+            .iter()
+            .map(|a| match offsets.iter().position(|o| *o == a.source_offset_cells) {
+                Some(k) => k,
+                None => {
+                    offsets.push(a.source_offset_cells);
+                    offsets.len() - 1
+                }
+            })
+            .collect();
+        let mut total = 0.0;
+        let target = |b0: usize| slot.get(b0 / n2 / nf).copied().unwrap_or(0) * n2 + b0 % n2;
+        self.for_each_outcome_into(kernel, cell, offsets.len() * n2, target, |m| {
+            let z: f64 = m.iter().sum();
+            if z > 0.0 {
+                total += entropy_of(m) + z * z.ln();
+            }
+        });
+        total.max(0.0)
+    }
+
     /// Calls `f` with `P(k, h | cell)` over the source hypotheses `k`
     /// (atmosphere summed out, unnormalised) for every hit value `h`.
-    fn for_each_outcome(&self, kernel: &HitKernel, cell: Cell, mut f: impl FnMut(&[f64])) {
+    fn for_each_outcome(&self, kernel: &HitKernel, cell: Cell, f: impl FnMut(&[f64])) {
+        let len = self.n * self.n * self.fluxes.len();
+        self.for_each_outcome_into(kernel, cell, len, |b0| b0 % len, f);
+    }
+
+    /// Calls `f` with `P(k, h | cell)` summed into `len` slots, the row
+    /// that starts at hypothesis `b0` into the slots from `target(b0)`,
+    /// for every hit value `h`.
+    fn for_each_outcome_into(
+        &self,
+        kernel: &HitKernel,
+        cell: Cell,
+        len: usize,
+        target: impl Fn(usize) -> usize,
+        mut f: impl FnMut(&[f64]),
+    ) {
         let n = self.n;
-        let len = n * n * self.fluxes.len();
         let mut m = vec![0.0; len];
         for h in 0..kernel.n_hits() {
             m.fill(0.0);
@@ -77,7 +120,7 @@ impl Belief {
                 if self.row_mass[b0 / n] < SKIP_MASS {
                     return;
                 }
-                let t = b0 % len;
+                let t = target(b0);
                 let (out, bs, ks) = (&mut m[t..t + n], &self.p[b0..b0 + n], &plane[w0..w0 + n]);
                 for ((o, b), k) in out.iter_mut().zip(bs).zip(ks) {
                     *o = b.mul_add(*k, *o);

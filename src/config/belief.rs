@@ -51,12 +51,16 @@ pub enum Objective {
     /// The entropy of the (cell, flux) marginal: the atmosphere is learnt
     /// only as far as it helps locate the source.
     Source,
+    /// The entropy of the position marginal (sub-cell and cell): what the
+    /// position stop rule asks; the flux is learnt only as it helps.
+    Position,
 }
 
 /// The `[belief]` table. Absent keys take the documented defaults (the
-/// field belief of a multicopter hovering within half a metre, with
-/// negative-binomial hit laws of dispersion 0.5 and a 0.8-tempered update:
-/// the calibrated default of docs/results.md, "Sure answers").
+/// field belief of a multicopter hovering within half a metre, the
+/// source's position held to a quarter of a cell (4 x 4 sub-cell
+/// hypotheses), negative-binomial hit laws of dispersion 0.5 and plain
+/// Bayes: the position belief of docs/results.md, "Answers in metres").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct BeliefConfig {
@@ -65,9 +69,11 @@ pub struct BeliefConfig {
     /// Source positions per axis within a cell that each hit law averages
     /// over (sub-cell midpoints; 1 = the centre only).
     pub source_points: usize,
-    /// Sub-cell source positions per axis kept as hypotheses (marginalised
-    /// to the cell): 1 (default) averages each law over the whole cell
-    /// instead. K > 1 is better calibrated and costs K² times as much.
+    /// Sub-cell source positions per axis kept as hypotheses: 4 (default)
+    /// holds the source's position to a quarter of a cell, what a position
+    /// answer within a radius needs; 1 averages each law over the whole
+    /// cell (the cell belief; K² times cheaper, and never sure within a
+    /// radius under half a cell).
     pub source_hypotheses: usize,
     /// The sensor's position error about its cell's centre, per axis,
     /// metres (one standard deviation).
@@ -84,13 +90,25 @@ pub struct BeliefConfig {
     /// Probability mixed uniformly over every hit value, so that no reading
     /// has likelihood zero.
     pub floor: f64,
-    /// What infotaxis minimises: `joint` or `source`.
+    /// What infotaxis minimises: `joint`, `source` or `position`.
     pub objective: Objective,
     /// Each reading's likelihood enters the update raised to this power,
     /// in (0, 1]: 1 is plain Bayes; below 1 a reading counts as a fraction
     /// of an independent one, as successive readings of a meandering,
     /// puffing plume are not independent (a tempered or "power" posterior).
     pub temper: f64,
+    /// The correlation of readings taken at one cell, in [0, 1): the
+    /// `n`-th reading there enters the update as the increment of an
+    /// equicorrelated effective sample size, `n / (1 + (n - 1) rho)`, so
+    /// hovering or returning to a cell never adds more than `1 / rho`
+    /// readings' worth of evidence (0 = independent readings). On top of
+    /// `temper`; a fleet's members share the count of each cell.
+    pub repeat_correlation: f64,
+    /// The readings of a cell count as correlated only among the latest
+    /// this many readings (every member's, in a fleet): the plume's puffs
+    /// and meander pass, so a return much later is a fresh reading. 0 =
+    /// the whole survey.
+    pub repeat_window: usize,
     /// Overdispersion of the hit law: each reading's mean varies by a gamma
     /// factor of this squared coefficient of variation (a negative binomial
     /// law, variance `mu + dispersion mu²`); 0 is Poisson. Puffs make
@@ -112,7 +130,7 @@ impl Default for BeliefConfig {
         BeliefConfig {
             kind: BeliefKind::Field,
             source_points: 5,
-            source_hypotheses: 1,
+            source_hypotheses: 4,
             position_sd_m: 0.5,
             wind_factors: vec![0.5, 0.71, 1.0, 1.41, 2.0],
             wind_prior: Vec::new(),
@@ -120,7 +138,9 @@ impl Default for BeliefConfig {
             zero_prior: Vec::new(),
             floor: 1e-3,
             objective: Objective::Joint,
-            temper: 0.8,
+            temper: 1.0,
+            repeat_correlation: 0.0,
+            repeat_window: 0,
             dispersion: 0.5,
             meander_deg: Vec::new(),
             meander_stay: 0.5,
@@ -132,6 +152,13 @@ impl BeliefConfig {
     /// The paper's belief.
     pub fn paper() -> Self {
         BeliefConfig { kind: BeliefKind::Paper, ..BeliefConfig::default() }
+    }
+
+    /// The cell belief: the field belief's default before the position
+    /// belief (one hypothesis a cell, each law averaged over the cell,
+    /// 0.8-tempered), the belief `models/fc-field.onnx` was made for.
+    pub fn cell() -> Self {
+        BeliefConfig { source_hypotheses: 1, temper: 0.8, ..BeliefConfig::default() }
     }
 
     /// Checks every value; the error names the key (`belief.*`) and value.
@@ -177,6 +204,16 @@ impl BeliefConfig {
         }
         if !(self.dispersion.is_finite() && (0.0..=10.0).contains(&self.dispersion)) {
             return Err(invalid("belief.dispersion", self.dispersion, "must be in [0, 10]"));
+        }
+        if !(0.0..1.0).contains(&self.repeat_correlation) {
+            return Err(invalid("belief.repeat_correlation", self.repeat_correlation, "must be in [0, 1)"));
+        }
+        if self.repeat_window > 100_000 {
+            return Err(invalid(
+                "belief.repeat_window",
+                self.repeat_window,
+                "must be at most 100000 readings",
+            ));
         }
         if !(self.temper > 0.0 && self.temper <= 1.0) {
             return Err(invalid("belief.temper", self.temper, "must be in (0, 1]"));

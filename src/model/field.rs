@@ -301,7 +301,8 @@ mod tests {
         let cfg = ModelConfig::default();
         let belief = BeliefConfig::default();
         let k = HitKernel::for_belief(&cfg, &belief, 10.0).unwrap();
-        assert_eq!(k.n_planes(), cfg.fluxes.len() * belief.wind_factors.len() * belief.zero_p.len());
+        let subs = belief.source_hypotheses * belief.source_hypotheses;
+        assert_eq!(k.n_planes(), cfg.fluxes.len() * belief.wind_factors.len() * belief.zero_p.len() * subs);
         let prior: f64 = k.atmospheres().iter().map(|a| a.prior).sum();
         assert!((prior - 1.0).abs() < 1e-12);
         for f in 0..cfg.fluxes.len() {
@@ -349,6 +350,7 @@ mod tests {
             wind_factors: vec![1.0],
             zero_p: vec![0.0],
             floor: 0.0,
+            source_hypotheses: 1,
             ..BeliefConfig::default()
         };
         let subs = BeliefConfig { source_hypotheses: 3, ..one.clone() };
@@ -382,6 +384,7 @@ mod tests {
             zero_p: vec![0.0],
             floor: 0.0,
             dispersion: 0.0,
+            source_hypotheses: 1,
             ..BeliefConfig::default()
         };
         let k = HitKernel::for_belief(&cfg, &belief, 10.0).unwrap();

@@ -1,8 +1,9 @@
 //! Infotaxis: the allowed action of least expected posterior entropy.
 //!
 //! With a field belief the entropy can be the whole belief's (the paper's
-//! objective, atmosphere included) or the (cell, flux) marginal's
-//! ([`Objective::Source`]).
+//! objective, atmosphere included), the (cell, flux) marginal's
+//! ([`Objective::Source`]) or the position marginal's
+//! ([`Objective::Position`]).
 
 use super::{DecisionContext, Policy, PolicyError, argmin_allowed};
 use crate::belief::Belief;
@@ -45,6 +46,7 @@ impl Policy for Infotaxis {
             Ok(match self.objective {
                 Objective::Joint => belief.expected_entropy(kernel, next),
                 Objective::Source => belief.expected_source_entropy(kernel, next),
+                Objective::Position => belief.expected_position_entropy(kernel, next),
             })
         })
     }

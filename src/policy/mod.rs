@@ -211,8 +211,10 @@ impl PolicySpec {
             (PolicyKind::NStep, _) => format!("n-step[depth {}]", self.depth),
             (PolicyKind::Infotaxis, _) => {
                 let mut parts = Vec::new();
-                if self.objective == Objective::Source {
-                    parts.push("source entropy".to_string());
+                match self.objective {
+                    Objective::Source => parts.push("source entropy".to_string()),
+                    Objective::Position => parts.push("position entropy".to_string()),
+                    Objective::Joint => {}
                 }
                 if self.success_steps > 0 {
                     parts.push(format!("success steps {}", self.success_steps));
