@@ -1,5 +1,6 @@
 //! The flying subcommands of the binary: `demo`, `fly`, `replay`.
 
+use crate::cli::answers::{answer_lines, position_verdict};
 use crate::cli::{DemoArgs, FlightsArgs, FlyArgs, LogArgs, ReplayArgs, SimArgs};
 use anyhow::{Context, Result, bail};
 use plumepilot::Cell;
@@ -11,6 +12,7 @@ use plumepilot::mission::flightlog::{LogRecord, read_log};
 use plumepilot::mission::survey::Survey;
 use plumepilot::mission::{self, StepReport};
 use plumepilot::policy::{PolicyKind, PolicySpec};
+use plumepilot::valuenet::matching_belief;
 use std::io::IsTerminal;
 use std::io::Write;
 use tokio_util::sync::CancellationToken;
@@ -64,41 +66,6 @@ fn estimate_line(e: &plumepilot::mission::flightlog::Estimate) -> String {
     )
 }
 
-/// The answer (the most probable cell, marginal over flux) and its credible
-/// regions, two lines.
-fn answer_lines(
-    e: &plumepilot::mission::flightlog::Estimate,
-    map: &plumepilot::mission::grid_map::GridMap,
-) -> String {
-    let cells =
-        |r: &[[usize; 2]]| r.iter().map(|c| format!("({},{})", c[0], c[1])).collect::<Vec<_>>().join(" ");
-    let ne = map.cell_ne_m(Cell::new(e.cell[0], e.cell[1]));
-    format!(
-        "answer:   cell ({}, {}) p={:.3} at N {:.1} m E {:.1} m\nregions:  50% {}   90% {} ({} cells)",
-        e.cell[0],
-        e.cell[1],
-        e.cell_p,
-        ne[0],
-        ne[1],
-        cells(&e.region_50),
-        cells(&e.region_90),
-        e.region_90.len()
-    ) + &position_line(e)
-}
-
-/// The answer in metres, a line (empty for a log written before it).
-fn position_line(e: &plumepilot::mission::flightlog::Estimate) -> String {
-    let Some(p) = &e.position else { return String::new() };
-    let global = match (p.lat_deg, p.lon_deg) {
-        (Some(lat), Some(lon)) => format!(" ({lat:.6}, {lon:.6})"),
-        _ => String::new(),
-    };
-    format!(
-        "\nposition: N {:.1} m E {:.1} m{global}, within {:.1} / {:.1} / {:.1} m at 50/90/95%; flux 90%: {}-{}",
-        p.north_m, p.east_m, p.radius_50_m, p.radius_90_m, p.radius_95_m, p.flux_90[0], p.flux_90[1]
-    )
-}
-
 fn print_step(s: &StepReport) {
     let (i, j, flux, p) = s.map;
     let action = s.action.map_or("end".to_string(), |a| format!("{a:?}"));
@@ -136,10 +103,6 @@ fn simulated(args: &SimArgs) -> Result<(FileConfig, SurveySection)> {
         Some(path) => FileConfig::load(path)?,
         None => FileConfig::default(),
     };
-    if args.drones > 1 {
-        let text = args.config.as_ref().and_then(|p| std::fs::read_to_string(p).ok());
-        base.fleet_belief_default(text.as_deref());
-    }
     if PolicyKind::parse(&args.policy).is_none() {
         bail!(
             "unknown policy {:?}: use infotaxis, n-step, space-aware, random, lawnmower, stay or value-net",
@@ -156,6 +119,17 @@ fn simulated(args: &SimArgs) -> Result<(FileConfig, SurveySection)> {
             let model = args.model.as_ref().or(base.survey.model.as_ref()).context("no model")?;
             let meta = plumepilot::valuenet::read_meta(model)?;
             base.belief.kind = BeliefKind::parse(&meta.signature.belief).unwrap_or(BeliefKind::Paper);
+            // A field net made for the cell belief flies on it (the start-up
+            // check refuses any other mismatch by name).
+            let (sig, cell_m) = (&meta.signature, base.survey.cell_m);
+            let candidates = [base.belief.clone(), plumepilot::config::BeliefConfig::cell()];
+            if base.belief.kind == BeliefKind::Field
+                && let Some(b) = matching_belief(&sig.kernel_sha256, &base.model, cell_m, &candidates)
+                && b != base.belief
+            {
+                eprintln!("note: {} was made for the cell belief: flying it on that belief", model.display());
+                base.belief = b;
+            }
         }
         None => {}
     }
@@ -403,9 +377,10 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
             r => format!("STOPPED ({r})"),
         };
         println!(
-            "{how} after {} steps and {:.0} s of flight: the answer's cell is {}; cell and flux: {} (log {})",
+            "{how} after {} steps and {:.0} s of flight: {}; the answer's cell is {}; cell and flux: {} (log {})",
             m.steps.saturating_sub(1),
             m.flight_s,
+            position_verdict(e, t),
             if right_location { "RIGHT" } else { "WRONG" },
             if result.success { "SUCCESS" } else { "MISS" },
             m.log.display()
@@ -487,11 +462,12 @@ fn demo_fleet(rt: &tokio::runtime::Runtime, opts: &DemoOptions, args: &DemoArgs)
             r => format!("STOPPED ({r})"),
         };
         println!(
-            "{how}: {} drones, {} observations in {:.0} s of flight; beliefs {}; the answer's cell is {}; cell and flux: {}",
+            "{how}: {} drones, {} observations in {:.0} s of flight; beliefs {}; {}; the answer's cell is {}; cell and flux: {}",
             r.drones.len(),
             r.observations,
             r.flight_s,
             if r.beliefs_equal { "EQUAL" } else { "DIFFERENT" },
+            position_verdict(e, t),
             if right_location { "RIGHT" } else { "WRONG" },
             if lead.success { "SUCCESS" } else { "MISS" },
         );
@@ -574,7 +550,7 @@ pub fn replay(args: &ReplayArgs) -> Result<()> {
     if let Some(out) = &args.plot {
         let trace = plumepilot::trace::Trace::from_flight_log(&records)
             .with_context(|| format!("{} has no observations to draw", args.log.display()))?;
-        plumepilot::plot::trace_plot_with(&trace, &kernel, 0, out)?;
+        plumepilot::plot::trace_plot_with(&trace, &kernel, 0, config.survey.stop.radius_m, out)?;
         println!("wrote {}", out.display());
     }
     Ok(())

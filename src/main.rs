@@ -188,7 +188,7 @@ fn write_kernel(args: &KernelArgs) -> Result<()> {
     }
     if kernel.n_planes() != kernel.n_flux() {
         anyhow::bail!(
-            "the trainer takes one atmosphere: set belief.wind_factors = [1.0] and belief.zero_p = [0.0] ({} atmospheres)",
+            "the trainer takes one atmosphere: set belief.wind_factors = [1.0], belief.zero_p = [0.0] and belief.source_hypotheses = 1 ({} atmospheres)",
             kernel.atmospheres().len()
         );
     }

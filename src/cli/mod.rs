@@ -1,5 +1,6 @@
 //! Command-line arguments.
 
+pub mod answers;
 mod eval;
 
 pub use eval::{EvalArgs, StopArgs};

@@ -20,9 +20,6 @@ fn invalid(key: &str, value: impl std::fmt::Debug, reason: &str) -> ConfigError 
     ConfigError::Invalid { key: key.to_string(), value: format!("{value:?}"), reason: reason.to_string() }
 }
 
-/// `belief.source_hypotheses` of a fleet whose config does not set it.
-pub const FLEET_SOURCE_HYPOTHESES: usize = 2;
-
 /// A config file: the model, and the flight daemon's sections. Every
 /// section is optional; `plumepilot eval` uses only `[model]`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -53,28 +50,10 @@ pub struct FileConfig {
 impl FileConfig {
     /// Parses and validates TOML text; `origin` names it in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let mut cfg: FileConfig = toml::from_str(text)
+        let cfg: FileConfig = toml::from_str(text)
             .map_err(|e| ConfigError::Parse { path: origin.to_string(), source: Box::new(e) })?;
-        if cfg.fleet.is_some() {
-            cfg.fleet_belief_default(Some(text));
-        }
         cfg.validate()?;
         Ok(cfg)
-    }
-
-    /// A fleet's belief keeps 2×2 sub-cell source hypotheses
-    /// (`belief.source_hypotheses = 2`) unless `text`, the config file,
-    /// sets the key: a fleet takes two to three times the readings of one
-    /// drone, and without them its sure answers were wrong in 7% of 100
-    /// mock flights against 0% with them (docs/results.md, "Fleet").
-    pub fn fleet_belief_default(&mut self, text: Option<&str>) {
-        let explicit = text
-            .and_then(|t| t.parse::<toml::Table>().ok())
-            .and_then(|t| t.get("belief").and_then(|b| b.get("source_hypotheses")).cloned())
-            .is_some();
-        if !explicit {
-            self.belief.source_hypotheses = FLEET_SOURCE_HYPOTHESES;
-        }
     }
 
     /// Validates every section.

@@ -115,7 +115,7 @@ impl Mission<'_> {
                 waited = paused.elapsed();
             }
             let budget_s = cfg.survey.stop.max_flight_s;
-            if budget_s > 0.0 && !survey.done() && self.flight_s() >= budget_s {
+            if cfg.survey.stop.enabled && budget_s > 0.0 && !survey.done() && self.flight_s() >= budget_s {
                 survey.end_on_time();
             }
             let (action, blocked) = self.fleet_decide(survey, cell).await?;
@@ -157,8 +157,12 @@ impl Mission<'_> {
             let Some(action) = action else {
                 let a = survey.answer();
                 self.event(&format!(
-                    "survey ended ({}): cell ({}, {}) p={:.3}, 90% region {} cells",
+                    "survey ended ({}): the source within {} m of cell ({:.2}, {:.2}) p={:.3}; cell ({}, {}) p={:.3}, 90% region {} cells",
                     survey.end_reason(),
+                    cfg.survey.stop.radius_m,
+                    a.position_ij[0],
+                    a.position_ij[1],
+                    a.position_p,
                     a.cell[0],
                     a.cell[1],
                     a.cell_p,

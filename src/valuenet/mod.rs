@@ -8,4 +8,4 @@ pub mod signature;
 
 pub use net::{CheckPoint, ModelMeta, Objective, ValueNet, ValueNetError, read_meta};
 pub use plans::{Batching, DEFAULT_MAX_BATCH, DEFAULT_MAX_EXACT, NodeTime, Session};
-pub use signature::{Signature, kernel_array, kernel_sha256, world_array};
+pub use signature::{Signature, kernel_array, kernel_sha256, matching_belief, world_array};

@@ -114,7 +114,8 @@ impl Signature {
         // all agree (then a different kernel means a different plume model).
         if out.is_empty() && self.kernel_sha256 != running.kernel_sha256 {
             out.push(format!(
-                "kernel_sha256: model {}, running {}",
+                "kernel_sha256: model {}, running {} (another field belief: a net made for the cell belief, \
+                 like models/fc-field.onnx, needs belief.source_hypotheses = 1 and belief.temper = 0.8)",
                 self.kernel_sha256, running.kernel_sha256
             ));
         }
@@ -155,6 +156,21 @@ pub fn kernel_sha256(kernel: &HitKernel) -> String {
         hasher.update(((p * FINGERPRINT_QUANTUM).round_ties_even() as i64).to_le_bytes());
     }
     hasher.finalize().iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// The first belief of `candidates` whose kernel on `cfg` (cells of
+/// `cell_m`) has the fingerprint `kernel_sha256` of a net: the belief the
+/// net was made for, when it is one of them.
+pub fn matching_belief(
+    kernel_sha256: &str,
+    cfg: &ModelConfig,
+    cell_m: f64,
+    candidates: &[crate::config::BeliefConfig],
+) -> Option<crate::config::BeliefConfig> {
+    candidates.iter().find_map(|b| {
+        let k = HitKernel::for_belief(cfg, b, cell_m).ok()?;
+        (self::kernel_sha256(&k) == kernel_sha256).then(|| b.clone())
+    })
 }
 
 #[cfg(test)]
