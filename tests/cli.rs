@@ -144,7 +144,7 @@ fn eval_reads_the_world_and_belief_tables_and_flags_override_them() {
     let cfg = dir.path().join("c.toml");
     std::fs::write(
         &cfg,
-        "[world]\nsource = \"continuous\"\nposition_sd_m = 0.5\n\n[belief]\nwind_factors = [1.0]\nzero_p = [0.0, 0.3]\n",
+        "[world]\nsource = \"continuous\"\nposition_sd_m = 0.5\n\n[belief]\nwind_factors = [1.0]\nzero_p = [0.0, 0.3]\nsource_hypotheses = 1\n",
     )
     .unwrap();
     let run = |extra: &[&str]| -> Value {

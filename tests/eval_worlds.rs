@@ -61,9 +61,10 @@ fn the_field_belief_holds_where_the_papers_breaks() {
     let cfg = ModelConfig::default();
     let world = World { source: SourcePlacement::Continuous, position_sd_m: 0.5, ..World::default() };
     let paper = HitKernel::new(&cfg).unwrap();
-    // The field belief of the field table (Poisson laws, plain Bayes); the
-    // calibrated default is checked below.
-    let plain = BeliefConfig { dispersion: 0.0, temper: 1.0, ..BeliefConfig::default() };
+    // The field belief of the field table (one hypothesis a cell, Poisson
+    // laws, plain Bayes); the calibrated cell belief is checked below.
+    let plain =
+        BeliefConfig { dispersion: 0.0, temper: 1.0, source_hypotheses: 1, ..BeliefConfig::default() };
     let field = HitKernel::for_belief(&cfg, &plain, world.cell_m).unwrap();
     let (p, _) = evaluate_in(&world, &paper, &cfg, &infotaxis(), 400, 1, false, &|| {}).unwrap();
     let (f, results) = evaluate_in(&world, &field, &cfg, &infotaxis(), 400, 1, false, &|| {}).unwrap();
@@ -85,9 +86,11 @@ fn the_field_belief_holds_where_the_papers_breaks() {
     // finds most sources; the paper's belief keeps its exact results.
     let (fp, _) = evaluate_in(&World::default(), &field, &cfg, &infotaxis(), 400, 1, false, &|| {}).unwrap();
     assert!(fp.success > 0.3, "field belief in the paper's world: {}", fp.success);
-    // The default is slower to be sure and sure less often wrongly: it
-    // never rules the truth out, and ends confidently wrong less often still.
-    let calibrated = HitKernel::for_belief(&cfg, &BeliefConfig::default(), world.cell_m).unwrap();
+    // The calibrated cell belief (negative-binomial laws, 0.8-tempered) is
+    // slower to be sure and sure less often wrongly: it never rules the
+    // truth out, and ends confidently wrong less often still.
+    let cell = BeliefConfig { source_hypotheses: 1, temper: 0.8, ..BeliefConfig::default() };
+    let calibrated = HitKernel::for_belief(&cfg, &cell, world.cell_m).unwrap();
     let (d, results) = evaluate_in(&world, &calibrated, &cfg, &infotaxis(), 400, 1, false, &|| {}).unwrap();
     assert!(results.iter().all(|e| !e.truth_eliminated && e.impossible_readings == 0));
     assert!(d.success > p.success, "default {} against paper {}", d.success, p.success);
@@ -98,7 +101,8 @@ fn the_field_belief_holds_where_the_papers_breaks() {
 fn an_intermittent_world_moves_the_atmosphere_posterior_towards_intermittency() {
     use plumepilot::config::BeliefConfig;
     let cfg = ModelConfig::default();
-    let bc = BeliefConfig::default();
+    // The cell belief: the atmospheres alone, one hypothesis a cell.
+    let bc = BeliefConfig { source_hypotheses: 1, ..BeliefConfig::default() };
     let field = HitKernel::for_belief(&cfg, &bc, 10.0).unwrap();
     let gusty = World { source: SourcePlacement::Continuous, zero_p: 0.4, ..World::default() };
     let (g, _) = evaluate_in(&gusty, &field, &cfg, &infotaxis(), 300, 2, false, &|| {}).unwrap();

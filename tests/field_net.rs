@@ -31,7 +31,7 @@ fn the_trainer_takes_one_atmosphere_only() {
     let out = bin().args(["kernel", "--belief", "field", "--out"]).arg(dir.path()).output().unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("belief.wind_factors = [1.0]") && err.contains("15 atmospheres"), "{err}");
+    assert!(err.contains("belief.wind_factors = [1.0]") && err.contains("240 atmospheres"), "{err}");
 }
 
 #[test]
@@ -40,7 +40,7 @@ fn a_field_net_is_trained_sampled_retargeted_and_flown() {
     let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
     let dir = tempfile::tempdir().unwrap();
     let one = dir.path().join("one-atmosphere.toml");
-    std::fs::write(&one, "[belief]\nwind_factors = [1.0]\nzero_p = [0.0]\n").unwrap();
+    std::fs::write(&one, "[belief]\nwind_factors = [1.0]\nzero_p = [0.0]\nsource_hypotheses = 1\n").unwrap();
     let kernel_dir = dir.path().join("kernel");
     run(bin()
         .args(["kernel", "--belief", "field", "--config"])
@@ -131,7 +131,12 @@ fn a_field_net_is_trained_sampled_retargeted_and_flown() {
     assert!(v[0].is_finite());
     // The same weights: the trained net under its own (one-atmosphere)
     // belief gives the same value on the same input.
-    let one_belief = BeliefConfig { wind_factors: vec![1.0], zero_p: vec![0.0], ..BeliefConfig::default() };
+    let one_belief = BeliefConfig {
+        wind_factors: vec![1.0],
+        zero_p: vec![0.0],
+        source_hypotheses: 1,
+        ..BeliefConfig::default()
+    };
     let one_kernel = HitKernel::for_belief(&cfg, &one_belief, 10.0).unwrap();
     let original = ValueNet::load_for(&trained, &cfg, &one_kernel).unwrap();
     let mut w = Vec::new();

@@ -31,25 +31,25 @@ async fn survey(autopilot: Autopilot, seed: u64) {
     .expect("survey runs");
     let m = &result.mission;
     assert!(m.completed, "{autopilot:?}: {}", m.reason);
-    // The stop rule's end, within its budget of 60 moves.
-    assert!(["sure", "budget: steps"].contains(&m.reason.as_str()), "{autopilot:?}: {}", m.reason);
-    assert!(m.steps <= 61 && (m.reason != "budget: steps" || m.steps == 61), "{}", m.steps);
+    // The stop rule's end, within its budget of 600 s and 150 moves.
+    assert!(
+        ["sure", "budget: steps", "budget: time"].contains(&m.reason.as_str()),
+        "{autopilot:?}: {}",
+        m.reason
+    );
+    assert!(m.steps <= 151 && (m.reason != "budget: steps" || m.steps == 151), "{}", m.steps);
+    assert!(m.reason != "budget: time" || m.flight_s >= 600.0, "{}", m.flight_s);
     assert_eq!(steps.len(), m.steps);
+    let a = &m.estimate;
+    let p = a.position.as_ref().expect("a position answer");
+    assert!(p.radius_50_m > 0.0 && p.radius_50_m <= p.radius_90_m && p.radius_90_m <= p.radius_95_m, "{p:?}");
+    assert!(p.area_50_m2 <= p.area_90_m2 && p.flux_90[0] <= a.flux && a.flux <= p.flux_90[1], "{p:?}");
     if m.reason == "sure" {
-        let a = &m.estimate;
-        assert!(a.cell_p >= 0.95 && steps.len() >= 2, "{a:?}");
-        // A sure cell holds the 50% region alone, and lies in the 90% one.
-        assert!(a.region_50 == vec![a.cell] && a.region_90.contains(&a.cell), "{a:?}");
-        // In metres: a point in that cell, half its mass within a disk of
-        // about half the cell's area, the radii in order.
-        let p = a.position.as_ref().expect("a position answer");
-        let centre = m.map.cell_ne_m(Cell::new(a.cell[0], a.cell[1]));
-        assert!((p.north_m - centre[0]).hypot(p.east_m - centre[1]) < 0.5 * opts.survey.cell_m, "{p:?}");
-        assert!(
-            p.radius_50_m > 2.0 && p.radius_50_m < p.radius_90_m && p.radius_90_m <= p.radius_95_m,
-            "{p:?}"
-        );
-        assert!(p.area_50_m2 < p.area_90_m2 && p.flux_90[0] <= a.flux && a.flux <= p.flux_90[1], "{p:?}");
+        // Sure on position: at least 95% within 5 m of the estimate, so
+        // the 95% disk is no wider than 5 m, and the estimate is in the
+        // grid's area.
+        assert!(p.within_radius_p >= 0.95 && p.radius_95_m <= 5.0 + 1e-9 && steps.len() >= 2, "{p:?}");
+        assert!(m.map.inside([p.north_m, p.east_m], 0.0), "{p:?}");
     }
 
     // The vehicle came home and disarmed.
@@ -148,7 +148,7 @@ fn demo_json_summary_from_the_binary() {
     let again = dir.path().join("again.jsonl");
     demo_binary(&again);
     let first = observations(&read_log(&log).unwrap());
-    assert!(first.len() >= 3 && first.len() <= 61, "{}", first.len());
+    assert!(first.len() >= 3 && first.len() <= 151, "{}", first.len());
     assert_eq!(first, observations(&read_log(&again).unwrap()), "two flights of one seed");
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     for k in ["success", "estimate", "truth", "steps", "log"] {

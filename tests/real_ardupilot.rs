@@ -44,6 +44,7 @@ fn assert_complete(dir: &Path, fly: &str, reasons: &[&str]) -> usize {
     let n = logged_steps(&records).len();
     assert_eq!(logged_steps(&records), (0..n).collect::<Vec<_>>(), "{events}");
     assert!(has_event(&records, "landed and disarmed"), "{events}");
+    assert_sure_on_position(&records);
     // ArduPilot routes the sensor's readings unchanged: none refused, and
     // no second source.
     let (refused, aside) = end_counts(&records);
@@ -76,12 +77,13 @@ fn survey(test: &str, extra: &[(&str, &str)], reasons: &[&str]) -> Option<usize>
     Some(assert_complete(dir, "fly", reasons))
 }
 
-/// The stop rule on a real autopilot: sure before the budget of 60 moves,
-/// then home and disarmed.
+/// The position stop rule on a real autopilot: the source within 5 m of
+/// the estimate at p >= 0.95 before the budget of 150 moves, then home and
+/// disarmed.
 #[test]
 fn real_arducopter_whole_survey_with_infotaxis() {
     let n = survey("real_arducopter_whole_survey_with_infotaxis", &[], &["sure"]);
-    assert!(n.is_none_or(|n| n <= 61), "{n:?} observations");
+    assert!(n.is_none_or(|n| n <= 151), "{n:?} observations");
 }
 
 #[test]
@@ -94,7 +96,7 @@ fn real_arducopter_whole_survey_with_the_value_net() {
         ("policy = \"infotaxis\"", model.as_str()),
         ("kind = \"field\"", "kind = \"paper\""),
         ("hold_steps = 2 ", "hold_steps = 100 "),
-        ("max_flight_s = 0.0", "max_flight_s = 60.0"),
+        ("max_flight_s = 600.0", "max_flight_s = 60.0"),
     ];
     let n = survey("real_arducopter_whole_survey_with_the_value_net", &edits, &["budget: time"]);
     assert!(n.is_none_or(|n| (3..61).contains(&n)), "{n:?} observations");
@@ -222,7 +224,7 @@ fn real_arducopter_sensor_started_before_the_daemon() {
     let _sensor = start_sensor(ns, dir, "tcpout:127.0.0.1:5762", SOURCE_NE);
     // Up and waiting: SERIAL1 opens once SERIAL0 (the daemon) has a client.
     wait_log_line(dir, "sensor", "retrying every second", Duration::from_secs(10));
-    let cfg = ardupilot_config(dir, "tcpout:127.0.0.1:5760", &[("max_steps = 60", "max_steps = 12")]);
+    let cfg = ardupilot_config(dir, "tcpout:127.0.0.1:5760", &[("max_steps = 150", "max_steps = 12")]);
     let mut fly = start_fly(ns, dir, &cfg, &[], "fly");
     let status = wait_exit(&mut fly, FLIGHT, dir, "fly");
     assert!(status.success(), "fly failed:\n{}", tail(dir, "fly", 30));

@@ -27,7 +27,7 @@ fn survey(test: &str, speedup: f64, max_steps: &str, reasons: &[&str], limit: Du
         "px4.toml",
         dir,
         "px4.toml",
-        &[("path = \"/var/lib/plumepilot/flight.jsonl\"", log_line.as_str()), ("max_steps = 60", max_steps)],
+        &[("path = \"/var/lib/plumepilot/flight.jsonl\"", log_line.as_str()), ("max_steps = 150", max_steps)],
     );
     let _px4 = start_px4_at(ns, dir, speedup);
     // About 38 simulated seconds after boot.
@@ -44,6 +44,7 @@ fn survey(test: &str, speedup: f64, max_steps: &str, reasons: &[&str], limit: Du
     let n = logged_steps(&records).len();
     assert_eq!(logged_steps(&records), (0..n).collect::<Vec<_>>(), "{events}");
     assert!(has_event(&records, "landed and disarmed"), "{events}");
+    assert_sure_on_position(&records);
     let (refused, aside) = end_counts(&records);
     assert_eq!(refused.readings.total(), 0, "no reading refused: {refused:?}\n{events}");
     // What was measured against this PX4: it relays every reading.

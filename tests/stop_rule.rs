@@ -30,7 +30,7 @@ fn sure_means_the_rule_held_and_the_budget_is_a_budget() {
     let k = field_kernel(&cfg);
     // The paper's world: sure answers come within the budget.
     let world = World::default();
-    let stop = StopRule { max_steps: 40, ..StopRule::default() };
+    let stop = StopRule { max_steps: 40, on: StopOn::Location, ..StopRule::default() };
     let spec = PolicySpec::default();
     let (report, results) = evaluate_under(&world, &stop, &k, &cfg, &spec, 120, 3, true, &|| {}).unwrap();
     let mut sure = 0;
@@ -43,7 +43,7 @@ fn sure_means_the_rule_held_and_the_budget_is_a_budget() {
                 // The last two updates held p >= 0.95 on the same cell: replay them.
                 let obs: Vec<[usize; 3]> = r.steps.iter().map(|s| [s.cell[0], s.cell[1], s.hits]).collect();
                 let (before, _) = Belief::replayed(&k, &obs[..obs.len() - 1]).unwrap();
-                let a0 = plumepilot::stop::Answer::of(&before);
+                let a0 = plumepilot::stop::Answer::of(&before, &k, 5.0);
                 assert!(a0.cell_p >= 0.95 && a0.cell == r.answer.cell, "{a0:?} then {:?}", r.answer);
                 assert!(r.answer.cell_p >= 0.95);
             }
@@ -134,11 +134,16 @@ async fn a_flight_ends_sure_or_on_its_step_budget() {
     let stop = StopRule { hold_steps: 100, max_steps: 6, ..StopRule::default() };
     let (r, _, events) = fly(stop, 6).await;
     assert_eq!((r.mission.reason.as_str(), r.mission.steps), ("budget: steps", 7), "{events:?}");
-    // The default rule, on a source next to the start: sure long before 60.
-    let (r, records, _) = fly(StopRule::default(), 1).await;
+    // The default rule, on a source next to the start: sure on position
+    // long before the budget, the source within 5 m of the estimate.
+    let (r, records, events) = fly(StopRule::default(), 1).await;
     assert_eq!(r.mission.reason, "sure");
     let e = &r.mission.estimate;
-    assert!(e.cell_p >= 0.95 && e.region_50.first() == Some(&e.cell), "{e:?}");
+    let p = e.position.as_deref().unwrap();
+    assert!(p.within_radius_p >= 0.95 && p.radius_m == 5.0 && p.radius_95_m <= 5.0 + 1e-9, "{p:?}");
+    let off_m = (p.north_m - r.truth.north_m).hypot(p.east_m - r.truth.east_m);
+    assert!(off_m < 5.0, "{off_m} m off: {p:?}");
+    assert!(events.iter().any(|e| e.starts_with("survey ended (sure): the source within 5 m")), "{events:?}");
     let obs: Vec<f64> = records
         .iter()
         .filter_map(|r| match r {
@@ -158,17 +163,33 @@ fn flights_json_carries_each_flights_answer() {
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
-    assert!(stdout.contains("sure (location at p >= 0.95, held 2)"), "{stdout}");
+    assert!(stdout.contains("sure (position at p >= 0.95, held 2)"), "{stdout}");
+    assert!(stdout.contains("position (within 5 m): error median"), "{stdout}");
     let r: serde_json::Value = serde_json::from_str(&stdout[stdout.find('{').unwrap()..]).unwrap();
     for f in r["results"].as_array().unwrap() {
-        for key in ["reason", "steps", "flight_s", "cell_p", "p", "right_location", "right_source"] {
+        for key in
+            ["reason", "steps", "flight_s", "cell_p", "p", "right_location", "right_source", "position_p"]
+        {
             assert!(f.get(key).is_some(), "missing {key} in {f}");
         }
         assert!(f["flight_s"].as_f64().unwrap() > 10.0, "{f}");
+        // The position answer against the truth: right means within 5 m.
+        let err = f["position_error_m"].as_f64().unwrap();
+        assert!(err.is_finite() && err >= 0.0, "{f}");
+        assert_eq!(f["right_position"].as_bool().unwrap(), err <= 5.0, "{f}");
+        let radii: Vec<f64> =
+            f["position_radii_m"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+        assert!(radii[0] <= radii[1] && radii[1] <= radii[2], "{f}");
     }
     let a = &r["answers"];
-    assert_eq!(a["stop"]["max_steps"], 60);
+    assert_eq!(
+        (a["stop"]["max_steps"].as_u64(), a["stop"]["max_flight_s"].as_f64()),
+        (Some(150), Some(600.0))
+    );
+    assert_eq!(a["stop"]["on"], "position");
     assert_eq!(a["location_calibration"].as_array().unwrap().len(), 6);
+    assert_eq!(a["position_calibration"].as_array().unwrap().len(), 6);
+    assert!(a["radius_coverage"].as_array().unwrap().len() == 3);
     assert!(a["flight_s_mean"].as_f64().unwrap() > 10.0);
     // --no-stop flies the paper's 20 moves.
     let out = Command::new(env!("CARGO_BIN_EXE_plumepilot"))
@@ -197,7 +218,7 @@ fn eval_prints_and_writes_the_answers() {
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{stdout}");
-    assert!(stdout.contains("calibration (location answers, right / stated)"), "{stdout}");
+    assert!(stdout.contains("calibration (position answers, right / stated)"), "{stdout}");
     let r: serde_json::Value = serde_json::from_str(&stdout[stdout.find("{\n").unwrap()..]).unwrap();
     assert_eq!(r["answers"]["stop"]["enabled"], true);
     let n: u64 = r["answers"]["source_calibration"]
@@ -207,4 +228,37 @@ fn eval_prints_and_writes_the_answers() {
         .map(|b| b["surveys"].as_u64().unwrap())
         .sum();
     assert_eq!(n, 40);
+}
+
+#[test]
+fn a_log_from_before_the_position_belief_replays_to_its_answer() {
+    // Written by the cell belief (one hypothesis a cell, 0.8-tempered, the
+    // cell stop rule) before the position answer knew its radius: no
+    // `radius_m`, `within_radius_p` or `repeat_*` keys anywhere.
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let log = root.join("tests/data/logs/cell-belief-before-position.jsonl");
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert!(
+        !text.contains("\"radius_m\"")
+            && !text.contains("within_radius_p")
+            && !text.contains("repeat_correlation")
+    );
+    let records = read_log(&log).unwrap();
+    let Some(LogRecord::End { reason, estimate, .. }) = records.last() else { panic!("no end record") };
+    assert_eq!(reason, "sure");
+    let out =
+        Command::new(env!("CARGO_BIN_EXE_plumepilot")).args(["replay", "--json"]).arg(&log).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("warning"), "every logged action is replayed");
+    let e: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!((e["i"].as_u64(), e["j"].as_u64()), (Some(estimate.i as u64), Some(estimate.j as u64)));
+    assert!((e["p"].as_f64().unwrap() - estimate.p).abs() < 1e-12, "{e}");
+    assert!((e["cell_p"].as_f64().unwrap() - estimate.cell_p).abs() < 1e-12, "{e}");
+    // On its own (cell) rule and belief, with today's position answer
+    // beside it: a cell belief never puts more than pi/4 of a cell within
+    // half a cell of a point.
+    let p = &e["position"];
+    assert_eq!(p["radius_m"], 5.0);
+    assert!(p["within_radius_p"].as_f64().unwrap() < std::f64::consts::FRAC_PI_4 + 0.01, "{p}");
 }

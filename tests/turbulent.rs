@@ -23,7 +23,7 @@ async fn turbulent_survey(autopilot: Autopilot, seed: u64) {
         .expect("within two minutes")
         .expect("the survey runs");
     let m = &r.mission;
-    assert!(m.completed && m.steps <= 61, "{autopilot:?} seed {seed}: {}", m.reason);
+    assert!(m.completed && m.steps <= 151, "{autopilot:?} seed {seed}: {}", m.reason);
     let last = r.track.last().unwrap();
     assert!(!last.armed && last.alt_m < 0.2 && last.north_m.hypot(last.east_m) < 2.0, "{last:?}");
     let records = read_log(&log).unwrap();

@@ -39,7 +39,8 @@ fn shipped_models() -> Vec<PathBuf> {
 fn shipped_models_load_match_the_trainer_and_play() {
     let cfg = ModelConfig::default();
     let paper = HitKernel::new(&cfg).unwrap();
-    let field = HitKernel::for_belief(&cfg, &BeliefConfig::default(), 10.0).unwrap();
+    // `fc-field.onnx` was made for the cell belief (one hypothesis a cell).
+    let field = HitKernel::for_belief(&cfg, &BeliefConfig::cell(), 10.0).unwrap();
     for path in shipped_models() {
         // Each net plans on the belief it names (`fc-field.onnx`: the field belief).
         let kernel = match read_meta(&path).unwrap().signature.belief.as_str() {
@@ -369,7 +370,7 @@ fn the_command_line_flies_and_evaluates_a_value_net() {
         .unwrap_or_else(|e| panic!("{e}: {stdout}\n{}", String::from_utf8_lossy(&out.stderr)));
     assert_eq!(summary["completed"], serde_json::json!(true), "{summary}");
     let steps = summary["steps"].as_u64().unwrap_or(0);
-    assert!((2..=61).contains(&steps), "{summary}");
+    assert!((2..=151).contains(&steps), "{summary}");
     assert_eq!(start_record(&log)["config"]["belief"]["kind"], serde_json::json!("paper"));
     // The shipped nets saw the paper's belief: a field belief is refused at
     // start-up, naming why.

@@ -289,6 +289,24 @@ pub fn end_reason(records: &[LogRecord]) -> String {
         .unwrap_or_else(|| "no end record".into())
 }
 
+/// A survey that ended sure ended sure on position: the end record's
+/// answer holds at least 95% of the posterior within its 5 m radius.
+pub fn assert_sure_on_position(records: &[LogRecord]) {
+    if end_reason(records) != "sure" {
+        return;
+    }
+    let position = records.iter().rev().find_map(|r| match r {
+        LogRecord::End { estimate, .. } => estimate.position.clone(),
+        _ => None,
+    });
+    let p = position.expect("a position answer in the end record");
+    assert!(p.radius_m == 5.0 && p.within_radius_p >= 0.95 && p.radius_95_m <= 5.0 + 1e-9, "{p:?}");
+    eprintln!(
+        "sure on position: N {:.1} E {:.1}, p = {:.3} within {} m",
+        p.north_m, p.east_m, p.within_radius_p, p.radius_m
+    );
+}
+
 /// Runs `sitl/tests/python/NAME` with `args` inside `ns` (the pinned
 /// pymavlink of `$PLUMEPILOT_PYTHON`); its stdout, or why it failed.
 pub fn python(ns: &Netns, script: &str, args: &[&str]) -> Result<String, String> {
