@@ -29,6 +29,16 @@ fn pymavlink_monitor_prints_the_live_estimate() {
     out.read_line(&mut first).unwrap();
     let addr = first.trim().strip_prefix("listening ").expect("monitor prints its port").to_string();
     let dir = tempfile::tempdir().unwrap();
+    // The cell belief and its cell rule (60 moves): this test is about the
+    // telemetry, and on the wall clock it must not hang on the position
+    // belief's decision time (about 10 ms a decision, 100 times the cell
+    // belief's) on a loaded 2-core machine.
+    let config = dir.path().join("cell.toml");
+    std::fs::write(
+        &config,
+        "[belief]\nsource_hypotheses = 1\ntemper = 0.8\n\n[survey.stop]\non = \"location\"\nmax_steps = 60\n",
+    )
+    .unwrap();
     let demo = Command::new(env!("CARGO_BIN_EXE_plumepilot"))
         .args([
             "demo",
@@ -47,6 +57,8 @@ fn pymavlink_monitor_prints_the_live_estimate() {
             "--log",
         ])
         .arg(dir.path().join("d.jsonl"))
+        .arg("--config")
+        .arg(&config)
         .output()
         .unwrap();
     assert!(demo.status.success(), "{}", String::from_utf8_lossy(&demo.stderr));

@@ -59,8 +59,9 @@ pub enum Objective {
 /// The `[belief]` table. Absent keys take the documented defaults (the
 /// field belief of a multicopter hovering within half a metre, the
 /// source's position held to a quarter of a cell (4 x 4 sub-cell
-/// hypotheses), negative-binomial hit laws of dispersion 0.5 and plain
-/// Bayes: the position belief of docs/results.md, "Answers in metres").
+/// hypotheses), negative-binomial hit laws of dispersion 0.5 and a
+/// 0.8-tempered update: the position belief of docs/results.md, "Answers in
+/// metres").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct BeliefConfig {
@@ -138,7 +139,7 @@ impl Default for BeliefConfig {
             zero_prior: Vec::new(),
             floor: 1e-3,
             objective: Objective::Joint,
-            temper: 1.0,
+            temper: 0.8,
             repeat_correlation: 0.0,
             repeat_window: 0,
             dispersion: 0.5,
@@ -158,7 +159,7 @@ impl BeliefConfig {
     /// belief (one hypothesis a cell, each law averaged over the cell,
     /// 0.8-tempered), the belief `models/fc-field.onnx` was made for.
     pub fn cell() -> Self {
-        BeliefConfig { source_hypotheses: 1, temper: 0.8, ..BeliefConfig::default() }
+        BeliefConfig { source_hypotheses: 1, ..BeliefConfig::default() }
     }
 
     /// Checks every value; the error names the key (`belief.*`) and value.
