@@ -13,7 +13,9 @@
 mod common;
 
 use common::end_counts;
+use plumepilot::config::StopRule;
 use plumepilot::demo::{DemoOptions, DemoResult};
+use plumepilot::mission::config::SurveySection;
 use plumepilot::mission::flightlog::LogRecord;
 use plumepilot::mission::refusals::Refused;
 use plumepilot_sitl::{Autopilot, ScheduledFault};
@@ -25,12 +27,19 @@ async fn fly(
     faults: &[&str],
 ) -> (DemoResult, Vec<LogRecord>) {
     let faults = faults.iter().map(|f| ScheduledFault::parse(f).unwrap()).collect();
+    // 60 moves, the budget these flights were written for: with 3 s bursts
+    // a survey of the default 150 can meet three hovers in a row whose
+    // reading comes after the silent window and end "sensor silent"
+    // (seed 3, PX4, after 65 observations), which is not what these tests
+    // are about.
+    let stop = StopRule { max_steps: 60, ..StopRule::default() };
     let opts = DemoOptions {
         autopilot,
         seed,
         speedup: 25.0,
         faults,
         autopilot_uptime_s: uptime_s,
+        survey: SurveySection { stop, ..SurveySection::default() },
         ..DemoOptions::default()
     };
     common::fly_demo(opts).await
