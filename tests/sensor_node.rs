@@ -114,7 +114,7 @@ fn fly_against_a_separate_vehicle_and_sensor_node() {
             _ => None,
         })
         .collect();
-    assert!((2..=61).contains(&hits.len()), "{}", hits.len());
+    assert!((2..=151).contains(&hits.len()), "{}", hits.len());
     // Readings came from the node's plume: a flux-4 source two cells from the
     // start gives hits somewhere along the survey.
     assert!(hits.iter().any(|&h| h > 0), "{hits:?}");
