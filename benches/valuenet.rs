@@ -2,7 +2,7 @@
 //! each shipped model (45 successors from a mid-episode belief), at depth 1
 //! (the paper's policy), at depth 1 skipping the net on each move's least
 //! likely outcomes up to 1% of its probability, and, for the FC net, depth 2;
-//! and `fc-field.onnx` at depth 1 on the default field belief.
+//! and `fc-field.onnx` at depth 1 on the cell field belief it was made for.
 //!
 //! Run in the dev profile, which optimises dependencies fully, so tract is
 //! not built a second time: `cargo bench --profile dev --bench valuenet`.
@@ -44,8 +44,9 @@ fn valuenet(c: &mut Criterion) {
             });
         }
     }
-    // The field belief's net on the default field belief (9,075 hypotheses).
-    let field = HitKernel::for_belief(&cfg, &BeliefConfig::default(), 10.0).unwrap();
+    // The field belief's net on the cell field belief it was trained on
+    // (9,075 hypotheses; the default position belief has 16 times more).
+    let field = HitKernel::for_belief(&cfg, &BeliefConfig::cell(), 10.0).unwrap();
     let mut belief = Belief::uniform(&field);
     for (i, j, h) in [(5, 5, 0), (4, 5, 0), (3, 5, 1), (3, 6, 0), (4, 6, 2)] {
         belief.update(&field, Cell::new(i, j), h).unwrap();
