@@ -292,7 +292,9 @@ fn config_files() {
     assert!(accepted >= seeds.len(), "the shipped configs parse");
 }
 
-/// A real flight's log, flown on the paused clock.
+/// A real flight's log, flown on the paused clock on the default belief,
+/// cut to 30 moves: every record kind is there, and each fuzzed input parses
+/// a fifth of a full survey's log.
 fn flown_log() -> Vec<u8> {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("flight.jsonl");
@@ -302,6 +304,13 @@ fn flown_log() -> Vec<u8> {
             seed: 3,
             speedup: 25.0,
             log: log.clone(),
+            survey: plumepilot::mission::config::SurveySection {
+                stop: plumepilot::config::StopRule {
+                    max_steps: 30,
+                    ..plumepilot::config::StopRule::default()
+                },
+                ..plumepilot::mission::config::SurveySection::default()
+            },
             ..plumepilot::demo::DemoOptions::default()
         };
         plumepilot::demo::run(&opts, tokio_util::sync::CancellationToken::new(), |_| {}).await.unwrap();

@@ -20,14 +20,16 @@ use std::process::Command;
 use std::time::Duration;
 use tokio_util::sync::CancellationToken;
 
-fn field_kernel(cfg: &ModelConfig) -> HitKernel {
-    HitKernel::for_belief(cfg, &BeliefConfig::default(), 10.0).unwrap()
+/// The cell field belief: the rule's logic is the same on the default
+/// position belief, at a sixteenth of the cost.
+fn cell_kernel(cfg: &ModelConfig) -> HitKernel {
+    HitKernel::for_belief(cfg, &BeliefConfig::cell(), 10.0).unwrap()
 }
 
 #[test]
 fn sure_means_the_rule_held_and_the_budget_is_a_budget() {
     let cfg = ModelConfig::default();
-    let k = field_kernel(&cfg);
+    let k = cell_kernel(&cfg);
     // The paper's world: sure answers come within the budget.
     let world = World::default();
     let stop = StopRule { max_steps: 40, on: StopOn::Location, ..StopRule::default() };
