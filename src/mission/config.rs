@@ -199,7 +199,8 @@ pub struct LinkSection {
     pub heartbeat_timeout_s: f64,
     /// At start, how long a `tcpout:` autopilot that refuses the connection
     /// is retried (every second), then how long its heartbeat and its
-    /// pre-arm checks are waited for, each, seconds.
+    /// pre-arm checks are waited for, each, seconds (the pre-arm checks at
+    /// least 180 s: a GPS's cold start on the ground).
     pub connect_timeout_s: f64,
     /// After losing the link in flight, wait this long for it to come back, seconds.
     pub lost_wait_s: f64,

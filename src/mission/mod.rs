@@ -209,6 +209,10 @@ const STREAMS: &[(u32, f64)] = &[(32, 10.0), (33, 5.0), (1, 2.0), (245, 2.0)];
 const WIND_ID: u32 = 168;
 /// PX4's wind estimate, WIND_COV.
 const WIND_COV_ID: u32 = 231;
+/// The least time a vehicle on the ground is given to get a position and
+/// pass its pre-arm checks, seconds (`link.connect_timeout_s` if longer).
+/// PX4 SITL under a loaded host has needed more than 60.
+const PREARM_WAIT_S: f64 = 180.0;
 
 struct Mission<'a> {
     cfg: &'a FileConfig,
@@ -519,10 +523,11 @@ impl Mission<'_> {
     ) -> Result<(), Stop> {
         let cfg = self.cfg;
         let min_pct = cfg.survey.min_battery_pct;
-        // A booting autopilot (PX4 SITL needs about 40 s) first gets a
-        // position, then passes its pre-arm checks: arm only after both.
+        // A booting autopilot (PX4 SITL needs 40 to 60 s, a real GPS's
+        // cold start minutes) first gets a position, then passes its
+        // pre-arm checks: arm only after both, waiting on the ground.
         let ready = self
-            .wait(cfg.link.connect_timeout_s.max(60.0), |t| {
+            .wait(cfg.link.connect_timeout_s.max(PREARM_WAIT_S), |t| {
                 t.pos_m.is_some() && t.battery_pct.is_none_or(|b| b >= min_pct) && t.armable()
             })
             .await?;
