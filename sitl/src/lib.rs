@@ -25,6 +25,7 @@
 //! configuration); once running, the world never fails: bad frames are
 //! skipped, as firmware does.
 
+pub mod concentration;
 pub mod config;
 pub mod endpoint;
 pub mod faults;
@@ -188,7 +189,7 @@ pub async fn start(cfg: SitlConfig) -> Result<SitlHandle, SitlError> {
         (None, None)
     };
     #[cfg(not(unix))]
-    let (pty_path, pty_tx): (Option<std::path::PathBuf>, Option<std::sync::mpsc::Sender<u32>>) = (None, None);
+    let (pty_path, pty_tx): (Option<std::path::PathBuf>, Option<std::sync::mpsc::Sender<f64>>) = (None, None);
     let track = Arc::new(Mutex::new(Vec::new()));
     let track_out = track.clone();
     let stop = cancel.clone();
@@ -200,6 +201,15 @@ pub async fn start(cfg: SitlConfig) -> Result<SitlHandle, SitlError> {
         let mut ticker = tokio::time::interval(Duration::from_secs_f64(wall_tick_s));
         ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         let dt_s = wall_tick_s * cfg.speedup / substeps as f64;
+        // Simulated time follows the wall clock times the speed-up, not the
+        // count of ticks: a tick the scheduler delayed (a busy host) is made
+        // up with more steps on the next, so the world's clock (the
+        // sensor's stamps, the autopilot's boot time) does not fall behind
+        // the daemon's, as a real sensor's does not. At most one simulated
+        // second is made up at once.
+        let mut last = tokio::time::Instant::now();
+        let mut owed_s = substeps as f64 * dt_s;
+        let mut first = true;
         let mut seq = [0u8; 256];
         loop {
             tokio::select! {
@@ -211,9 +221,18 @@ pub async fn start(cfg: SitlConfig) -> Result<SitlHandle, SitlError> {
                     break;
                 }
                 _ = ticker.tick() => {
-                    for _ in 0..substeps {
+                    let now = tokio::time::Instant::now();
+                    if !first {
+                        owed_s = (owed_s + (now - last).as_secs_f64() * cfg.speedup).min(1.0);
+                    }
+                    (first, last) = (false, now);
+                    // Whole steps; on time (the paused clock) exactly `substeps`.
+                    let x = owed_s / dt_s;
+                    let steps = if (x - x.round()).abs() < 1e-3 { x.round() } else { x.floor() }.max(0.0) as usize;
+                    for _ in 0..steps {
                         world.step(dt_s);
                     }
+                    owed_s -= steps as f64 * dt_s;
                     faults_tx.send_if_modified(|f| {
                         let now = world.link_faults();
                         let changed = *f != now;
@@ -223,9 +242,9 @@ pub async fn start(cfg: SitlConfig) -> Result<SitlHandle, SitlError> {
                     let _ = snap_tx.send(world.snapshot());
                     let mut t = track_out.lock().unwrap_or_else(PoisonError::into_inner);
                     t.append(&mut world.track);
-                    for hits in world.new_readings.drain(..) {
+                    for value in world.new_readings.drain(..) {
                         if let Some(tx) = &pty_tx {
-                            let _ = tx.send(hits);
+                            let _ = tx.send(value);
                         }
                     }
                 }
