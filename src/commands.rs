@@ -133,6 +133,11 @@ fn simulated(args: &SimArgs) -> Result<(FileConfig, SurveySection)> {
         }
         None => {}
     }
+    match args.sensor.as_deref() {
+        Some("concentration") => base.sensor.kind = plumepilot::mission::config::SensorKind::Concentration,
+        Some(_) => base.sensor.kind = plumepilot::mission::config::SensorKind::Mavlink,
+        None => {}
+    }
     match args.plume.as_deref() {
         Some("filament") => base.world.plume = PlumeModel::Filament,
         Some(_) => base.world.plume = PlumeModel::Mean,
@@ -296,6 +301,7 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
         fleet_slot_spacing_cells: args.sim.fleet_slot_spacing_cells.map(usize::from),
         reboot_member: None,
         autopilot_uptime_s: args.autopilot_uptime_s,
+        serial_sensor: false,
     };
     if !(args.autopilot_uptime_s.is_finite() && args.autopilot_uptime_s >= 0.0) {
         bail!("invalid value for `--autopilot-uptime-s`: {} (must be >= 0)", args.autopilot_uptime_s);

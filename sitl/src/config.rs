@@ -43,6 +43,9 @@ pub struct SensorConfig {
     /// real PX4 does with a NAMED_VALUE_INT it hears (measured against
     /// PX4 1.15.4 SITL; docs/flying.md). ArduPilot routes, never republishes.
     pub px4_relay: bool,
+    /// Report a concentration (NAMED_VALUE_FLOAT `name`, ppm, at the
+    /// concentration sensor's rate) instead of hit counts.
+    pub concentration: Option<crate::concentration::ConcentrationConfig>,
 }
 
 impl Default for SensorConfig {
@@ -55,6 +58,7 @@ impl Default for SensorConfig {
             interval_s: 1.0,
             pty: false,
             px4_relay: true,
+            concentration: None,
         }
     }
 }

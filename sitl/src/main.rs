@@ -2,6 +2,7 @@
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
+use plumepilot_sitl::concentration::ConcentrationConfig;
 use plumepilot_sitl::config::{BatteryConfig, Home, SensorConfig};
 use plumepilot_sitl::filament::PlumeKind;
 use plumepilot_sitl::plume::PlumeConfig;
@@ -84,6 +85,29 @@ struct PlumeArgs {
     /// NAMED_VALUE_FLOAT (real PX4 does).
     #[arg(long)]
     no_px4_relay: bool,
+    /// Report a concentration (NAMED_VALUE_FLOAT, ppm, at --sensor-hz)
+    /// instead of hit counts: whiffs at the plume's hit rate through a
+    /// lagged, noisy, drifting sensor (docs/sitl.md).
+    #[arg(long)]
+    concentration: bool,
+    /// Concentration sensor: clean-air reading, ppm.
+    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
+    background_ppm: f64,
+    /// Concentration sensor: noise of each sample, ppm.
+    #[arg(long, default_value_t = 0.05)]
+    noise_ppm: f64,
+    /// Concentration sensor: response time constant, seconds.
+    #[arg(long, default_value_t = 0.2)]
+    response_s: f64,
+    /// Concentration sensor: background drift, ppm a minute.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    drift_ppm_per_min: f64,
+    /// Concentration sensor: mean height of a whiff, ppm.
+    #[arg(long, default_value_t = 5.0)]
+    whiff_ppm: f64,
+    /// Concentration sensor: samples a second.
+    #[arg(long, default_value_t = 10.0)]
+    sensor_hz: f64,
 }
 
 impl PlumeArgs {
@@ -116,6 +140,15 @@ impl PlumeArgs {
             interval_s: self.sample_s,
             pty: self.sensor_pty,
             px4_relay: !self.no_px4_relay,
+            concentration: self.concentration.then(|| ConcentrationConfig {
+                background_ppm: self.background_ppm,
+                drift_ppm_per_min: self.drift_ppm_per_min,
+                noise_ppm: self.noise_ppm,
+                response_s: self.response_s,
+                whiff_ppm: self.whiff_ppm,
+                rate_hz: self.sensor_hz,
+                ..ConcentrationConfig::default()
+            }),
         }
     }
 }

@@ -7,8 +7,8 @@ use mavlink::dialects::ardupilotmega::{
     ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, COMMAND_ACK_DATA, COMMAND_LONG_DATA, EXTENDED_SYS_STATE_DATA,
     GLOBAL_POSITION_INT_DATA, HEARTBEAT_DATA, HOME_POSITION_DATA, LOCAL_POSITION_NED_DATA, MavAutopilot,
     MavCmd, MavLandedState, MavModeFlag, MavProtocolCapability, MavResult, MavSeverity, MavState,
-    MavSysStatusSensor, MavType, MavVtolState, NAMED_VALUE_INT_DATA, STATUSTEXT_DATA, SYS_STATUS_DATA,
-    WIND_COV_DATA, WIND_DATA,
+    MavSysStatusSensor, MavType, MavVtolState, NAMED_VALUE_FLOAT_DATA, NAMED_VALUE_INT_DATA, STATUSTEXT_DATA,
+    SYS_STATUS_DATA, WIND_COV_DATA, WIND_DATA,
 };
 
 /// AUTOPILOT_VERSION message id.
@@ -54,6 +54,15 @@ pub fn statustext(severity: MavSeverity, text: &str) -> MavMessage {
 /// The gas sensor's reading: `value` hits in the interval ending at `t_s`.
 pub fn named_value_int(name: &str, t_s: f64, value: i32) -> MavMessage {
     MavMessage::NAMED_VALUE_INT(NAMED_VALUE_INT_DATA {
+        time_boot_ms: (t_s * 1000.0).round() as u32,
+        value,
+        name: name.into(),
+    })
+}
+
+/// A NAMED_VALUE_FLOAT stamped `t_s` on the sender's boot clock.
+pub fn named_value_float(name: &str, t_s: f64, value: f32) -> MavMessage {
+    MavMessage::NAMED_VALUE_FLOAT(NAMED_VALUE_FLOAT_DATA {
         time_boot_ms: (t_s * 1000.0).round() as u32,
         value,
         name: name.into(),

@@ -135,7 +135,7 @@ pub async fn start(cfg: SensorNodeConfig) -> Result<SensorNode, SitlError> {
         (None, None)
     };
     #[cfg(not(unix))]
-    let (pty_path, pty_tx): (Option<std::path::PathBuf>, Option<std::sync::mpsc::Sender<u32>>) = (None, None);
+    let (pty_path, pty_tx): (Option<std::path::PathBuf>, Option<std::sync::mpsc::Sender<f64>>) = (None, None);
     let (count_tx, count_rx) = watch::channel(0u64);
     let stop = cancel.clone();
     let task = tokio::spawn(async move {
@@ -161,6 +161,8 @@ pub async fn start(cfg: SensorNodeConfig) -> Result<SensorNode, SitlError> {
         let mut requests = 0u32;
         let mut seq = 0u8;
         let mut published = 0u64;
+        let mut concentration =
+            cfg.sensor.concentration.clone().map(crate::concentration::ConcentrationSensor::new);
         let send = |msg: &MavMessage, sys: u8, seq: &mut u8| {
             let bytes = encode(sys, cfg.sensor.component_id, *seq, msg);
             *seq = seq.wrapping_add(1);
@@ -230,16 +232,28 @@ pub async fn start(cfg: SensorNodeConfig) -> Result<SensorNode, SitlError> {
                         let mu = plume.rate(ne[0], ne[1]);
                         mu_dt += if mu.is_finite() { mu * dt } else { f64::INFINITY };
                         covered += dt;
+                        // The concentration sensor samples the air where it is.
+                        if let Some(c) = &mut concentration
+                            && let Some(ppm) = c.step(dt, mu / cfg.sensor.interval_s, &mut rng)
+                            && vehicle_sys.is_some()
+                        {
+                            send(&messages::named_value_float(&cfg.sensor.name, t, ppm as f32), sys, &mut seq);
+                            if let Some(tx) = &pty_tx {
+                                let _ = tx.send(ppm);
+                            }
+                            published += 1;
+                            let _ = count_tx.send(published);
+                        }
                     }
                     let interval = cfg.sensor.interval_s;
-                    if t - window_start >= interval {
+                    if concentration.is_none() && t - window_start >= interval {
                         let full = covered >= 0.9 * (t - window_start);
                         if full && vehicle_sys.is_some() {
                             let hits = plume.sample(mu_dt / covered, &mut rng);
                             let msg = messages::named_value_int(&cfg.sensor.name, t, hits as i32);
                             send(&msg, sys, &mut seq);
                             if let Some(tx) = &pty_tx {
-                                let _ = tx.send(hits);
+                                let _ = tx.send(f64::from(hits));
                             }
                             published += 1;
                             let _ = count_tx.send(published);

@@ -133,6 +133,12 @@ pub struct SimArgs {
     /// that meander with the wind); default: the config's `world.plume`.
     #[arg(long, value_parser = ["mean", "filament"])]
     pub plume: Option<String>,
+    /// The simulated gas sensor: hits (NAMED_VALUE_INT counts) or
+    /// concentration (ppm samples at 10 Hz, counted into hits by the
+    /// daemon's front end, `[sensor.concentration]`); default: the
+    /// config's `sensor.kind`.
+    #[arg(long, value_parser = ["hits", "concentration"])]
+    pub sensor: Option<String>,
     /// A config file whose [model], [belief], [world], [sensor] and [survey]
     /// sections apply.
     #[arg(long, value_name = "FILE")]

@@ -62,6 +62,10 @@ pub struct DemoOptions {
     /// simulated seconds: its boot clock runs that far ahead of the
     /// sensor's (a sensor switched on once the autopilot was ready).
     pub autopilot_uptime_s: f64,
+    /// The world's sensor prints its readings on a pseudo-terminal and the
+    /// daemon reads them there, as from a serial sensor (`sensor.kind`
+    /// `serial` or `concentration`, with `serial_path` set to it).
+    pub serial_sensor: bool,
 }
 
 impl DemoOptions {
@@ -89,6 +93,7 @@ impl Default for DemoOptions {
             fleet_slot_spacing_cells: None,
             reboot_member: None,
             autopilot_uptime_s: 0.0,
+            serial_sensor: false,
         }
     }
 }
@@ -194,6 +199,11 @@ fn world_config(
         sensor: plumepilot_sitl::SensorConfig {
             name: opts.base.sensor.name.clone(),
             interval_s: opts.base.sensor.sample_s,
+            // A concentration front end gets a concentration sensor
+            // (plumepilot_sitl::concentration, its defaults).
+            concentration: (opts.base.sensor.kind == crate::mission::config::SensorKind::Concentration)
+                .then(plumepilot_sitl::concentration::ConcentrationConfig::default),
+            pty: opts.serial_sensor,
             ..Default::default()
         },
         seed: opts.seed,
@@ -228,6 +238,9 @@ pub async fn run(
     let mut cfg = opts.base.clone();
     cfg.link.autopilot = Endpoint::UdpOut(addr);
     cfg.link.connect_timeout_s = 30.0;
+    if let Some(path) = world.sensor_pty().filter(|_| opts.serial_sensor) {
+        cfg.sensor.serial_path = Some(path.to_path_buf());
+    }
     cfg.survey = SurveySection { origin_ned_m: None, ..opts.survey.clone() };
     cfg.log = LogSection { path: opts.log.clone() };
     let result = mission::fly(&cfg, opts.speedup, None, cancel, on_step).await;

@@ -258,13 +258,18 @@ pub enum SensorKind {
     Mavlink,
     /// One integer per line on a serial port.
     Serial,
+    /// A concentration (ppm, or the sensor's own units), one value a
+    /// sample at the sensor's rate: on `serial_path` one a line, else
+    /// NAMED_VALUE_FLOAT `name` on the autopilot link; counted into hits
+    /// by `[sensor.concentration]` (`sensor::concentration`).
+    Concentration,
 }
 
 /// `[sensor]`: the gas sensor.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SensorSection {
-    /// `mavlink` or `serial`.
+    /// `mavlink`, `serial` or `concentration`.
     pub kind: SensorKind,
     /// NAMED_VALUE name (at most 10 characters).
     pub name: String,
@@ -294,6 +299,8 @@ pub struct SensorSection {
     /// the stamps and uses arrival times. The floor is 0.2 wall seconds of
     /// scheduling jitter.
     pub max_delay_s: f64,
+    /// `kind = "concentration"`: how the stream becomes hits.
+    pub concentration: crate::sensor::concentration::ConcentrationSection,
 }
 
 impl Default for SensorSection {
@@ -310,6 +317,7 @@ impl Default for SensorSection {
             retries: 2,
             max_hits: 1000.0,
             max_delay_s: 1.0,
+            concentration: Default::default(),
         }
     }
 }
@@ -480,6 +488,11 @@ pub fn validate(
     if sensor.kind == SensorKind::Serial && sensor.serial_path.is_none() {
         return Err(invalid("sensor.serial_path", "none", "a serial sensor needs a device path"));
     }
+    sensor.concentration.validate().map_err(|(key, value, reason)| ConfigError::Invalid {
+        key: key.to_string(),
+        value,
+        reason: reason.to_string(),
+    })?;
     positive("sensor.sample_s", sensor.sample_s)?;
     if !(sensor.grace_s.is_finite() && sensor.grace_s >= 0.0) {
         return Err(invalid("sensor.grace_s", sensor.grace_s, "must be finite and >= 0"));

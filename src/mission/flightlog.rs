@@ -146,6 +146,17 @@ pub enum LogRecord {
         /// The observation, with its origin.
         observation: crate::mission::fleet::SharedObservation,
     },
+    /// A concentration sensor's sampling interval: every raw sample, the
+    /// level and the hits counted (`sensor.kind = "concentration"`).
+    Samples {
+        /// Vehicle seconds since the start record, when it arrived.
+        t_s: f64,
+        /// The MAVLink component that sent the samples (`None`: serial).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        component_id: Option<u8>,
+        /// The interval.
+        window: crate::sensor::concentration::Window,
+    },
     /// Something the operator should know (failsafe, mode change, retry).
     Event {
         /// Vehicle seconds since the start record.

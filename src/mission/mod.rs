@@ -27,9 +27,9 @@ use crate::grid::{Action, Cell};
 use crate::link::{self, Flavor, LinkConfig, LinkError, Outbound};
 use crate::model::HitKernel;
 use crate::policy::PolicySpec;
-use crate::sensor::{self, GasSensor, Reading};
+use crate::sensor::Reading;
 use crate::vehicle::{Telemetry, Vehicle};
-use config::{FileConfig, SensorKind};
+use config::FileConfig;
 pub use error::MissionError;
 use flightlog::{Estimate, FlightLog, LogRecord};
 use grid_map::GridMap;
@@ -136,21 +136,7 @@ pub async fn fly(
         _ = cancel.cancelled() => return Err(MissionError::Link(LinkError::Cancelled(endpoint.to_string()))),
         l = opening => l?,
     });
-    let gas: Box<dyn GasSensor> = match cfg.sensor.kind {
-        // In a fleet the other vehicles' sensors are heard too: only our
-        // vehicle's readings count unless the config names a source.
-        SensorKind::Mavlink => Box::new(sensor::MavlinkNamedValue::new(
-            &link,
-            &cfg.sensor.name,
-            cfg.sensor.source_system.or(cfg.fleet.as_ref().map(|f| f.system_id)),
-            cfg.sensor.source_component,
-        )),
-        SensorKind::Serial => {
-            let path = cfg.sensor.serial_path.clone().unwrap_or_default();
-            Box::new(sensor::SerialLine::open(&path, cfg.sensor.baud)?)
-        }
-    };
-    let readings = gas.start(cancel.clone());
+    let readings = open::gas_sensor(cfg, &link, time_scale)?.start(cancel.clone());
     let gcs = open::ground_station(cfg, time_scale, &link, &cancel).await?;
     let fleet = match (&cfg.fleet, fleet_key) {
         (Some(section), Some(key)) => {

@@ -2,11 +2,42 @@
 //! the vehicle's frames relayed to it) and the fleet's.
 
 use super::MissionError;
-use super::config::FileConfig;
+use super::config::{FileConfig, SensorKind};
 use super::fleet::{self, Fleet, FleetSection};
 use crate::link::{self, Link, LinkConfig, Outbound};
+use crate::sensor::{self, GasSensor};
 use std::sync::Arc;
 use tokio_util::sync::CancellationToken;
+
+/// The gas sensor of `[sensor]`, opened (a serial port now, so a wrong
+/// path is an error at start-up).
+pub(super) fn gas_sensor(
+    cfg: &FileConfig,
+    link: &Link,
+    time_scale: f64,
+) -> Result<Box<dyn GasSensor>, MissionError> {
+    let s = &cfg.sensor;
+    // In a fleet the other vehicles' sensors are heard too: only our
+    // vehicle's readings count unless the config names a source.
+    let named = || -> Box<dyn GasSensor> {
+        let system = s.source_system.or(cfg.fleet.as_ref().map(|f| f.system_id));
+        Box::new(sensor::MavlinkNamedValue::new(link, &s.name, system, s.source_component))
+    };
+    let serial = |path: &std::path::Path| -> Result<Box<dyn GasSensor>, MissionError> {
+        Ok(Box::new(sensor::SerialLine::open(path, s.baud)?))
+    };
+    Ok(match (s.kind, &s.serial_path) {
+        (SensorKind::Mavlink, _) => named(),
+        (SensorKind::Serial, path) => serial(path.as_deref().unwrap_or(std::path::Path::new("")))?,
+        (SensorKind::Concentration, path) => {
+            let inner = match path {
+                Some(p) => serial(p)?,
+                None => named(),
+            };
+            Box::new(sensor::Concentration::new(inner, s.concentration.clone(), s.sample_s, time_scale))
+        }
+    })
+}
 
 /// The ground station's link of `[link] gcs`, if any, relaying every frame
 /// of the vehicle's `link` to it until `cancel`.

@@ -37,6 +37,19 @@ impl Mission<'_> {
     /// Whether `r` is the current hover's observation; anything else is
     /// counted, and logged one by one (but readings before take-off).
     pub(super) fn take(&mut self, r: &Reading) -> bool {
+        if let Some(w) = &r.window {
+            // Every raw sample is on record, whatever becomes of the count.
+            let rec = super::flightlog::LogRecord::Samples {
+                t_s: self.t_s(),
+                component_id: r.component_id,
+                window: w.as_ref().clone(),
+            };
+            if let Some(log) = &mut self.log
+                && let Err(e) = log.append(&rec)
+            {
+                tracing::error!(error = %e, "cannot write the flight log");
+            }
+        }
         let Some((relay, used)) = self.of_the_sensor(r) else { return false };
         let s = &self.cfg.sensor;
         let rate = self.vehicle_rate();

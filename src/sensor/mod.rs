@@ -9,12 +9,19 @@
 //!   crate, on its own thread).
 //! - [`Injected`]: readings from any other producer (a simulator in the same
 //!   process, a test).
+//! - [`Concentration`]: a concentration stream (either transport above,
+//!   one value a sample) turned into one hit count per sampling interval
+//!   by [`concentration::HitCounter`].
 //!
 //! A sensor never invents a reading: silence is the mission's to handle.
 
+pub mod concentration;
+
 use crate::link::{Inbound, Link};
+use concentration::{ConcentrationSection, HitCounter, Window};
 use std::io::BufRead;
 use std::path::Path;
+use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::{broadcast, mpsc};
 use tokio::time::Instant;
@@ -25,7 +32,7 @@ use tokio_util::sync::CancellationToken;
 const READING_QUEUE: usize = 256;
 
 /// One sensor reading.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Reading {
     /// Hits counted in the interval (as sent; may be fractional or negative
     /// from a faulty sensor, which the mission rejects).
@@ -36,6 +43,9 @@ pub struct Reading {
     pub sensor_time_ms: Option<u32>,
     /// The MAVLink component that sent it (`None` for a serial sensor).
     pub component_id: Option<u8>,
+    /// From a concentration sensor: the interval's raw samples and the
+    /// level its hits were counted against.
+    pub window: Option<Arc<Window>>,
 }
 
 /// A sensor could not be started.
@@ -94,6 +104,7 @@ impl GasSensor for MavlinkNamedValue {
                                 received: Instant::now(),
                                 sensor_time_ms: Some(time_boot_ms),
                                 component_id: Some(component_id),
+                                window: None,
                             };
                             if tx.send(r).await.is_err() {
                                 break;
@@ -146,6 +157,7 @@ impl GasSensor for SerialLine {
                             received: Instant::now(),
                             sensor_time_ms: None,
                             component_id: None,
+                            window: None,
                         };
                         if tx.blocking_send(r).is_err() {
                             break;
@@ -176,5 +188,68 @@ pub struct Injected(pub mpsc::Receiver<Reading>);
 impl GasSensor for Injected {
     fn start(self: Box<Self>, _cancel: CancellationToken) -> mpsc::Receiver<Reading> {
         self.0
+    }
+}
+
+/// A concentration sensor behind another transport: `inner` delivers one
+/// raw sample a reading (its value in `hits`), and each of its streams (a
+/// MAVLink component, or the serial line) gets its own [`HitCounter`]; one
+/// reading an interval comes out, its count in `hits`, stamped with the
+/// interval's end on the sensor's clock (a serial line's: its arrival on
+/// ours, in vehicle seconds), carrying its [`Window`].
+pub struct Concentration {
+    inner: Box<dyn GasSensor>,
+    cfg: ConcentrationSection,
+    sample_s: f64,
+    time_scale: f64,
+}
+
+impl Concentration {
+    /// The front end over `inner`, for intervals of `sample_s` vehicle
+    /// seconds, at `time_scale` vehicle seconds a wall second.
+    pub fn new(inner: Box<dyn GasSensor>, cfg: ConcentrationSection, sample_s: f64, time_scale: f64) -> Self {
+        Concentration { inner, cfg, sample_s, time_scale }
+    }
+}
+
+impl GasSensor for Concentration {
+    fn start(self: Box<Self>, cancel: CancellationToken) -> mpsc::Receiver<Reading> {
+        let Concentration { inner, cfg, sample_s, time_scale } = *self;
+        let mut raw = inner.start(cancel.clone());
+        let (tx, rx) = mpsc::channel(READING_QUEUE);
+        let t0 = Instant::now();
+        tokio::spawn(async move {
+            let mut streams: Vec<(Option<u8>, HitCounter)> = Vec::new();
+            loop {
+                let sample = tokio::select! {
+                    _ = cancel.cancelled() => break,
+                    r = raw.recv() => r,
+                };
+                let Some(s) = sample else { break };
+                let t_ms = s.sensor_time_ms.map_or_else(
+                    || s.received.saturating_duration_since(t0).as_secs_f64() * time_scale * 1000.0,
+                    f64::from,
+                );
+                let k = match streams.iter().position(|(c, _)| *c == s.component_id) {
+                    Some(k) => k,
+                    None => {
+                        streams.push((s.component_id, HitCounter::new(cfg.clone(), sample_s)));
+                        streams.len() - 1
+                    }
+                };
+                let Some(w) = streams[k].1.push(t_ms, s.hits) else { continue };
+                let out = Reading {
+                    hits: w.reading(),
+                    received: s.received,
+                    sensor_time_ms: Some(w.end_ms),
+                    component_id: s.component_id,
+                    window: Some(Arc::new(w)),
+                };
+                if tx.send(out).await.is_err() {
+                    break;
+                }
+            }
+        });
+        rx
     }
 }

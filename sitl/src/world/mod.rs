@@ -110,9 +110,11 @@ pub struct World {
     out: Vec<(u8, Option<usize>, MavMessage)>,
     sensor_window_s: f64,
     sensor_mu_dt: f64,
+    /// `sensor.concentration`: the sensor that reports ppm instead.
+    concentration: Option<crate::concentration::ConcentrationSensor>,
     pub(crate) readings: u64,
     /// Readings not yet written to the pseudo-terminal.
-    pub(crate) new_readings: Vec<u32>,
+    pub(crate) new_readings: Vec<f64>,
     schedule: Vec<ScheduledFault>,
     pub(crate) track: Vec<TrackPoint>,
     track_next_s: f64,
@@ -166,6 +168,11 @@ impl World {
             out: Vec::new(),
             sensor_window_s: 0.0,
             sensor_mu_dt: 0.0,
+            concentration: cfg
+                .sensor
+                .concentration
+                .clone()
+                .map(crate::concentration::ConcentrationSensor::new),
             readings: 0,
             new_readings: Vec::new(),
             schedule,
@@ -460,6 +467,25 @@ impl World {
         }
         let p = self.vehicle.pos_m;
         let mu = self.plume.rate(p[0], p[1]);
+        if let Some(c) = &mut self.concentration {
+            // Whiffs at the plume's hit rate, a sample at the sensor's own rate.
+            if let Some(ppm) = c.step(dt_s, mu / self.cfg.sensor.interval_s, &mut self.sensor_rng)
+                && self.t_s >= self.sensor_silent_until
+            {
+                self.readings += 1;
+                if self.cfg.sensor.pty {
+                    self.new_readings.push(ppm);
+                }
+                let msg = crate::messages::named_value_float(&self.cfg.sensor.name, self.t_s, ppm as f32);
+                if self.sensor_delay_s > 0.0 {
+                    self.held_readings.push(msg);
+                } else {
+                    self.deliver_reading(msg);
+                }
+            }
+            self.release_readings();
+            return;
+        }
         self.sensor_mu_dt += if mu.is_finite() { mu * dt_s } else { f64::INFINITY };
         self.sensor_window_s += dt_s;
         if self.sensor_window_s + 1e-9 >= self.cfg.sensor.interval_s {
@@ -470,7 +496,7 @@ impl World {
             if self.t_s >= self.sensor_silent_until {
                 self.readings += 1;
                 if self.cfg.sensor.pty {
-                    self.new_readings.push(hits);
+                    self.new_readings.push(f64::from(hits));
                 }
                 let msg = crate::messages::named_value_int(&self.cfg.sensor.name, self.t_s, hits as i32);
                 if self.sensor_delay_s > 0.0 {

@@ -1,0 +1,389 @@
+//! The concentration front end: a gas sensor that reports a concentration
+//! (ppm, or a raw voltage in its own units) at its own rate becomes one hit
+//! count per sampling interval, the reading the belief's likelihood is
+//! written for.
+//!
+//! **The law.** A hit is a *whiff*: the concentration rising above the
+//! background by more than a threshold. Counting rising crossings (not time
+//! above the threshold, not the mean) is what makes the count a count of
+//! encounters with the plume's filaments, the Poisson events of the paper's
+//! Eq. 1: a puff that lingers is one hit, two puffs are two.
+//!
+//! - The **background** `b` and the **noise** `sigma` come from the samples
+//!   of the last `background_s` seconds, from their lower part only, so the
+//!   plume's puffs (which only ever add gas) do not lift them while they
+//!   occupy under 70% of the window: `sigma = (q30 - q10) / 0.7572` and
+//!   `b = q30 + 0.5244 sigma` (the median of Gaussian noise whose 10th and
+//!   30th percentiles are `q10` and `q30`). A slow drift moves both.
+//! - The **level** is `b + threshold`, with `threshold = threshold_ppm` if
+//!   set, else `threshold_sd * sigma`, and never below `min_threshold_ppm`.
+//! - A **hit** is counted when the stream, smoothed over
+//!   [`SMOOTH_SAMPLES`] samples, rises `threshold` above the higher of the
+//!   background and its lowest point since the last whiff; the next whiff
+//!   can count once it has fallen `rearm * threshold` below this one's
+//!   peak. On clean air that is a crossing of `b + threshold`; in a dense
+//!   plume, where whiffs overlap and the stream never returns to the
+//!   background, each new whiff on the last one's tail still counts, and
+//!   noise on a flank does not. No hit is counted before
+//!   [`WARMUP_SAMPLES`] samples over a quarter of `background_s` have set
+//!   the background (the climb to survey altitude takes longer).
+//! - Samples fall into intervals `floor(t / sample_s)` of the sensor's own
+//!   clock (its MAVLink `time_boot_ms`, or the arrival time of a serial
+//!   line); an interval's count is sent when the first sample of a later
+//!   interval arrives, stamped with the interval's end.
+//!
+//! **Refused samples** (counted per interval, logged with it): not finite,
+//! outside `range_ppm`, stale (a stamp that does not advance), and stuck
+//! (the same value `stuck_samples` times in a row: a frozen sensor). An
+//! interval without one good sample is sent as NaN ([`Window::reading`]),
+//! so the mission refuses it on record and treats the sensor as silent.
+
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+
+/// Samples averaged into the stream the whiffs are found in (noise / 1.7).
+pub const SMOOTH_SAMPLES: usize = 3;
+/// Samples that set the background before any hit is counted.
+pub const WARMUP_SAMPLES: usize = 30;
+/// The most samples the background window holds (a fast sensor's window
+/// is cut to its latest samples).
+pub const MAX_WINDOW_SAMPLES: usize = 4096;
+/// A stamp this many intervals before the last one is a restarted sensor
+/// (its intervals start anew), not a stale sample.
+pub const RESTART_INTERVALS: f64 = 5.0;
+
+/// `[sensor.concentration]`: how a concentration stream becomes hits.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ConcentrationSection {
+    /// The threshold above the background, in the sensor's units (ppm);
+    /// unset: `threshold_sd` noise deviations.
+    pub threshold_ppm: Option<f64>,
+    /// The threshold in noise deviations of the background, when
+    /// `threshold_ppm` is unset.
+    pub threshold_sd: f64,
+    /// The least threshold, ppm (a noise-free stream has `sigma = 0`).
+    pub min_threshold_ppm: f64,
+    /// After a whiff, the stream must fall this share of the threshold
+    /// below the whiff's peak before the next rise counts (0 to 1).
+    pub rearm: f64,
+    /// The background's window, seconds of the sensor's clock.
+    pub background_s: f64,
+    /// The sensor's range `[low, high]`, ppm: a sample outside is refused.
+    pub range_ppm: [f64; 2],
+    /// The same value this many times in a row is a stuck sensor (0: never).
+    pub stuck_samples: usize,
+}
+
+impl Default for ConcentrationSection {
+    fn default() -> Self {
+        ConcentrationSection {
+            threshold_ppm: None,
+            threshold_sd: 4.0,
+            min_threshold_ppm: 0.01,
+            rearm: 0.5,
+            background_s: 60.0,
+            range_ppm: [-1000.0, 1.0e6],
+            stuck_samples: 100,
+        }
+    }
+}
+
+impl ConcentrationSection {
+    /// Checks every value; the error names the key and the value.
+    pub fn validate(&self) -> Result<(), (&'static str, String, &'static str)> {
+        let bad = |k: &'static str, v: f64, why: &'static str| Err((k, v.to_string(), why));
+        if let Some(t) = self.threshold_ppm
+            && !(t.is_finite() && t > 0.0)
+        {
+            return bad("sensor.concentration.threshold_ppm", t, "must be above 0");
+        }
+        if !(self.threshold_sd.is_finite() && self.threshold_sd > 0.0) {
+            return bad("sensor.concentration.threshold_sd", self.threshold_sd, "must be above 0");
+        }
+        if !(self.min_threshold_ppm.is_finite() && self.min_threshold_ppm > 0.0) {
+            return bad("sensor.concentration.min_threshold_ppm", self.min_threshold_ppm, "must be above 0");
+        }
+        if !(0.0..1.0).contains(&self.rearm) {
+            return bad("sensor.concentration.rearm", self.rearm, "must be in [0, 1)");
+        }
+        if !(self.background_s.is_finite() && self.background_s > 0.0) {
+            return bad("sensor.concentration.background_s", self.background_s, "must be above 0 s");
+        }
+        let [lo, hi] = self.range_ppm;
+        if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+            return Err((
+                "sensor.concentration.range_ppm",
+                format!("[{lo}, {hi}]"),
+                "must be [low, high], low < high",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Why a concentration sample was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SampleFault {
+    /// NaN or infinite (or a line that is not a number).
+    NotFinite,
+    /// Outside `range_ppm`.
+    OutOfRange,
+    /// Its stamp does not advance past the previous sample's.
+    Stale,
+    /// The same value `stuck_samples` times in a row.
+    Stuck,
+}
+
+/// Refused samples of one interval, by reason.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SampleRefusals {
+    /// Not finite.
+    pub not_finite: u32,
+    /// Outside the range.
+    pub out_of_range: u32,
+    /// Stale stamps.
+    pub stale: u32,
+    /// Stuck values.
+    pub stuck: u32,
+}
+
+impl SampleRefusals {
+    fn bump(&mut self, f: SampleFault) {
+        *match f {
+            SampleFault::NotFinite => &mut self.not_finite,
+            SampleFault::OutOfRange => &mut self.out_of_range,
+            SampleFault::Stale => &mut self.stale,
+            SampleFault::Stuck => &mut self.stuck,
+        } += 1;
+    }
+
+    /// All reasons together.
+    pub fn total(&self) -> u32 {
+        self.not_finite + self.out_of_range + self.stale + self.stuck
+    }
+}
+
+/// One sampling interval of a concentration stream: its raw samples and
+/// the hits counted in it, for the mission and the flight log.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Window {
+    /// The interval's end on the sensor's clock, ms.
+    pub end_ms: u32,
+    /// Rising crossings of the level in the interval (`None`: no good
+    /// sample in it).
+    pub hits: Option<u32>,
+    /// Every sample's stamp on the sensor's clock, ms (refused ones too).
+    pub t_ms: Vec<u32>,
+    /// Every sample as sent (refused ones too; `null` in the log for one
+    /// that was not a finite number).
+    #[serde(with = "finite_or_null")]
+    pub ppm: Vec<f64>,
+    /// The background at the interval's end, ppm (`None` during warm-up).
+    pub background_ppm: Option<f64>,
+    /// The threshold above the background at the interval's end, ppm.
+    pub threshold_ppm: Option<f64>,
+    /// Refused samples.
+    pub refused: SampleRefusals,
+}
+
+/// Turns one stream's samples into one [`Window`] per sampling interval.
+#[derive(Debug, Clone)]
+pub struct HitCounter {
+    cfg: ConcentrationSection,
+    interval_ms: f64,
+    /// Good samples of the background window: (stamp ms, value).
+    recent: VecDeque<(f64, f64)>,
+    /// The same values, sorted, for the quantiles.
+    sorted: Vec<f64>,
+    /// The last samples, for the smoothed stream.
+    last3: VecDeque<f64>,
+    /// The peak of the whiff being counted (`None`: armed for the next).
+    peak: Option<f64>,
+    /// The lowest smoothed value since the stream re-armed.
+    trough: f64,
+    last_t_ms: Option<f64>,
+    last_value: Option<f64>,
+    repeats: usize,
+    open: Option<(i64, Window)>,
+}
+
+impl HitCounter {
+    /// A counter for intervals of `sample_s` seconds.
+    pub fn new(cfg: ConcentrationSection, sample_s: f64) -> Self {
+        HitCounter {
+            cfg,
+            interval_ms: sample_s * 1000.0,
+            recent: VecDeque::new(),
+            sorted: Vec::new(),
+            last3: VecDeque::new(),
+            peak: None,
+            trough: f64::INFINITY,
+            last_t_ms: None,
+            last_value: None,
+            repeats: 0,
+            open: None,
+        }
+    }
+
+    /// The background and the threshold above it now, ppm (`None` during
+    /// warm-up).
+    pub fn level(&self) -> Option<(f64, f64)> {
+        let span_ms = match (self.recent.front(), self.recent.back()) {
+            (Some(a), Some(b)) => b.0 - a.0,
+            _ => 0.0,
+        };
+        if self.sorted.len() < WARMUP_SAMPLES || span_ms < 250.0 * self.cfg.background_s {
+            return None;
+        }
+        let q = |p: f64| {
+            let x = p * (self.sorted.len() - 1) as f64;
+            let (lo, hi) = (x.floor() as usize, x.ceil() as usize);
+            self.sorted[lo] + (self.sorted[hi] - self.sorted[lo]) * (x - lo as f64)
+        };
+        let (q10, q30) = (q(0.1), q(0.3));
+        let sigma = (q30 - q10) / 0.7572;
+        let background = q30 + 0.5244 * sigma;
+        let threshold =
+            self.cfg.threshold_ppm.unwrap_or(self.cfg.threshold_sd * sigma).max(self.cfg.min_threshold_ppm);
+        Some((background, threshold))
+    }
+
+    /// One sample `value` stamped `t_ms` on the sensor's clock; the
+    /// interval it closed, if it is the first of a later one.
+    pub fn push(&mut self, t_ms: f64, value: f64) -> Option<Window> {
+        let restarted = self.last_t_ms.is_some_and(|l| t_ms < l - RESTART_INTERVALS * self.interval_ms);
+        if restarted {
+            self.last_t_ms = None;
+        }
+        let index = (t_ms / self.interval_ms).floor() as i64;
+        let later = self.open.as_ref().is_some_and(|(k, _)| *k != index && (restarted || index > *k));
+        let closed = if later { self.close() } else { None };
+        let fault = self.check(t_ms, value);
+        let counted = fault.is_none() && self.count(value);
+        if fault.is_none() {
+            self.remember(t_ms, value);
+            self.last_t_ms = Some(t_ms);
+        }
+        let end_ms = ((index + 1) as f64 * self.interval_ms).clamp(0.0, f64::from(u32::MAX)) as u32;
+        let (_, w) = self.open.get_or_insert_with(|| (index, Window::empty(end_ms)));
+        w.t_ms.push(t_ms.clamp(0.0, f64::from(u32::MAX)) as u32);
+        w.ppm.push(value);
+        match fault {
+            Some(f) => w.refused.bump(f),
+            None => w.hits = Some(w.hits.unwrap_or(0) + u32::from(counted)),
+        }
+        closed
+    }
+
+    fn check(&mut self, t_ms: f64, value: f64) -> Option<SampleFault> {
+        if !value.is_finite() || !t_ms.is_finite() {
+            return Some(SampleFault::NotFinite);
+        }
+        let [lo, hi] = self.cfg.range_ppm;
+        if !(lo..=hi).contains(&value) {
+            return Some(SampleFault::OutOfRange);
+        }
+        if self.last_t_ms.is_some_and(|l| t_ms <= l) {
+            return Some(SampleFault::Stale);
+        }
+        if self.last_value == Some(value) {
+            self.repeats += 1;
+        } else {
+            (self.last_value, self.repeats) = (Some(value), 1);
+        }
+        (self.cfg.stuck_samples > 0 && self.repeats >= self.cfg.stuck_samples).then_some(SampleFault::Stuck)
+    }
+
+    /// Whether a good sample is a new hit (the level as it stands before it).
+    fn count(&mut self, value: f64) -> bool {
+        self.last3.push_back(value);
+        if self.last3.len() > SMOOTH_SAMPLES {
+            self.last3.pop_front();
+        }
+        let smooth = self.last3.iter().sum::<f64>() / self.last3.len() as f64;
+        let Some((background, threshold)) = self.level() else { return false };
+        match self.peak {
+            Some(peak) => {
+                if smooth < peak - self.cfg.rearm * threshold {
+                    (self.peak, self.trough) = (None, smooth);
+                } else {
+                    self.peak = Some(peak.max(smooth));
+                }
+                false
+            }
+            None => {
+                self.trough = self.trough.min(smooth);
+                let hit = smooth > self.trough.max(background) + threshold;
+                if hit {
+                    self.peak = Some(smooth);
+                }
+                hit
+            }
+        }
+    }
+
+    fn remember(&mut self, t_ms: f64, value: f64) {
+        self.recent.push_back((t_ms, value));
+        let at = self.sorted.partition_point(|&v| v < value);
+        self.sorted.insert(at, value);
+        let horizon = t_ms - self.cfg.background_s * 1000.0;
+        while let Some(&(t, v)) = self.recent.front() {
+            if t >= horizon && self.recent.len() <= MAX_WINDOW_SAMPLES {
+                break;
+            }
+            self.recent.pop_front();
+            if let Ok(i) = self.sorted.binary_search_by(|x| x.total_cmp(&v)) {
+                self.sorted.remove(i);
+            }
+        }
+    }
+
+    /// Closes the open interval: its count (NaN without a good sample) and
+    /// the level it ended on.
+    fn close(&mut self) -> Option<Window> {
+        let (_, mut w) = self.open.take()?;
+        let level = self.level();
+        (w.background_ppm, w.threshold_ppm) = (level.map(|l| l.0), level.map(|l| l.1));
+        Some(w)
+    }
+}
+
+impl Window {
+    fn empty(end_ms: u32) -> Self {
+        Window {
+            end_ms,
+            hits: None,
+            t_ms: Vec::new(),
+            ppm: Vec::new(),
+            background_ppm: None,
+            threshold_ppm: None,
+            refused: SampleRefusals::default(),
+        }
+    }
+
+    /// The interval's count as a reading: NaN without a good sample, for
+    /// the mission to refuse on record.
+    pub fn reading(&self) -> f64 {
+        self.hits.map_or(f64::NAN, f64::from)
+    }
+}
+
+/// JSON has no NaN: a sample that was not a finite number is `null`.
+mod finite_or_null {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &[f64], s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(v.iter().map(|x| x.is_finite().then_some(*x)))
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+        let v: Vec<Option<f64>> = Vec::deserialize(d)?;
+        Ok(v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect())
+    }
+}
+
+#[cfg(test)]
+#[path = "concentration_tests.rs"]
+mod tests;
