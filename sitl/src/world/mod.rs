@@ -472,16 +472,8 @@ impl World {
             if let Some(ppm) = c.step(dt_s, mu / self.cfg.sensor.interval_s, &mut self.sensor_rng)
                 && self.t_s >= self.sensor_silent_until
             {
-                self.readings += 1;
-                if self.cfg.sensor.pty {
-                    self.new_readings.push(ppm);
-                }
                 let msg = crate::messages::named_value_float(&self.cfg.sensor.name, self.t_s, ppm as f32);
-                if self.sensor_delay_s > 0.0 {
-                    self.held_readings.push(msg);
-                } else {
-                    self.deliver_reading(msg);
-                }
+                self.publish(msg, ppm);
             }
             self.release_readings();
             return;
@@ -494,20 +486,26 @@ impl World {
             self.sensor_mu_dt = 0.0;
             let hits = self.plume.sample(mean, &mut self.sensor_rng);
             if self.t_s >= self.sensor_silent_until {
-                self.readings += 1;
-                if self.cfg.sensor.pty {
-                    self.new_readings.push(f64::from(hits));
-                }
                 let msg = crate::messages::named_value_int(&self.cfg.sensor.name, self.t_s, hits as i32);
-                if self.sensor_delay_s > 0.0 {
-                    self.held_readings.push(msg);
-                } else {
-                    self.deliver_reading(msg);
-                }
+                self.publish(msg, f64::from(hits));
             }
         }
         // After this step's reading: a burst carries one reading just taken.
         self.release_readings();
+    }
+
+    /// A reading `msg` (its value `value` for the pseudo-terminal) leaves
+    /// the sensor: now, or with the next burst under the sensor-delay fault.
+    fn publish(&mut self, msg: MavMessage, value: f64) {
+        self.readings += 1;
+        if self.cfg.sensor.pty {
+            self.new_readings.push(value);
+        }
+        if self.sensor_delay_s > 0.0 {
+            self.held_readings.push(msg);
+        } else {
+            self.deliver_reading(msg);
+        }
     }
 
     /// A reading reaches the autopilot's links: PX4 sends its own copy
