@@ -95,3 +95,43 @@ async fn a_concentration_sensor_over_mavlink_flies_a_survey() {
 async fn a_concentration_sensor_on_a_serial_line_flies_a_survey() {
     concentration_survey(true).await;
 }
+
+/// The front end's count against the whiffs that arrived, at fixed whiff
+/// rates, through the simulated sensor at its defaults: the efficiency
+/// curve docs/results.md quotes (`cargo test --test concentration
+/// efficiency -- --nocapture` prints it).
+#[test]
+fn the_count_against_the_whiff_rate() {
+    use plumepilot::sensor::concentration::{ConcentrationSection, HitCounter};
+    use plumepilot_sitl::concentration::{ConcentrationConfig, ConcentrationSensor};
+    use rand::SeedableRng;
+    let mut efficiency = Vec::new();
+    for rate_hz in [0.05, 0.25, 0.5, 1.0, 2.0, 3.0, 5.0, 8.0] {
+        let mut sensor = ConcentrationSensor::new(ConcentrationConfig::default());
+        let mut counter = HitCounter::new(ConcentrationSection::default(), 1.0);
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
+        let (dt_s, seconds) = (0.02, 2000.0);
+        let mut counted = 0.0;
+        for k in 0..(seconds / dt_s) as usize {
+            // No whiffs during the background's warm-up.
+            let r = if k as f64 * dt_s < 30.0 { 0.0 } else { rate_hz };
+            if let Some(ppm) = sensor.step(dt_s, r, &mut rng)
+                && let Some(w) = counter.push(k as f64 * dt_s * 1000.0, ppm)
+            {
+                counted += w.reading();
+            }
+        }
+        let e = counted / (rate_hz * (seconds - 30.0));
+        let (b, t) = counter.level().unwrap();
+        eprintln!(
+            "whiffs {rate_hz} /s: counted {:.2} /s, efficiency {e:.2}; background {b:.2} ppm, threshold {t:.2} ppm",
+            counted / (seconds - 30.0)
+        );
+        efficiency.push(e);
+    }
+    // Isolated whiffs are mostly counted (the lost ones are the smallest,
+    // under the threshold after the sensor's lag), and the count never
+    // exceeds the whiffs. Above one whiff a second it falls
+    // (docs/results.md, "A concentration sensor").
+    assert!(efficiency[0] > 0.8 && efficiency.iter().all(|&e| e <= 1.05), "{efficiency:?}");
+}
