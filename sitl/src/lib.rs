@@ -209,7 +209,6 @@ pub async fn start(cfg: SitlConfig) -> Result<SitlHandle, SitlError> {
         // second is made up at once.
         let mut last = tokio::time::Instant::now();
         let mut owed_s = substeps as f64 * dt_s;
-        let mut first = true;
         let mut seq = [0u8; 256];
         loop {
             tokio::select! {
@@ -222,10 +221,9 @@ pub async fn start(cfg: SitlConfig) -> Result<SitlHandle, SitlError> {
                 }
                 _ = ticker.tick() => {
                     let now = tokio::time::Instant::now();
-                    if !first {
-                        owed_s = (owed_s + (now - last).as_secs_f64() * cfg.speedup).min(1.0);
-                    }
-                    (first, last) = (false, now);
+                    // The first tick completes at once: it steps `substeps`.
+                    owed_s = (owed_s + (now - last).as_secs_f64() * cfg.speedup).min(1.0);
+                    last = now;
                     // Whole steps; on time (the paused clock) exactly `substeps`.
                     let x = owed_s / dt_s;
                     let steps = if (x - x.round()).abs() < 1e-3 { x.round() } else { x.floor() }.max(0.0) as usize;

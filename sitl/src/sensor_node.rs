@@ -168,6 +168,15 @@ pub async fn start(cfg: SensorNodeConfig) -> Result<SensorNode, SitlError> {
             *seq = seq.wrapping_add(1);
             let _ = out_tx.send(Outgoing { bytes: Arc::new(bytes), origin: None, port: None });
         };
+        // A reading leaves: on the link, on the pseudo-terminal, in the count.
+        let publish = |msg: &MavMessage, value: f64, sys: u8, seq: &mut u8, published: &mut u64| {
+            send(msg, sys, seq);
+            if let Some(tx) = &pty_tx {
+                let _ = tx.send(value);
+            }
+            *published += 1;
+            let _ = count_tx.send(*published);
+        };
         loop {
             tokio::select! {
                 _ = stop.cancelled() => break,
@@ -237,12 +246,8 @@ pub async fn start(cfg: SensorNodeConfig) -> Result<SensorNode, SitlError> {
                             && let Some(ppm) = c.step(dt, mu / cfg.sensor.interval_s, &mut rng)
                             && vehicle_sys.is_some()
                         {
-                            send(&messages::named_value_float(&cfg.sensor.name, t, ppm as f32), sys, &mut seq);
-                            if let Some(tx) = &pty_tx {
-                                let _ = tx.send(ppm);
-                            }
-                            published += 1;
-                            let _ = count_tx.send(published);
+                            let msg = messages::named_value_float(&cfg.sensor.name, t, ppm as f32);
+                            publish(&msg, ppm, sys, &mut seq, &mut published);
                         }
                     }
                     let interval = cfg.sensor.interval_s;
@@ -251,12 +256,7 @@ pub async fn start(cfg: SensorNodeConfig) -> Result<SensorNode, SitlError> {
                         if full && vehicle_sys.is_some() {
                             let hits = plume.sample(mu_dt / covered, &mut rng);
                             let msg = messages::named_value_int(&cfg.sensor.name, t, hits as i32);
-                            send(&msg, sys, &mut seq);
-                            if let Some(tx) = &pty_tx {
-                                let _ = tx.send(f64::from(hits));
-                            }
-                            published += 1;
-                            let _ = count_tx.send(published);
+                            publish(&msg, f64::from(hits), sys, &mut seq, &mut published);
                         } else {
                             tracing::debug!(covered, "window without a fresh position: no reading");
                         }

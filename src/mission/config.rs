@@ -488,11 +488,7 @@ pub fn validate(
     if sensor.kind == SensorKind::Serial && sensor.serial_path.is_none() {
         return Err(invalid("sensor.serial_path", "none", "a serial sensor needs a device path"));
     }
-    sensor.concentration.validate().map_err(|(key, value, reason)| ConfigError::Invalid {
-        key: key.to_string(),
-        value,
-        reason: reason.to_string(),
-    })?;
+    sensor.concentration.validate()?;
     positive("sensor.sample_s", sensor.sample_s)?;
     if !(sensor.grace_s.is_finite() && sensor.grace_s >= 0.0) {
         return Err(invalid("sensor.grace_s", sensor.grace_s, "must be finite and >= 0"));

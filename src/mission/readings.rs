@@ -39,16 +39,12 @@ impl Mission<'_> {
     pub(super) fn take(&mut self, r: &Reading) -> bool {
         if let Some(w) = &r.window {
             // Every raw sample is on record, whatever becomes of the count.
-            let rec = super::flightlog::LogRecord::Samples {
+            let window = w.as_ref().clone();
+            self.append(&super::flightlog::LogRecord::Samples {
                 t_s: self.t_s(),
                 component_id: r.component_id,
-                window: w.as_ref().clone(),
-            };
-            if let Some(log) = &mut self.log
-                && let Err(e) = log.append(&rec)
-            {
-                tracing::error!(error = %e, "cannot write the flight log");
-            }
+                window,
+            });
         }
         let Some((relay, used)) = self.of_the_sensor(r) else { return false };
         let s = &self.cfg.sensor;
@@ -201,9 +197,14 @@ impl Mission<'_> {
     /// per reading set aside, several a step).
     pub(super) fn log_only(&mut self, what: &str) {
         tracing::debug!(t_s = self.t_s(), "{what}");
-        let rec = super::flightlog::LogRecord::Event { t_s: self.t_s(), what: what.to_string() };
+        self.append(&super::flightlog::LogRecord::Event { t_s: self.t_s(), what: what.to_string() });
+    }
+
+    /// Appends `rec` to the flight log, if one is open; a failed write is
+    /// reported, never fatal (the mission goes on, the next write retries).
+    fn append(&mut self, rec: &super::flightlog::LogRecord) {
         if let Some(log) = &mut self.log
-            && let Err(e) = log.append(&rec)
+            && let Err(e) = log.append(rec)
         {
             tracing::error!(error = %e, "cannot write the flight log");
         }

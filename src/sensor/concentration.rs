@@ -38,6 +38,7 @@
 //! interval without one good sample is sent as NaN ([`Window::reading`]),
 //! so the mission refuses it on record and treats the sensor as silent.
 
+use crate::config::ConfigError;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 
@@ -91,8 +92,13 @@ impl Default for ConcentrationSection {
 
 impl ConcentrationSection {
     /// Checks every value; the error names the key and the value.
-    pub fn validate(&self) -> Result<(), (&'static str, String, &'static str)> {
-        let bad = |k: &'static str, v: f64, why: &'static str| Err((k, v.to_string(), why));
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let invalid = |key: &str, value: String, reason: &str| ConfigError::Invalid {
+            key: key.to_string(),
+            value,
+            reason: reason.to_string(),
+        };
+        let bad = |k: &str, v: f64, why: &str| Err(invalid(k, v.to_string(), why));
         if let Some(t) = self.threshold_ppm
             && !(t.is_finite() && t > 0.0)
         {
@@ -112,7 +118,7 @@ impl ConcentrationSection {
         }
         let [lo, hi] = self.range_ppm;
         if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-            return Err((
+            return Err(invalid(
                 "sensor.concentration.range_ppm",
                 format!("[{lo}, {hi}]"),
                 "must be [low, high], low < high",
@@ -198,7 +204,7 @@ pub struct HitCounter {
     /// The same values, sorted, for the quantiles.
     sorted: Vec<f64>,
     /// The last samples, for the smoothed stream.
-    last3: VecDeque<f64>,
+    latest: VecDeque<f64>,
     /// The peak of the whiff being counted (`None`: armed for the next).
     peak: Option<f64>,
     /// The lowest smoothed value since the stream re-armed.
@@ -217,7 +223,7 @@ impl HitCounter {
             interval_ms: sample_s * 1000.0,
             recent: VecDeque::new(),
             sorted: Vec::new(),
-            last3: VecDeque::new(),
+            latest: VecDeque::new(),
             peak: None,
             trough: f64::INFINITY,
             last_t_ms: None,
@@ -298,11 +304,11 @@ impl HitCounter {
 
     /// Whether a good sample is a new hit (the level as it stands before it).
     fn count(&mut self, value: f64) -> bool {
-        self.last3.push_back(value);
-        if self.last3.len() > SMOOTH_SAMPLES {
-            self.last3.pop_front();
+        self.latest.push_back(value);
+        if self.latest.len() > SMOOTH_SAMPLES {
+            self.latest.pop_front();
         }
-        let smooth = self.last3.iter().sum::<f64>() / self.last3.len() as f64;
+        let smooth = self.latest.iter().sum::<f64>() / self.latest.len() as f64;
         let Some((background, threshold)) = self.level() else { return false };
         match self.peak {
             Some(peak) => {

@@ -115,11 +115,19 @@ fn a_restarted_sensor_starts_its_intervals_anew() {
     assert!(w.iter().all(|w| w.refused.total() == 0), "a restart is not a stale stream");
 }
 
+/// The key a validation error names.
+fn key(e: ConfigError) -> String {
+    match e {
+        ConfigError::Invalid { key, .. } => key,
+        other => panic!("{other}"),
+    }
+}
+
 #[test]
 fn bad_settings_name_the_key() {
     let bad = ConcentrationSection { rearm: 1.5, ..ConcentrationSection::default() };
-    assert_eq!(bad.validate().unwrap_err().0, "sensor.concentration.rearm");
+    assert_eq!(key(bad.validate().unwrap_err()), "sensor.concentration.rearm");
     let bad = ConcentrationSection { range_ppm: [5.0, 1.0], ..ConcentrationSection::default() };
-    assert_eq!(bad.validate().unwrap_err().0, "sensor.concentration.range_ppm");
+    assert_eq!(key(bad.validate().unwrap_err()), "sensor.concentration.range_ppm");
     assert!(ConcentrationSection::default().validate().is_ok());
 }

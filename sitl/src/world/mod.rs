@@ -475,12 +475,11 @@ impl World {
                 let msg = crate::messages::named_value_float(&self.cfg.sensor.name, self.t_s, ppm as f32);
                 self.publish(msg, ppm);
             }
-            self.release_readings();
-            return;
+        } else {
+            self.sensor_mu_dt += if mu.is_finite() { mu * dt_s } else { f64::INFINITY };
+            self.sensor_window_s += dt_s;
         }
-        self.sensor_mu_dt += if mu.is_finite() { mu * dt_s } else { f64::INFINITY };
-        self.sensor_window_s += dt_s;
-        if self.sensor_window_s + 1e-9 >= self.cfg.sensor.interval_s {
+        if self.concentration.is_none() && self.sensor_window_s + 1e-9 >= self.cfg.sensor.interval_s {
             let mean = self.sensor_mu_dt / self.sensor_window_s;
             self.sensor_window_s = 0.0;
             self.sensor_mu_dt = 0.0;
