@@ -13,8 +13,10 @@ use plumepilot::mission::survey::Survey;
 use plumepilot::mission::{self, StepReport};
 use plumepilot::policy::{PolicyKind, PolicySpec};
 use plumepilot::valuenet::matching_belief;
+use plumepilot_sitl::field::PlumeField;
 use std::io::IsTerminal;
 use std::io::Write;
+use std::sync::Arc;
 use tokio_util::sync::CancellationToken;
 
 /// Sets up tracing: text to stderr, or JSON lines; level from RUST_LOG.
@@ -98,7 +100,7 @@ fn named_fault(name: &str) -> Result<&'static str> {
 /// The configuration and survey of a simulated flight (`demo`, `flights`):
 /// the config file with the command line's policy, model, depth, belief and
 /// plume applied.
-fn simulated(args: &SimArgs) -> Result<(FileConfig, SurveySection)> {
+fn simulated(args: &SimArgs) -> Result<(FileConfig, SurveySection, Option<Arc<PlumeField>>)> {
     let mut base = match &args.config {
         Some(path) => FileConfig::load(path)?,
         None => FileConfig::default(),
@@ -143,6 +145,24 @@ fn simulated(args: &SimArgs) -> Result<(FileConfig, SurveySection)> {
         Some(_) => base.world.plume = PlumeModel::Mean,
         None => {}
     }
+    let plume_field = match &args.plume_file {
+        None => None,
+        Some(path) => {
+            if args.sensor.as_deref() == Some("hits") {
+                bail!(
+                    "`--plume-file` holds concentrations: it needs `--sensor concentration` (the default with it)"
+                );
+            }
+            // A field holds ppm: the daemon's concentration front end reads it.
+            base.sensor.kind = plumepilot::mission::config::SensorKind::Concentration;
+            let field = PlumeField::load(path)?;
+            // The survey's cells, their squares, in the grid frame.
+            let (half, cell_m) = (0.5 * base.survey.cell_m, base.survey.cell_m);
+            let far = (base.model.grid_size as f64 - 0.5) * cell_m;
+            field.check_covers([[-half, far], [-half, far]]).context("invalid value for `--plume-file`")?;
+            Some(Arc::new(field))
+        }
+    };
     if !(0.0..=0.9).contains(&args.fleet_loss) {
         bail!("invalid value for `--fleet-loss`: {} (must be within 0..=0.9)", args.fleet_loss);
     }
@@ -161,7 +181,7 @@ fn simulated(args: &SimArgs) -> Result<(FileConfig, SurveySection)> {
     } else if args.policy == "value-net" {
         survey.depth = 1;
     }
-    Ok((base, survey))
+    Ok((base, survey, plume_field))
 }
 
 /// `plumepilot flights`.
@@ -177,7 +197,7 @@ pub fn flights(args: &FlightsArgs) -> Result<()> {
         .with_context(|| {
             format!("invalid value for `--seeds`: {:?} (FIRST..LAST, e.g. 1..200)", args.seeds)
         })?;
-    let (base, survey) = simulated(&args.sim)?;
+    let (base, survey, plume_field) = simulated(&args.sim)?;
     if let Some(threads) = args.threads {
         rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -191,7 +211,11 @@ pub fn flights(args: &FlightsArgs) -> Result<()> {
     let labels = [
         policy,
         base.belief.kind.name().to_string(),
-        if base.world.plume == PlumeModel::Filament { "filament" } else { "mean" }.to_string(),
+        match &plume_field {
+            Some(f) => format!("file {}", f.path().file_name().unwrap_or_default().to_string_lossy()),
+            None if base.world.plume == PlumeModel::Filament => "filament".into(),
+            None => "mean".into(),
+        },
         format!("{autopilot:?}").to_lowercase(),
     ];
     let template = DemoOptions {
@@ -203,6 +227,7 @@ pub fn flights(args: &FlightsArgs) -> Result<()> {
         fleet_loss: args.sim.fleet_loss,
         fleet_turn_wait_s: args.sim.fleet_turn_wait_s,
         fleet_slot_spacing_cells: args.sim.fleet_slot_spacing_cells.map(usize::from),
+        plume_field,
         ..DemoOptions::default()
     };
     let bar = if std::io::stderr().is_terminal() && !args.quiet {
@@ -271,7 +296,7 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
     let autopilot = plumepilot_sitl::Autopilot::parse(&args.autopilot).with_context(|| {
         format!("invalid value for `--autopilot`: {:?} (px4 or ardupilot)", args.autopilot)
     })?;
-    let (mut base, survey) = simulated(&args.sim)?;
+    let (mut base, survey, plume_field) = simulated(&args.sim)?;
     if let Some(gcs) = &args.gcs {
         base.link.gcs = Some(gcs.parse().with_context(|| format!("invalid value for `--gcs`: {gcs:?}"))?);
     }
@@ -302,6 +327,7 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
         reboot_member: None,
         autopilot_uptime_s: args.autopilot_uptime_s,
         serial_sensor: false,
+        plume_field,
     };
     if !(args.autopilot_uptime_s.is_finite() && args.autopilot_uptime_s >= 0.0) {
         bail!("invalid value for `--autopilot-uptime-s`: {} (must be >= 0)", args.autopilot_uptime_s);

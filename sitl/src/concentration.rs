@@ -48,6 +48,18 @@ impl Default for ConcentrationConfig {
     }
 }
 
+/// The air at the sensor during a step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Air {
+    /// Whiffs arrive at this rate, a second (a plume of hit rates).
+    Whiffs {
+        /// Whiffs a second.
+        rate_hz: f64,
+    },
+    /// The air holds this much gas above the clean air, ppm (a field file).
+    Ppm(f64),
+}
+
 /// The sensor's state: the whiffs in the air, its lagged reading, its clock.
 #[derive(Debug, Clone)]
 pub struct ConcentrationSensor {
@@ -67,18 +79,23 @@ impl ConcentrationSensor {
         ConcentrationSensor { cfg, whiffs: Vec::new(), lagged_ppm: 0.0, t_s: 0.0, next_sample_s }
     }
 
-    /// Advances `dt_s` seconds in air that brings `rate_hz` whiffs a second
-    /// (the plume's hits per interval over the interval); the sample taken
-    /// in that time, if one was due (ppm).
-    pub fn step(&mut self, dt_s: f64, rate_hz: f64, rng: &mut impl Rng) -> Option<f64> {
+    /// Advances `dt_s` seconds in `air` (whiffs at the plume's hits per
+    /// interval over the interval, or a field's ppm); the sample taken in
+    /// that time, if one was due (ppm).
+    pub fn step(&mut self, dt_s: f64, air: Air, rng: &mut impl Rng) -> Option<f64> {
         let c = &self.cfg;
-        // New whiffs: Poisson arrivals in dt (an infinite rate saturates).
-        let p = if rate_hz.is_finite() { 1.0 - (-rate_hz.max(0.0) * dt_s).exp() } else { 1.0 };
-        if rng.random::<f64>() < p {
-            let height = -c.whiff_ppm * (1.0 - rng.random::<f64>()).ln();
-            self.whiffs.push((c.whiff_s, height));
-        }
-        let air: f64 = self.whiffs.iter().map(|w| w.1).sum();
+        let air = match air {
+            Air::Ppm(ppm) => ppm,
+            Air::Whiffs { rate_hz } => {
+                // New whiffs: Poisson arrivals in dt (an infinite rate saturates).
+                let p = if rate_hz.is_finite() { 1.0 - (-rate_hz.max(0.0) * dt_s).exp() } else { 1.0 };
+                if rng.random::<f64>() < p {
+                    let height = -c.whiff_ppm * (1.0 - rng.random::<f64>()).ln();
+                    self.whiffs.push((c.whiff_s, height));
+                }
+                self.whiffs.iter().map(|w| w.1).sum()
+            }
+        };
         for w in &mut self.whiffs {
             w.0 -= dt_s;
         }
@@ -110,7 +127,8 @@ mod tests {
     fn clean_air_reads_the_background_at_the_sensors_rate() {
         let mut s = ConcentrationSensor::new(ConcentrationConfig::default());
         let mut rng = Pcg64::seed_from_u64(1);
-        let samples: Vec<f64> = (0..5000).filter_map(|_| s.step(0.02, 0.0, &mut rng)).collect();
+        let samples: Vec<f64> =
+            (0..5000).filter_map(|_| s.step(0.02, Air::Whiffs { rate_hz: 0.0 }, &mut rng)).collect();
         assert_eq!(samples.len(), 1000, "10 Hz for 100 s");
         let mean = samples.iter().sum::<f64>() / 1000.0;
         assert!((mean - 2.0).abs() < 0.01, "{mean}");
@@ -122,7 +140,8 @@ mod tests {
         let mut s = ConcentrationSensor::new(cfg);
         let mut rng = Pcg64::seed_from_u64(2);
         // 0.5 whiffs a second for 2,000 s: about 1,000 rises above 2 ppm.
-        let samples: Vec<f64> = (0..100_000).filter_map(|_| s.step(0.02, 0.5, &mut rng)).collect();
+        let samples: Vec<f64> =
+            (0..100_000).filter_map(|_| s.step(0.02, Air::Whiffs { rate_hz: 0.5 }, &mut rng)).collect();
         let rises = samples.windows(2).filter(|w| w[0] <= 2.0 + 1e-9 && w[1] > 2.0 + 1e-9).count();
         assert!((800..1050).contains(&rises), "{rises}");
     }

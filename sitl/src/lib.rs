@@ -29,6 +29,7 @@ pub mod concentration;
 pub mod config;
 pub mod endpoint;
 pub mod faults;
+pub mod field;
 pub mod filament;
 pub mod flavor;
 pub mod hub;
@@ -126,6 +127,20 @@ impl SitlHandle {
     }
 }
 
+/// A field file's world holds ppm, not hit rates: only a concentration
+/// sensor can read it.
+pub(crate) fn check_field_sensor(
+    plume: &plume::PlumeConfig,
+    sensor: &config::SensorConfig,
+) -> Result<(), SitlError> {
+    if plume.field.is_some() && sensor.enabled && sensor.concentration.is_none() {
+        return Err(SitlError::Config(
+            "a plume file's world holds concentrations: the sensor must report them (--concentration)".into(),
+        ));
+    }
+    Ok(())
+}
+
 fn validate(cfg: &SitlConfig) -> Result<(), SitlError> {
     let bad = |m: String| Err(SitlError::Config(m));
     if !(cfg.speedup.is_finite() && cfg.speedup > 0.0 && cfg.speedup <= 1000.0) {
@@ -137,6 +152,7 @@ fn validate(cfg: &SitlConfig) -> Result<(), SitlError> {
     if cfg.sensor.interval_s.is_nan() || cfg.sensor.interval_s <= 0.0 {
         return bad(format!("sensor interval {} s must be > 0", cfg.sensor.interval_s));
     }
+    check_field_sensor(&cfg.plume, &cfg.sensor)?;
     if cfg.sensor.name.is_empty() || cfg.sensor.name.len() > 10 {
         return bad(format!("sensor name {:?} must have 1 to 10 characters", cfg.sensor.name));
     }

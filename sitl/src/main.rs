@@ -108,16 +108,46 @@ struct PlumeArgs {
     /// Concentration sensor: samples a second.
     #[arg(long, default_value_t = 10.0)]
     sensor_hz: f64,
+    /// A foreign plume world: a field file (`.npz`, docs/sitl.md) laid on
+    /// the daemon's survey grid (`--grid-size`, `--cell-m`, the grid's
+    /// `+i` axis downwind of `--wind-from-deg`, its middle cell at home);
+    /// needs `--concentration`. The source is the file's.
+    #[arg(long, value_name = "FILE")]
+    plume_file: Option<PathBuf>,
+    /// With `--plume-file`: cells a side of the daemon's survey grid
+    /// (`model.grid_size`; it starts in the middle cell).
+    #[arg(long, default_value_t = 11)]
+    grid_size: usize,
 }
 
 impl PlumeArgs {
-    fn plume(&self) -> PlumeConfig {
+    fn plume(&self) -> Result<PlumeConfig> {
         let defaults = PlumeConfig::default();
-        let (source_north_m, source_east_m) = match &self.source_ned {
+        let (mut source_north_m, mut source_east_m) = match &self.source_ned {
             Some(s) => (s[0], s[1]),
             None => (defaults.source_north_m, defaults.source_east_m),
         };
-        PlumeConfig {
+        let field = match &self.plume_file {
+            None => None,
+            Some(path) => {
+                if !self.concentration {
+                    bail!("`--plume-file` holds concentrations: add `--concentration`");
+                }
+                let field = std::sync::Arc::new(plumepilot_sitl::field::PlumeField::load(path)?);
+                let start = [self.grid_size / 2, self.grid_size / 2];
+                let placement = plumepilot_sitl::plume::FieldPlacement::for_grid(
+                    field,
+                    self.grid_size,
+                    self.cell_m,
+                    start,
+                    [0.0, 0.0],
+                    self.wind_from_deg,
+                )?;
+                [source_north_m, source_east_m] = placement.to_ne(placement.field.source_m());
+                Some(placement)
+            }
+        };
+        Ok(PlumeConfig {
             source_north_m,
             source_east_m,
             flux: self.flux,
@@ -128,8 +158,9 @@ impl PlumeArgs {
             wind_offset_deg: self.wind_offset_deg,
             zero_probability: self.zero_probability,
             kind: PlumeKind::parse(&self.plume).unwrap_or_default(),
+            field,
             ..defaults
-        }
+        })
     }
 
     fn sensor(&self, enabled: bool) -> SensorConfig {
@@ -319,7 +350,7 @@ fn config(a: &Args) -> Result<SitlConfig> {
         system_id: a.system_id,
         home,
         vehicle: VehicleParams::default(),
-        plume: a.plume.plume(),
+        plume: a.plume.plume()?,
         sensor: a.plume.sensor(!a.no_sensor),
         battery: BatteryConfig { capacity_s: a.battery_s, ..BatteryConfig::default() },
         ekf_ready_s: a.ekf_ready_s,
@@ -373,6 +404,9 @@ fn fleet_member(cfg: &SitlConfig, k: u8, mesh: Option<std::net::SocketAddr>, spa
     c.home.lon_deg += (ne[1] / (r_m * cfg.home.lat_deg.to_radians().cos())).to_degrees();
     c.plume.source_north_m -= ne[0];
     c.plume.source_east_m -= ne[1];
+    if let Some(f) = &mut c.plume.field {
+        f.origin_ne_m = [f.origin_ne_m[0] - ne[0], f.origin_ne_m[1] - ne[1]];
+    }
     c
 }
 
@@ -387,7 +421,7 @@ async fn run_sensor(a: &SensorArgs) -> Result<()> {
     };
     let node = sensor_node::start(SensorNodeConfig {
         endpoint,
-        plume: a.plume.plume(),
+        plume: a.plume.plume()?,
         sensor: a.plume.sensor(true),
         position,
         speedup: a.speedup,

@@ -9,10 +9,13 @@
 //! true flux's `hmax` (the spec's convention), so the estimator and the world
 //! agree unless a mismatch knob says otherwise.
 
+use crate::concentration::Air;
+use crate::field::PlumeField;
 use crate::filament::{FilamentConfig, FilamentPlume, PlumeKind};
 use rand::{Rng, RngExt};
 use serde::{Deserialize, Serialize};
 use statrs::distribution::{Discrete, Poisson};
+use std::sync::Arc;
 
 /// The plume world's constants.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -46,6 +49,77 @@ pub struct PlumeConfig {
     pub kind: PlumeKind,
     /// The filament plume's constants.
     pub filament: FilamentConfig,
+    /// A foreign plume world read from a field file, instead of `kind`
+    /// (set by `--plume-file`; not part of a config file).
+    #[serde(skip)]
+    pub field: Option<FieldPlacement>,
+}
+
+/// Where a field file's grid frame lies in the world (docs/sitl.md).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FieldPlacement {
+    /// The field.
+    pub field: Arc<PlumeField>,
+    /// North/east of the grid frame's origin (the centre of grid cell
+    /// `(0, 0)`) from home, metres.
+    pub origin_ne_m: [f64; 2],
+    /// Direction of the grid frame's first axis, degrees clockwise from
+    /// north (the survey's downwind direction).
+    pub axis_deg: f64,
+    /// Seconds into the record at which the world starts.
+    pub time_offset_s: f64,
+}
+
+impl FieldPlacement {
+    /// `field` laid on a survey grid of `grid_size` cells a side, each
+    /// `cell_m` metres, whose start cell `start` is at `start_ne_m` from
+    /// home and whose `+i` axis points downwind of `wind_from_deg`;
+    /// refused if the field does not cover the grid's cells.
+    pub fn for_grid(
+        field: Arc<PlumeField>,
+        grid_size: usize,
+        cell_m: f64,
+        start: [usize; 2],
+        start_ne_m: [f64; 2],
+        wind_from_deg: f64,
+    ) -> Result<FieldPlacement, crate::field::FieldError> {
+        let half = 0.5 * cell_m;
+        let far = (grid_size as f64 - 0.5) * cell_m;
+        field.check_covers([[-half, far], [-half, far]])?;
+        let mut p = FieldPlacement {
+            field,
+            origin_ne_m: start_ne_m,
+            axis_deg: wind_from_deg + 180.0,
+            time_offset_s: 0.0,
+        };
+        // The origin is the centre of cell (0, 0): `start` cells back.
+        let back = p.to_ne([-(start[0] as f64) * cell_m, -(start[1] as f64) * cell_m]);
+        p.origin_ne_m = back;
+        Ok(p)
+    }
+
+    /// Unit vectors (north, east) of the frame's two axes.
+    fn axes(&self) -> ([f64; 2], [f64; 2]) {
+        let a = self.axis_deg.to_radians();
+        let u = [a.cos(), a.sin()];
+        (u, [-u[1], u[0]])
+    }
+
+    /// Grid-frame metres of a north/east position.
+    pub fn to_frame(&self, north_m: f64, east_m: f64) -> [f64; 2] {
+        let (u, v) = self.axes();
+        let d = [north_m - self.origin_ne_m[0], east_m - self.origin_ne_m[1]];
+        [d[0] * u[0] + d[1] * u[1], d[0] * v[0] + d[1] * v[1]]
+    }
+
+    /// North/east of grid-frame metres.
+    pub fn to_ne(&self, frame_m: [f64; 2]) -> [f64; 2] {
+        let (u, v) = self.axes();
+        [
+            self.origin_ne_m[0] + frame_m[0] * u[0] + frame_m[1] * v[0],
+            self.origin_ne_m[1] + frame_m[0] * u[1] + frame_m[1] * v[1],
+        ]
+    }
 }
 
 impl Default for PlumeConfig {
@@ -65,6 +139,7 @@ impl Default for PlumeConfig {
             zero_probability: 0.0,
             kind: PlumeKind::Mean,
             filament: FilamentConfig::default(),
+            field: None,
         }
     }
 }
@@ -166,17 +241,21 @@ impl Plume {
 pub struct WorldPlume {
     mean: Plume,
     filament: Option<FilamentPlume>,
+    field: Option<FieldPlacement>,
     interval_s: f64,
+    /// Seconds since the world started.
+    t_s: f64,
 }
 
 impl WorldPlume {
     /// The plume of `cfg` for a sensor sampling every `interval_s` seconds
     /// (the model's time unit), seeded by `seed`.
     pub fn new(cfg: PlumeConfig, interval_s: f64, seed: u64) -> Self {
-        let filament =
-            (cfg.kind == PlumeKind::Filament).then(|| FilamentPlume::new(&cfg, cfg.filament, seed));
+        let field = cfg.field.clone();
+        let filament = (cfg.kind == PlumeKind::Filament && field.is_none())
+            .then(|| FilamentPlume::new(&cfg, cfg.filament, seed));
         let mean = Plume::new(cfg);
-        let mut p = WorldPlume { mean, filament, interval_s: interval_s.max(1e-6) };
+        let mut p = WorldPlume { mean, filament, field, interval_s: interval_s.max(1e-6), t_s: 0.0 };
         // Start with a developed plume, not an empty sky.
         if p.filament.is_some() {
             for _ in 0..300 {
@@ -188,14 +267,19 @@ impl WorldPlume {
 
     /// Advances the plume by `dt_s` seconds (nothing to do for the mean).
     pub fn step(&mut self, dt_s: f64) {
+        self.t_s += dt_s;
         if let Some(f) = &mut self.filament {
             f.step(dt_s / self.interval_s);
         }
     }
 
     /// Hits per sampling interval at (`north_m`, `east_m`) now: Eq. 1's
-    /// mean, or the filament field's instantaneous rate.
+    /// mean, or the filament field's instantaneous rate (0 in a field
+    /// file's world, which only a concentration sensor can read).
     pub fn rate(&self, north_m: f64, east_m: f64) -> f64 {
+        if self.field.is_some() {
+            return 0.0;
+        }
         match &self.filament {
             None => self.mean.mean_hits(north_m, east_m),
             Some(f) => {
@@ -203,6 +287,23 @@ impl WorldPlume {
                 f.rate([(north_m - c.source_north_m) / c.cell_m, (east_m - c.source_east_m) / c.cell_m])
             }
         }
+    }
+
+    /// The air a concentration sensor at (`north_m`, `east_m`) breathes
+    /// now: whiffs at the plume's hit rate, or a field file's ppm.
+    pub fn air(&self, north_m: f64, east_m: f64) -> Air {
+        match &self.field {
+            Some(f) => {
+                let x = f.to_frame(north_m, east_m);
+                Air::Ppm(f.field.ppm_at(x[0], x[1], self.t_s + f.time_offset_s))
+            }
+            None => Air::Whiffs { rate_hz: self.rate(north_m, east_m) / self.interval_s },
+        }
+    }
+
+    /// Whether the world is a field file's (readable only as ppm).
+    pub fn is_field(&self) -> bool {
+        self.field.is_some()
     }
 
     /// Draws an interval's hits from its mean rate (see [`Plume::sample`]).
@@ -215,6 +316,15 @@ impl WorldPlume {
     /// otherwise).
     pub fn wind(&self) -> (f64, f64) {
         let c = &self.mean.cfg;
+        if let Some(f) = &self.field
+            && let (Some(w), Some(mean)) =
+                (f.field.wind_at(self.t_s + f.time_offset_s), f.field.mean_wind_speed_m_s())
+        {
+            let (u, v) = f.axes();
+            let (n, e) = (w[0] * u[0] + w[1] * v[0], w[0] * u[1] + w[1] * v[1]);
+            let from = (e.atan2(n).to_degrees() + 180.0).rem_euclid(360.0);
+            return (from, if mean > 0.0 { n.hypot(e) / mean } else { 1.0 });
+        }
         match &self.filament {
             None => (c.wind_from_deg + c.wind_offset_deg, 1.0),
             Some(f) => {

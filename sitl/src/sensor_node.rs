@@ -111,6 +111,7 @@ pub async fn start(cfg: SensorNodeConfig) -> Result<SensorNode, SitlError> {
     if !(cfg.speedup > 0.0 && cfg.sensor.interval_s > 0.0) {
         return Err(SitlError::Config("speedup and sample interval must be > 0".into()));
     }
+    crate::check_field_sensor(&cfg.plume, &cfg.sensor)?;
     let cancel = CancellationToken::new();
     let (in_tx, mut in_rx) = mpsc::channel::<Frame>(256);
     let (out_tx, _) = broadcast::channel::<Outgoing>(256);
@@ -243,7 +244,7 @@ pub async fn start(cfg: SensorNodeConfig) -> Result<SensorNode, SitlError> {
                         covered += dt;
                         // The concentration sensor samples the air where it is.
                         if let Some(c) = &mut concentration
-                            && let Some(ppm) = c.step(dt, mu / cfg.sensor.interval_s, &mut rng)
+                            && let Some(ppm) = c.step(dt, plume.air(ne[0], ne[1]), &mut rng)
                             && vehicle_sys.is_some()
                         {
                             let msg = messages::named_value_float(&cfg.sensor.name, t, ppm as f32);

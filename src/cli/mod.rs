@@ -139,6 +139,12 @@ pub struct SimArgs {
     /// config's `sensor.kind`.
     #[arg(long, value_parser = ["hits", "concentration"])]
     pub sensor: Option<String>,
+    /// A foreign plume world: a field file (`.npz`: `concentration`
+    /// `[T, A, B]` ppm in the survey grid's frame, docs/sitl.md) instead of
+    /// the world's own plume, read by a concentration sensor; its source is
+    /// the truth.
+    #[arg(long, value_name = "FILE")]
+    pub plume_file: Option<PathBuf>,
     /// A config file whose [model], [belief], [world], [sensor] and [survey]
     /// sections apply.
     #[arg(long, value_name = "FILE")]

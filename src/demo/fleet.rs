@@ -5,7 +5,7 @@
 //! the fleet's TUNNEL frames travel daemon → autopilot → mesh → autopilot
 //! → daemon, as through ArduPilot's routing and a mavlink-router.
 
-use super::{DemoOptions, DemoResult, Truth, draw_truth, sitl_error, world_config};
+use super::{DemoOptions, DemoResult, Truth, sitl_error, world_config};
 use crate::grid::Cell;
 use crate::link::Endpoint;
 use crate::mission::config::{LogSection, SurveySection};
@@ -90,7 +90,7 @@ pub async fn run_fleet_on(
 ) -> Result<FleetDemoResult, MissionError> {
     let n = mesh.len().clamp(2, 16);
     let base = &opts.base;
-    let truth = draw_truth(base, &opts.survey, opts.wind_from_deg(), opts.seed);
+    let truth = super::truth_of(opts);
     // One key for the fleet, from the seed, in a file only we can read.
     let key = fleet_key(opts.seed);
     let key_file = opts.log.with_extension("key");

@@ -12,12 +12,14 @@ use crate::link::Endpoint;
 use crate::mission::config::{FileConfig, LogSection, SurveySection};
 use crate::mission::grid_map::GridMap;
 use crate::mission::{self, MissionError, MissionSummary, StepReport};
+use plumepilot_sitl::field::PlumeField;
 use plumepilot_sitl::filament::PlumeKind;
-use plumepilot_sitl::plume::PlumeConfig;
+use plumepilot_sitl::plume::{FieldPlacement, PlumeConfig};
 use plumepilot_sitl::{Autopilot, EndpointSpec, SitlConfig, TrackPoint};
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
+use std::sync::Arc;
 use tokio_util::sync::CancellationToken;
 
 mod fleet;
@@ -66,6 +68,10 @@ pub struct DemoOptions {
     /// daemon reads them there, as from a serial sensor (`sensor.kind`
     /// `serial` or `concentration`, with `serial_path` set to it).
     pub serial_sensor: bool,
+    /// A foreign plume world (`--plume-file`): the field laid on the
+    /// survey grid, its source the truth; the sensor is a concentration
+    /// sensor.
+    pub plume_field: Option<Arc<PlumeField>>,
 }
 
 impl DemoOptions {
@@ -94,6 +100,7 @@ impl Default for DemoOptions {
             reboot_member: None,
             autopilot_uptime_s: 0.0,
             serial_sensor: false,
+            plume_field: None,
         }
     }
 }
@@ -138,18 +145,44 @@ pub fn draw_truth(base: &FileConfig, survey: &SurveySection, wind_from_deg: f64,
     let mut rng = episode_rng(seed, 0, 0xDE30);
     let hyp = rng.random_range(0..n * n * m.fluxes.len());
     let (f, i, j) = (hyp / (n * n), (hyp % (n * n)) / n, hyp % n);
-    let start = m.start();
-    let map = GridMap {
-        origin_ne_m: [0.0, 0.0],
-        start: Cell::new(start[0], start[1]),
-        grid_size: n,
-        cell_m: survey.cell_m,
-        wind_from_deg,
-        altitude_m: survey.altitude_m,
-    };
+    let map = survey_map(base, survey, wind_from_deg);
     let (du, dv) = (rng.random::<f64>() - 0.5, rng.random::<f64>() - 0.5);
     let ne = map.fractional_ne_m(i as f64 + du, j as f64 + dv);
     Truth { i, j, flux: m.fluxes[f], north_m: ne[0], east_m: ne[1] }
+}
+
+/// The grid of a survey with its start cell at the origin of the
+/// north/east frame.
+fn survey_map(base: &FileConfig, survey: &SurveySection, wind_from_deg: f64) -> GridMap {
+    let start = base.model.start();
+    GridMap {
+        origin_ne_m: [0.0, 0.0],
+        start: Cell::new(start[0], start[1]),
+        grid_size: base.model.grid_size,
+        cell_m: survey.cell_m,
+        wind_from_deg,
+        altitude_m: survey.altitude_m,
+    }
+}
+
+/// The true source of a demo: the field file's, or drawn from the seed
+/// ([`draw_truth`]).
+pub fn truth_of(opts: &DemoOptions) -> Truth {
+    let Some(field) = &opts.plume_field else {
+        return draw_truth(&opts.base, &opts.survey, opts.wind_from_deg(), opts.seed);
+    };
+    let map = survey_map(&opts.base, &opts.survey, opts.wind_from_deg());
+    let [a, b] = field.source_m();
+    let (i, j) = (a / map.cell_m, b / map.cell_m);
+    let ne = map.fractional_ne_m(i, j);
+    let hi = (map.grid_size - 1) as f64;
+    let cell = |x: f64| x.round().clamp(0.0, hi) as usize;
+    // Without a rate in the file the flux is not scored (NaN matches none).
+    let flux = field.rate().map_or(f64::NAN, |r| {
+        let m = &opts.base.model;
+        m.fluxes.iter().copied().min_by(|x, y| (x - r).abs().total_cmp(&(y - r).abs())).unwrap_or(r)
+    });
+    Truth { i: cell(i), j: cell(j), flux, north_m: ne[0], east_m: ne[1] }
 }
 
 /// The mock world of one vehicle whose home is `home_ne_m` from the grid's
@@ -169,6 +202,26 @@ fn world_config(
     let wind_speed = w.wind_speed.unwrap_or(m.wind_speed);
     let home = plumepilot_sitl::Home::default();
     let r_m = 6_378_137.0;
+    let field = match &opts.plume_field {
+        None => None,
+        Some(f) => {
+            let start = m.start();
+            let mut p = FieldPlacement::for_grid(
+                f.clone(),
+                m.grid_size,
+                opts.survey.cell_m,
+                start,
+                [-home_ne_m[0], -home_ne_m[1]],
+                opts.wind_from_deg(),
+            )
+            .map_err(|e| {
+                MissionError::Config(crate::config::invalid("--plume-file", f.path(), &e.to_string()))
+            })?;
+            // Each seed starts somewhere else in the record.
+            p.time_offset_s = episode_rng(opts.seed, 0, 0xF1E1).random::<f64>() * f.duration_s();
+            Some(p)
+        }
+    };
     Ok(SitlConfig {
         autopilot: opts.autopilot,
         endpoints,
@@ -181,7 +234,8 @@ fn world_config(
         plume: PlumeConfig {
             source_north_m: truth.north_m - home_ne_m[0],
             source_east_m: truth.east_m - home_ne_m[1],
-            flux: truth.flux,
+            // A field file's world has no flux of ours (NaN when unknown).
+            flux: if truth.flux.is_finite() { truth.flux } else { PlumeConfig::default().flux },
             wind_from_deg: opts.wind_from_deg(),
             cell_m: opts.survey.cell_m,
             wind_speed,
@@ -194,6 +248,7 @@ fn world_config(
                 crate::eval::PlumeModel::Mean => PlumeKind::Mean,
                 crate::eval::PlumeModel::Filament => PlumeKind::Filament,
             },
+            field,
             ..PlumeConfig::default()
         },
         sensor: plumepilot_sitl::SensorConfig {
@@ -230,7 +285,7 @@ pub async fn run(
     cancel: CancellationToken,
     on_step: impl FnMut(&StepReport),
 ) -> Result<DemoResult, MissionError> {
-    let truth = draw_truth(&opts.base, &opts.survey, opts.wind_from_deg(), opts.seed);
+    let truth = truth_of(opts);
     let endpoints = vec![EndpointSpec::UdpIn(std::net::SocketAddr::from(([127, 0, 0, 1], 0)))];
     let sitl_cfg = world_config(opts, &truth, endpoints, [0.0, 0.0])?;
     let world = plumepilot_sitl::start(sitl_cfg).await.map_err(sitl_error)?;

@@ -468,8 +468,9 @@ impl World {
         let p = self.vehicle.pos_m;
         let mu = self.plume.rate(p[0], p[1]);
         if let Some(c) = &mut self.concentration {
-            // Whiffs at the plume's hit rate, a sample at the sensor's own rate.
-            if let Some(ppm) = c.step(dt_s, mu / self.cfg.sensor.interval_s, &mut self.sensor_rng)
+            // Whiffs at the plume's hit rate (or a field's ppm), a sample at
+            // the sensor's own rate.
+            if let Some(ppm) = c.step(dt_s, self.plume.air(p[0], p[1]), &mut self.sensor_rng)
                 && self.t_s >= self.sensor_silent_until
             {
                 let msg = crate::messages::named_value_float(&self.cfg.sensor.name, self.t_s, ppm as f32);
