@@ -97,41 +97,61 @@ async fn a_concentration_sensor_on_a_serial_line_flies_a_survey() {
 }
 
 /// The front end's count against the whiffs that arrived, at fixed whiff
-/// rates, through the simulated sensor at its defaults: the efficiency
-/// curve docs/results.md quotes (`cargo test --test concentration
-/// efficiency -- --nocapture` prints it).
+/// rates, through the simulated sensor at its defaults, as a survey meets
+/// a plume: its edge (sparse whiffs), then a minute in clean air, a minute
+/// in the plume, and again. The
+/// efficiency curve docs/results.md quotes (`cargo test --test
+/// concentration count_against -- --nocapture` prints it).
 #[test]
 fn the_count_against_the_whiff_rate() {
     use plumepilot::sensor::concentration::{ConcentrationSection, HitCounter};
-    use plumepilot_sitl::concentration::{ConcentrationConfig, ConcentrationSensor};
+    use plumepilot_sitl::concentration::{Air, ConcentrationConfig, ConcentrationSensor};
     use rand::SeedableRng;
-    let mut efficiency = Vec::new();
+    let (mut efficiency, mut rates) = (Vec::new(), Vec::new());
     for rate_hz in [0.05, 0.25, 0.5, 1.0, 2.0, 3.0, 5.0, 8.0] {
         let mut sensor = ConcentrationSensor::new(ConcentrationConfig::default());
         let mut counter = HitCounter::new(ConcentrationSection::default(), 1.0);
         let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
-        let (dt_s, seconds) = (0.02, 2000.0);
-        let mut counted = 0.0;
+        let (dt_s, seconds) = (0.02, 2600.0);
+        let (mut counted, mut in_plume_s, mut peak_background) = (0.0, 0.0, 0.0f64);
         for k in 0..(seconds / dt_s) as usize {
-            // No whiffs during the background's warm-up.
-            let r = if k as f64 * dt_s < 30.0 { 0.0 } else { rate_hz };
-            if let Some(ppm) = sensor.step(dt_s, r, &mut rng)
-                && let Some(w) = counter.push(k as f64 * dt_s * 1000.0, ppm)
+            let t_s = k as f64 * dt_s;
+            // The plume's edge first (0.1 whiffs a second for five minutes:
+            // the whiffs that size one), then odd minutes in the plume.
+            let edge = (60.0..360.0).contains(&t_s);
+            let plume = t_s >= 360.0 && (t_s / 60.0) as usize % 2 == 1;
+            in_plume_s += if plume { dt_s } else { 0.0 };
+            let r = if plume {
+                rate_hz
+            } else if edge {
+                0.1
+            } else {
+                0.0
+            };
+            let counting = t_s >= 360.0;
+            if let Some(ppm) = sensor.step(dt_s, Air::Whiffs { rate_hz: r }, &mut rng)
+                && let Some(w) = counter.push(t_s * 1000.0, ppm)
+                && counting
             {
                 counted += w.reading();
+                peak_background = peak_background.max(w.background_ppm.unwrap_or(0.0));
             }
         }
-        let e = counted / (rate_hz * (seconds - 30.0));
-        let (b, t) = counter.level().unwrap();
+        let e = counted / (rate_hz * in_plume_s);
+        let (_, t) = counter.level().unwrap();
         eprintln!(
-            "whiffs {rate_hz} /s: counted {:.2} /s, efficiency {e:.2}; background {b:.2} ppm, threshold {t:.2} ppm",
-            counted / (seconds - 30.0)
+            "whiffs {rate_hz} /s: counted {:.2} /s, efficiency {e:.2}; background at most {peak_background:.2} ppm, \
+             threshold {t:.2} ppm, a whiff {:.2} ppm s",
+            counted / in_plume_s,
+            counter.whiff_ppm_s().unwrap_or(f64::NAN)
         );
         efficiency.push(e);
+        rates.push(counted / in_plume_s);
     }
-    // Isolated whiffs are mostly counted (the lost ones are the smallest,
-    // under the threshold after the sensor's lag), and the count never
-    // exceeds the whiffs. Above one whiff a second it falls
+    // Isolated whiffs are counted by their crossings, overlapping ones by
+    // their gas against an isolated one's (1.5 ppm s, 5 ppm for 0.3 s): the
+    // count stays within a quarter of the whiffs at every rate
     // (docs/results.md, "A concentration sensor").
-    assert!(efficiency[0] > 0.8 && efficiency.iter().all(|&e| e <= 1.05), "{efficiency:?}");
+    assert!(efficiency.iter().all(|&e| (0.7..1.1).contains(&e)), "{efficiency:?}");
+    assert!(rates.windows(2).all(|w| w[1] > w[0]), "{rates:?}");
 }

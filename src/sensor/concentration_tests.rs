@@ -40,6 +40,51 @@ fn clean_air_reads_no_hits_and_the_background_is_learnt() {
 }
 
 #[test]
+fn a_dense_plume_does_not_lift_the_background_or_the_threshold() {
+    let mut c = HitCounter::new(ConcentrationSection::default(), 1.0);
+    // 90 s of clean air, then whiffs every 0.5 s for 3 minutes: the window's
+    // lower part is all gas after a few seconds.
+    let pulses: Vec<f64> = (0..360).map(|k| 90.0 + 0.5 * k as f64).collect();
+    let w = windows(&mut c, &stream(270.0, 2.0, 0.0, 0.1, &pulses, 4));
+    let (b, t) = c.level().unwrap();
+    assert!(b < 2.0 + 3.0 * 3.0 + 0.1 && b > 1.9, "background {b}: at most the allowed drift over 3 minutes");
+    assert!((t - 0.4).abs() < 0.1, "threshold {t}: the clean air's noise, not the plume's spread");
+    let hits: f64 = w.iter().skip(90).map(|w| w.reading()).sum();
+    assert!(hits > 0.9 * 359.0 && hits <= 360.0, "{hits} of 360 whiffs");
+}
+
+#[test]
+fn overlapping_whiffs_are_counted_by_their_gas() {
+    // Twelve isolated whiffs size one (30 ppm for 0.3 s), then twelve
+    // arrive 0.05 s apart within a second: their gas adds up on one rise.
+    let pulses: Vec<f64> =
+        (0..12).map(|k| 30.0 + 5.0 * k as f64).chain((0..12).map(|k| 100.05 + 0.05 * k as f64)).collect();
+    let mut rng = Pcg64::seed_from_u64(5);
+    let samples: Vec<(f64, f64)> = (0..1200)
+        .map(|k| {
+            let t = k as f64 / 10.0;
+            let gas: f64 = pulses.iter().filter(|&&p| t >= p && t < p + 0.3).count() as f64 * 30.0;
+            (t * 1000.0, 2.0 + gas + 0.1 * normal(&mut rng))
+        })
+        .collect();
+    let w = windows(&mut HitCounter::new(ConcentrationSection::default(), 1.0), &samples);
+    let burst: Vec<&Window> = w.iter().filter(|w| (100_000..=103_000).contains(&w.end_ms)).collect();
+    let (rises, hits): (u32, f64) =
+        (burst.iter().map(|w| w.rises).sum(), burst.iter().map(|w| w.reading()).sum());
+    assert!(rises <= 2, "{rises} crossings: the burst is one rise");
+    assert!((10.0..=13.0).contains(&hits), "{hits} hits for 12 whiffs; {burst:?}");
+    let isolated: f64 = w.iter().filter(|w| w.end_ms < 90_000).map(|w| w.reading()).sum();
+    assert_eq!(isolated, 12.0, "isolated whiffs count one each");
+    let off = HitCounter::new(
+        ConcentrationSection { count_by_area: false, ..ConcentrationSection::default() },
+        1.0,
+    );
+    let plain: f64 =
+        windows(&mut off.clone(), &samples).iter().filter(|w| w.end_ms > 100_000).map(|w| w.reading()).sum();
+    assert!(plain <= 2.0, "without count_by_area only the crossings count: {plain}");
+}
+
+#[test]
 fn each_whiff_is_one_hit_in_the_interval_it_began() {
     let mut c = HitCounter::new(ConcentrationSection::default(), 1.0);
     // Two whiffs in second 30, one in second 31, one starting at 32.85
@@ -53,7 +98,12 @@ fn each_whiff_is_one_hit_in_the_interval_it_began() {
 
 #[test]
 fn a_drifting_background_is_followed_and_whiffs_still_count() {
-    let cfg = ConcentrationSection { background_s: 20.0, ..ConcentrationSection::default() };
+    // A drift of 12 ppm a minute, allowed for.
+    let cfg = ConcentrationSection {
+        background_s: 20.0,
+        max_drift_ppm_per_min: 15.0,
+        ..ConcentrationSection::default()
+    };
     let mut c = HitCounter::new(cfg, 1.0);
     // +0.2 ppm/s for 10 minutes: 120 ppm of drift, 4 times the whiffs' height.
     let pulses: Vec<f64> = (1..60).map(|k| k as f64 * 10.0 + 0.4).collect();
