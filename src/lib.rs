@@ -40,6 +40,7 @@ pub mod flights;
 pub mod grid;
 pub mod inputs;
 pub mod link;
+pub mod livemap;
 pub mod locate;
 pub mod mission;
 pub mod model;

@@ -19,8 +19,11 @@ fn pymavlink_monitor_prints_the_live_estimate() {
         return;
     };
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/docs/gcs_monitor.py");
+    let frames = tempfile::tempdir().unwrap();
     let mut monitor = Command::new(python)
         .args([script, "--listen", "udpin:127.0.0.1:0", "--exit-on-estimate", "--timeout", "120"])
+        .args(["--map", "--headless", "--save-frames"])
+        .arg(frames.path())
         .stdout(Stdio::piped())
         .spawn()
         .unwrap();
@@ -91,4 +94,61 @@ fn pymavlink_monitor_prints_the_live_estimate() {
     let want = format!("PP: estimate {},{} flux {}", e["i"], e["j"], e["flux"].as_f64().unwrap());
     assert!(printed.contains(&want), "{want} not in:\n{printed}");
     assert!(printed.contains("status[5] PP: armed; climbing to survey altitude"), "{printed}");
+    live_map(&printed, &summary, frames.path());
+}
+
+/// The live map: drawn at (nearly) every update, the last one before the
+/// estimate, within its traffic budget, and its saved frames hold the
+/// posterior and the track (not a blank canvas).
+fn live_map(printed: &str, summary: &serde_json::Value, frames: &std::path::Path) {
+    let maps = printed.lines().filter(|l| l.starts_with("map step")).count();
+    let flown = summary["steps"].as_u64().unwrap() as usize;
+    assert!(maps + 2 >= flown, "{maps} maps of {flown} updates:\n{printed}");
+    let last = printed.find(" final\n").unwrap_or_else(|| panic!("no final map:\n{printed}"));
+    assert!(last < printed.find("PP: estimate").unwrap(), "{printed}");
+    // Its estimate is the survey's: cells (the payload's 0.01) placed on the
+    // default grid (start cell (5, 5) at home, +i east, +j south, 10 m).
+    let line = printed[..last].lines().last().unwrap();
+    let est = line.split("estimate ").nth(1).unwrap().split(' ').next().unwrap();
+    let ij: Vec<f64> = est.split(',').map(|x| x.parse().unwrap()).collect();
+    let pos = &summary["position"];
+    let (north, east) = (pos["north_m"].as_f64().unwrap(), pos["east_m"].as_f64().unwrap());
+    assert!(
+        (east - (ij[0] - 5.0) * 10.0).abs() < 0.2 && (north + (ij[1] - 5.0) * 10.0).abs() < 0.2,
+        "{line} against {pos}"
+    );
+    let r95: f64 = line.split("r95 ").nth(1).unwrap().split(' ').next().unwrap().parse().unwrap();
+    let want = pos["radius_95_m"].as_f64().unwrap();
+    assert!((r95 - want).abs() < 1.5 + 0.1 * want, "map r95 {r95} m against the answer's {want} m");
+    let traffic = printed.lines().find(|l| l.starts_with("map frames")).unwrap();
+    let bytes: f64 = traffic.split("bytes ").nth(1).unwrap().trim().parse().unwrap();
+    let flight_s = summary["flight_s"].as_f64().unwrap();
+    assert!(bytes / flight_s <= 200.0, "{traffic} in {flight_s} s of flight");
+    let saved = std::fs::read_dir(frames).unwrap().count();
+    assert!(saved + 2 >= flown, "{saved} frames saved of {flown}");
+    // The final frame: the track's red, and the posterior's colours.
+    let decoder = png::Decoder::new(std::io::BufReader::new(
+        std::fs::File::open(frames.join("map-final.png")).unwrap(),
+    ));
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    let channels = info.line_size / info.width as usize;
+    let pixels: Vec<&[u8]> = buf[..info.buffer_size()].chunks(channels).collect();
+    let red = pixels.iter().filter(|p| p[0] > 200 && p[1] < 60 && p[2] < 60).count();
+    let coloured: std::collections::HashSet<[u8; 3]> = pixels
+        .iter()
+        .filter(|p| {
+            let (max, min) = (p[..3].iter().max().unwrap(), p[..3].iter().min().unwrap());
+            max - min > 40 && !(p[0] > 200 && p[1] < 60 && p[2] < 60)
+        })
+        .map(|p| [p[0], p[1], p[2]])
+        .collect();
+    let posterior = pixels.iter().filter(|p| u16::from(p[2]) > u16::from(p[0]) + 20 && p[2] > 60).count();
+    assert!(red > 100, "{red} track pixels");
+    assert!(
+        posterior > 5_000 && coloured.len() > 20,
+        "{posterior} posterior pixels, {} colours",
+        coloured.len()
+    );
 }

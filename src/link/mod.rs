@@ -284,6 +284,15 @@ pub enum Outbound {
     },
     /// A frame already encoded elsewhere, sent unchanged (relaying).
     Raw(std::sync::Arc<Vec<u8>>),
+    /// A broadcast TUNNEL (385) with a private `payload_type` (rust-mavlink
+    /// cannot encode one), framed by the link with its own sequence and
+    /// signing.
+    Tunnel {
+        /// `payload_type` (32768 and above: private).
+        payload_type: u16,
+        /// At most 128 bytes.
+        payload: std::sync::Arc<Vec<u8>>,
+    },
     /// Notified once every message queued before it has been written.
     Flush(std::sync::Arc<tokio::sync::Notify>),
 }

@@ -211,6 +211,9 @@ pub struct LinkSection {
     /// ArduPilot LOITER), take that as the autopilot's own link failsafe and
     /// switch back to OFFBOARD/GUIDED. Any pilot mode always ends the mission.
     pub retake_after_failsafe: bool,
+    /// The live map's budget on each link, bytes a second averaged over the
+    /// survey (docs/telemetry.md, "The live map"); 0 sends no map.
+    pub map_bytes_per_s: f64,
 }
 
 impl Default for LinkSection {
@@ -230,6 +233,7 @@ impl Default for LinkSection {
             lost_wait_s: 30.0,
             resume_after_loss: true,
             retake_after_failsafe: true,
+            map_bytes_per_s: 150.0,
         }
     }
 }
@@ -479,6 +483,13 @@ pub fn validate(
     positive("link.heartbeat_timeout_s", link.heartbeat_timeout_s)?;
     positive("link.connect_timeout_s", link.connect_timeout_s)?;
     positive("link.lost_wait_s", link.lost_wait_s)?;
+    if !(link.map_bytes_per_s.is_finite() && link.map_bytes_per_s >= 0.0) {
+        return Err(invalid(
+            "link.map_bytes_per_s",
+            link.map_bytes_per_s,
+            "must be finite and >= 0 (0: no map)",
+        ));
+    }
     if link.serial_path.is_some() && link.baud == 0 {
         return Err(invalid("link.baud", link.baud, "must be > 0"));
     }

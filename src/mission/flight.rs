@@ -145,6 +145,7 @@ impl Mission<'_> {
                 est_ne[0],
                 est_ne[1],
             ));
+            self.send_map(survey, cell, obs.hits, step);
             on_step(&StepReport {
                 step,
                 cell: [cell.i, cell.j],
@@ -183,6 +184,39 @@ impl Mission<'_> {
     /// Silent sampling windows tolerated at one cell: the configured
     /// retries, and more while the link's measured loss explains missing
     /// MAVLink readings (a lossy radio is not a dead sensor).
+    /// The live map of `survey` after the observation `step` at `drone`
+    /// (`hits`), to both links, within the map's budget (docs/telemetry.md).
+    pub(super) fn send_map(&mut self, survey: &Survey, drone: Cell, hits: usize, step: usize) {
+        let update = self.map_update(survey, [drone.i, drone.j], hits as u32, step as u32, false);
+        let payloads = self.live_map.update(self.t_s(), &update);
+        self.telemeter(payloads.into_iter().map(map_frame).collect());
+    }
+
+    /// The map of `survey` as the drone at `drone` saw it.
+    pub(super) fn map_update(
+        &self,
+        survey: &Survey,
+        drone: [usize; 2],
+        hits: u32,
+        step: u32,
+        ended: bool,
+    ) -> crate::livemap::MapUpdate {
+        let (belief, answer) = (survey.belief(), survey.answer());
+        let n = belief.grid_size();
+        let cells = belief.marginal_cell();
+        crate::livemap::MapUpdate {
+            step,
+            n,
+            radius_95_cells: crate::livemap::radius_95_cells(&cells, n, answer.position_ij),
+            cells,
+            drone,
+            hits,
+            estimate_ij: answer.position_ij,
+            cell_m: self.cfg.survey.cell_m,
+            ended,
+        }
+    }
+
     fn silence_retries(&self) -> usize {
         let s = &self.cfg.sensor;
         if s.kind != SensorKind::Mavlink {
@@ -359,6 +393,14 @@ fn retries_under_loss(configured: usize, loss: f64, per_window: f64) -> usize {
     }
     let windows = (1e-4_f64.ln() / (per_window * loss.ln())).ceil();
     (windows as usize).saturating_sub(1).clamp(configured, configured + 10)
+}
+
+/// One live-map chunk as the TUNNEL the links frame.
+pub(super) fn map_frame(payload: Vec<u8>) -> crate::link::Outbound {
+    crate::link::Outbound::Tunnel {
+        payload_type: crate::livemap::PAYLOAD_TYPE,
+        payload: std::sync::Arc::new(payload),
+    }
 }
 
 #[cfg(test)]

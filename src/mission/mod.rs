@@ -165,6 +165,7 @@ pub async fn fly(
         airborne_at: None,
         fleet,
         refusals: Default::default(),
+        live_map: crate::livemap::LiveMap::new(cfg.link.map_bytes_per_s),
     };
     let result = m.run(kernel, &spec, &mut on_step).await;
     if let Some(f) = m.fleet.take() {
@@ -222,6 +223,8 @@ struct Mission<'a> {
     fleet: Option<fleet::Fleet>,
     /// What was refused, and noted when.
     refusals: refusals::Watch,
+    /// The live map's sender.
+    live_map: crate::livemap::LiveMap,
 }
 
 /// How the mission ends, for the final safe state.
@@ -448,9 +451,13 @@ impl Mission<'_> {
             altitude_m: cfg.altitude_m(),
         });
         let estimate = survey.estimate(&map, self.vehicle.telemetry().global_deg);
-        // The end and the final estimate are sent before the links close, not spawned.
+        // The end, the last map and the final estimate are sent before the
+        // links close, not spawned.
         let answer_ne = map.cell_ne_m(Cell::new(estimate.cell[0], estimate.cell[1]));
-        for m in crate::telemetry::survey_end(&reason, &estimate, answer_ne) {
+        let (drone, hits, step) = self.live_map.last().unwrap_or(([anchor.i, anchor.j], 0, 0));
+        let last = self.map_update(&survey, drone, hits, step, true);
+        let last_map = self.live_map.update(self.t_s(), &last).into_iter().map(flight::map_frame);
+        for m in last_map.chain(crate::telemetry::survey_end(&reason, &estimate, answer_ne)) {
             self.vehicle.link().send(m.clone()).await;
             if let Some(g) = &self.gcs {
                 g.send(m).await;

@@ -484,6 +484,15 @@ impl Supervisor {
                         }
                         None
                     }
+                    Some(Outbound::Tunnel { payload_type, payload }) => {
+                        let header = [self.our_system_id(), self.cfg.component_id, *seq];
+                        *seq = seq.wrapping_add(1);
+                        let bytes = tunnel::tunnel_frame(header, payload_type, &payload, self.signing.as_deref());
+                        if let Err(e) = send(bytes).await {
+                            return format!("write: {e}");
+                        }
+                        None
+                    }
                     // The queue is in order: everything before this is written.
                     Some(Outbound::Flush(done)) => {
                         done.notify_one();
@@ -553,7 +562,7 @@ impl Supervisor {
                     name: cut.as_str().into(),
                 })
             }
-            Outbound::Raw(_) | Outbound::Flush(_) => return None,
+            Outbound::Raw(_) | Outbound::Tunnel { .. } | Outbound::Flush(_) => return None,
         })
     }
 }

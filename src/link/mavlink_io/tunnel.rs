@@ -87,39 +87,43 @@ impl TunnelSigner {
     }
 
     fn frame(&mut self, payload_type: u16, payload: &[u8], signed: bool) -> Vec<u8> {
-        let n = payload.len().min(TUNNEL_PAYLOAD_MAX);
-        let mut body = Vec::with_capacity(FIXED + n);
-        body.extend_from_slice(&payload_type.to_le_bytes());
-        body.extend_from_slice(&[0, 0, n as u8]);
-        body.extend_from_slice(&payload[..n]);
-        // MAVLink 2 drops trailing zero bytes of a payload (keeping one).
-        while body.len() > 1 && body.last() == Some(&0) {
-            body.pop();
-        }
-        let id = TUNNEL_ID.to_le_bytes();
-        let mut frame = vec![
-            0xFD,
-            body.len() as u8,
-            if signed { IFLAG_SIGNED } else { 0 },
-            0,
-            self.sequence,
-            self.system_id,
-            self.component_id,
-            id[0],
-            id[1],
-            id[2],
-        ];
-        frame.extend_from_slice(&body);
-        let crc = mavlink::calculate_crc(&frame[1..], MavMessage::extra_crc(TUNNEL_ID));
-        frame.extend_from_slice(&crc.to_le_bytes());
+        let header = [self.system_id, self.component_id, self.sequence];
         self.sequence = self.sequence.wrapping_add(1);
-        let mut raw = MAVLinkV2MessageRaw::new();
-        raw.as_mut_slice()[..frame.len()].copy_from_slice(&frame);
-        if signed {
-            self.signing.sign_message(&mut raw);
-        }
-        raw.raw_bytes().to_vec()
+        tunnel_frame(header, payload_type, payload, signed.then_some(&self.signing))
     }
+}
+
+/// One broadcast TUNNEL frame from `[system, component, sequence]`
+/// carrying `payload` (at most 128 bytes; longer is cut), signed when
+/// `signing` is given.
+pub fn tunnel_frame(
+    header: [u8; 3],
+    payload_type: u16,
+    payload: &[u8],
+    signing: Option<&mavlink::SigningData>,
+) -> Vec<u8> {
+    let n = payload.len().min(TUNNEL_PAYLOAD_MAX);
+    let mut body = Vec::with_capacity(FIXED + n);
+    body.extend_from_slice(&payload_type.to_le_bytes());
+    body.extend_from_slice(&[0, 0, n as u8]);
+    body.extend_from_slice(&payload[..n]);
+    // MAVLink 2 drops trailing zero bytes of a payload (keeping one).
+    while body.len() > 1 && body.last() == Some(&0) {
+        body.pop();
+    }
+    let id = TUNNEL_ID.to_le_bytes();
+    let flags = if signing.is_some() { IFLAG_SIGNED } else { 0 };
+    let mut frame =
+        vec![0xFD, body.len() as u8, flags, 0, header[2], header[0], header[1], id[0], id[1], id[2]];
+    frame.extend_from_slice(&body);
+    let crc = mavlink::calculate_crc(&frame[1..], MavMessage::extra_crc(TUNNEL_ID));
+    frame.extend_from_slice(&crc.to_le_bytes());
+    let mut raw = MAVLinkV2MessageRaw::new();
+    raw.as_mut_slice()[..frame.len()].copy_from_slice(&frame);
+    if let Some(s) = signing {
+        s.sign_message(&mut raw);
+    }
+    raw.raw_bytes().to_vec()
 }
 
 /// Checks TUNNEL frames against the key: the signature, and a timestamp
