@@ -102,6 +102,58 @@ fn real_arducopter_whole_survey_with_the_value_net() {
     assert!(n.is_none_or(|n| (3..61).contains(&n)), "{n:?} observations");
 }
 
+/// A concentration sensor: the sensor node reports ppm at 10 Hz
+/// (NAMED_VALUE_FLOAT `GAS_PPM`) on SERIAL1, ArduCopter routes it to the
+/// daemon, whose front end counts it into hits; every interval's samples
+/// are in the log, none refused. A 150 s budget keeps the test short.
+#[test]
+fn real_arducopter_survey_with_a_concentration_sensor() {
+    let Some(bench) = Bench::new("real_arducopter_survey_with_a_concentration_sensor", false, false) else {
+        return;
+    };
+    let (ns, dir) = (&bench.ns, bench.dir());
+    let edits = [
+        ("kind = \"mavlink\"", "kind = \"concentration\""),
+        ("name = \"GAS_HITS\"", "name = \"GAS_PPM\""),
+        ("max_flight_s = 600.0", "max_flight_s = 150.0"),
+    ];
+    let cfg = ardupilot_config(dir, "tcpout:127.0.0.1:5760", &edits);
+    let _ap = start_arducopter(ns, dir);
+    let extra = ["--concentration", "--sensor-name", "GAS_PPM"];
+    let _sensor = start_sensor_with(ns, dir, "tcpout:127.0.0.1:5762", SOURCE_NE, SPEEDUP, &extra);
+    let mut fly = start_fly(ns, dir, &cfg, &[], "fly");
+    let status = wait_exit(&mut fly, FLIGHT, dir, "fly");
+    assert!(
+        status.success(),
+        "fly failed ({status}):\n{}\n{}",
+        tail(dir, "fly", 30),
+        tail(dir, "sensor", 10)
+    );
+    let n = assert_complete(dir, "fly", &["sure", "budget: steps", "budget: time"]);
+    let records = records(&dir.join("flight.jsonl"));
+    let windows: Vec<_> = records
+        .iter()
+        .filter_map(|r| match r {
+            plumepilot::mission::flightlog::LogRecord::Samples { window, component_id, .. } => {
+                Some((window.clone(), *component_id))
+            }
+            _ => None,
+        })
+        .collect();
+    assert!(windows.len() > n, "{} intervals for {n} observations", windows.len());
+    // The sensor node's component, about 10 samples a second, none refused.
+    assert!(
+        windows.iter().all(|(_, c)| *c == Some(158)),
+        "{:?}",
+        windows.iter().map(|w| w.1).collect::<Vec<_>>()
+    );
+    let samples: usize = windows.iter().map(|(w, _)| w.ppm.len()).sum();
+    assert!(samples >= 8 * windows.len(), "{samples} samples in {} intervals", windows.len());
+    assert!(windows.iter().all(|(w, _)| w.refused.total() == 0));
+    let hits: f64 = windows.iter().map(|(w, _)| w.reading()).filter(|h| h.is_finite()).sum();
+    assert!(hits > 0.0, "no whiff counted in {} intervals", windows.len());
+}
+
 /// Starts SITL, sensor and daemon; returns them once `n` observations are logged.
 fn flying(
     ns: &Netns,

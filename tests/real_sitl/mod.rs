@@ -193,12 +193,25 @@ pub fn start_sensor(ns: &Netns, dir: &Path, endpoint: &str, source_ne: [f64; 2])
 
 /// [`start_sensor`] at `speedup`.
 pub fn start_sensor_at(ns: &Netns, dir: &Path, endpoint: &str, source_ne: [f64; 2], speedup: f64) -> Proc {
+    start_sensor_with(ns, dir, endpoint, source_ne, speedup, &[])
+}
+
+/// [`start_sensor_at`] with `extra` arguments (`--concentration`, say).
+pub fn start_sensor_with(
+    ns: &Netns,
+    dir: &Path,
+    endpoint: &str,
+    source_ne: [f64; 2],
+    speedup: f64,
+    extra: &[&str],
+) -> Proc {
     let bin = Path::new(env!("CARGO_BIN_EXE_plumepilot")).with_file_name("plumepilot-sitl");
     assert!(bin.exists(), "build plumepilot-sitl first (cargo build --workspace)");
     let mut c = ns.command(bin);
     c.args(["sensor", "--mavlink", endpoint, "--speedup", &speedup.to_string()])
         .arg(format!("--source-ned={},{}", source_ne[0], source_ne[1]))
-        .args(["--flux", "3"]);
+        .args(["--flux", "3"])
+        .args(extra);
     spawn_logged(c, dir, "sensor")
 }
 
