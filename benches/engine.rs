@@ -3,7 +3,7 @@
 //! with the paper's belief; and the kernel build, one update (first and
 //! repeated reading of a cell), the answer and one infotaxis decision (each
 //! objective) with the default field belief, beside the cell-averaged
-//! field belief that was the default before it.
+//! field belief that was the default before it; and the live map's update.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -113,5 +113,40 @@ fn field(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, engine, field);
+/// The live map of one update (docs/telemetry.md): the cell marginal,
+/// its 95% radius and the encoded chunks, on the default belief (11 x 11)
+/// and on a 41 x 41 marginal.
+fn live_map(c: &mut Criterion) {
+    use plumepilot::livemap::{LiveMap, MapUpdate, radius_95_cells};
+    let cfg = ModelConfig::default();
+    let k = HitKernel::for_belief(&cfg, &BeliefConfig::default(), 10.0).unwrap();
+    let belief = mid_episode(&k);
+    let at = Answer::of(&belief, &k, 5.0).position_ij;
+    let update = |cells: Vec<f64>, n: usize, at: [f64; 2]| MapUpdate {
+        step: 5,
+        n,
+        radius_95_cells: radius_95_cells(&cells, n, at),
+        cells,
+        drone: [4, 6],
+        hits: 2,
+        estimate_ij: at,
+        cell_m: 10.0,
+        ended: false,
+    };
+    c.bench_function("live_map_update_11", |b| {
+        b.iter(|| {
+            let mut m = LiveMap::new(1.0e9);
+            m.update(0.0, &update(black_box(&belief).marginal_cell(), 11, at))
+        })
+    });
+    let big: Vec<f64> = (0..41 * 41).map(|k| 1.0 / (1.0 + ((k % 41) as f64 - 20.0).powi(2))).collect();
+    c.bench_function("live_map_update_41", |b| {
+        b.iter(|| {
+            let mut m = LiveMap::new(1.0e9);
+            m.update(0.0, &update(black_box(big.clone()), 41, [20.0, 20.0]))
+        })
+    });
+}
+
+criterion_group!(benches, engine, field, live_map);
 criterion_main!(benches);

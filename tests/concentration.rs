@@ -96,6 +96,37 @@ async fn a_concentration_sensor_on_a_serial_line_flies_a_survey() {
     concentration_survey(true).await;
 }
 
+/// A concentration sensor that dies mid-survey is a silent one: the
+/// vehicle holds and retries, then the mission ends with the vehicle in
+/// its safe state (HOLD, for the operator), and every observation and
+/// every interval of samples before the silence is in the log.
+#[tokio::test(start_paused = true)]
+async fn a_dead_concentration_sensor_ends_the_survey_safely() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("flight.jsonl");
+    let mut base = FileConfig::default();
+    base.sensor.kind = SensorKind::Concentration;
+    let opts = DemoOptions {
+        seed: 2,
+        speedup: 20.0,
+        log: log.clone(),
+        base,
+        faults: vec![plumepilot_sitl::ScheduledFault::parse("60:sensor/2000").unwrap()],
+        ..DemoOptions::default()
+    };
+    let r = run(&opts, CancellationToken::new(), |_| {}).await.expect("survey runs");
+    let records = read_log(&log).unwrap();
+    let events = common::logged_events(&records);
+    assert_eq!(r.mission.reason, "sensor silent", "{events}");
+    assert!(events.contains("sensor silent at cell"), "{events}");
+    assert_eq!(common::logged_steps(&records), (0..r.mission.steps).collect::<Vec<_>>(), "{events}");
+    assert!(r.mission.steps > 0, "observations before the silence");
+    let windows = records.iter().filter(|r| matches!(r, LogRecord::Samples { .. })).count();
+    assert!(windows >= r.mission.steps, "{windows} intervals of samples kept");
+    let last = r.track.last().unwrap();
+    assert!(last.mode == plumepilot_sitl::Mode::Hold || !last.armed, "{last:?}");
+}
+
 /// The front end's count against the whiffs that arrived, at fixed whiff
 /// rates, through the simulated sensor at its defaults, as a survey meets
 /// a plume: its edge (sparse whiffs), then a minute in clean air, a minute

@@ -96,3 +96,49 @@ fn the_wind_estimate_wanders_about_the_true_wind() {
         assert!(lag > 0.9, "{autopilot:?}: lag-1 correlation {lag}");
     }
 }
+
+/// A field file's world: the sensor hovering in the file's plume reads its
+/// ppm over the clean background; upwind of the source, only the
+/// background; a hit-count sensor is refused.
+#[test]
+fn a_field_files_plume_reaches_the_concentration_sensor() {
+    use crate::concentration::ConcentrationConfig;
+    use crate::field::PlumeField;
+    use crate::plume::FieldPlacement;
+    use std::sync::Arc;
+    let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/fields/meander.npz"));
+    let field = Arc::new(PlumeField::load(path).unwrap());
+    // The default grid: 11 cells of 10 m, the middle one at home, wind from the west.
+    let placement = FieldPlacement::for_grid(field, 11, 10.0, [5, 5], [0.0, 0.0], 270.0).unwrap();
+    // The source, (27, 63) m in the grid frame: 2.3 cells west, 1.3 south of home.
+    let src = placement.to_ne([27.0, 63.0]);
+    assert!((src[0] + 13.0).abs() < 1e-9 && (src[1] + 23.0).abs() < 1e-9, "{src:?}");
+    let mean_ppm = |north_m: f64, east_m: f64| {
+        let plume = PlumeConfig { field: Some(placement.clone()), ..PlumeConfig::default() };
+        let mut cfg = SitlConfig { plume, ekf_ready_s: 0.0, ..SitlConfig::default() };
+        cfg.sensor.concentration = Some(ConcentrationConfig::default());
+        let mut w = World::new(cfg);
+        w.vehicle.set_armed(true);
+        w.vehicle.pos_m = [north_m, east_m, -10.0];
+        w.vehicle.set_mode(Mode::Hold);
+        let mut ppm = Vec::new();
+        while ppm.len() < 1500 {
+            w.step(0.02);
+            for (_, _, msg) in w.out.drain(..) {
+                if let MavMessage::NAMED_VALUE_FLOAT(v) = msg {
+                    ppm.push(f64::from(v.value));
+                }
+            }
+            w.vehicle.pos_m = [north_m, east_m, -10.0];
+        }
+        ppm.iter().sum::<f64>() / ppm.len() as f64
+    };
+    // 15 m downwind of the source, on its line; and 20 m upwind of it.
+    let (downwind, upwind) = (mean_ppm(src[0], src[1] + 15.0), mean_ppm(src[0], src[1] - 20.0));
+    assert!(downwind > 2.5, "{downwind} ppm downwind");
+    assert!((upwind - 2.0).abs() < 0.05, "{upwind} ppm upwind: the clean background");
+    let plume = PlumeConfig { field: Some(placement), ..PlumeConfig::default() };
+    let hits = SitlConfig { plume, ..SitlConfig::default() };
+    let e = crate::check_field_sensor(&hits.plume, &hits.sensor).unwrap_err().to_string();
+    assert!(e.contains("--concentration"), "{e}");
+}
