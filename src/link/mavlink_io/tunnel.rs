@@ -93,6 +93,20 @@ impl TunnelSigner {
     }
 }
 
+/// The `payload_type` of a raw MAVLink 2 TUNNEL frame, read before any
+/// check (to leave other applications' tunnels alone); `None` if `bytes`
+/// is not a MAVLink 2 frame long enough to hold one.
+pub fn raw_payload_type(bytes: &[u8]) -> Option<u16> {
+    const HEADER: usize = 10;
+    if bytes.first() != Some(&0xFD) || bytes.len() < HEADER + 1 {
+        return None;
+    }
+    // MAVLink 2 trims trailing zero bytes: a missing high byte is 0.
+    let len = usize::from(bytes[1]);
+    let hi = if len >= 2 { bytes.get(HEADER + 1).copied().unwrap_or(0) } else { 0 };
+    Some(u16::from_le_bytes([bytes[HEADER], hi]))
+}
+
 /// One broadcast TUNNEL frame from `[system, component, sequence]`
 /// carrying `payload` (at most 128 bytes; longer is cut), signed when
 /// `signing` is given.
@@ -187,6 +201,17 @@ impl TunnelVerifier {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_payload_type_reads_from_the_raw_frame() {
+        let map = tunnel_frame([1, 191, 7], 0x8051, &[1, 2, 3], None);
+        assert_eq!(raw_payload_type(&map), Some(0x8051));
+        // A payload whose type's high byte is zero and trimmed.
+        let low = tunnel_frame([1, 191, 8], 0x0005, &[], None);
+        assert_eq!(raw_payload_type(&low), Some(5));
+        assert_eq!(raw_payload_type(&[0xFE, 9, 0]), None, "MAVLink 1");
+        assert_eq!(raw_payload_type(&[]), None);
+    }
 
     #[test]
     fn signed_frames_round_trip_and_forgeries_are_refused() {

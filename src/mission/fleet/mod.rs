@@ -144,6 +144,11 @@ impl State {
 
     /// Handles one received frame; returns the frames to send in reply.
     fn receive(&mut self, bytes: &[u8], now: Instant, resend_gap: Duration) -> Vec<Arc<Vec<u8>>> {
+        // Other tunnels (the members' live maps, another application's)
+        // are not the fleet's to judge.
+        if crate::link::mavlink_io::tunnel::raw_payload_type(bytes).is_some_and(|t| t != PAYLOAD_TYPE) {
+            return Vec::new();
+        }
         let frame = match self.verifier.verify(bytes) {
             Ok(f) => f,
             Err(e) => {
