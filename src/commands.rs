@@ -156,10 +156,9 @@ fn simulated(args: &SimArgs) -> Result<(FileConfig, SurveySection, Option<Arc<Pl
             // A field holds ppm: the daemon's concentration front end reads it.
             base.sensor.kind = plumepilot::mission::config::SensorKind::Concentration;
             let field = PlumeField::load(path)?;
-            // The survey's cells, their squares, in the grid frame.
-            let (half, cell_m) = (0.5 * base.survey.cell_m, base.survey.cell_m);
-            let far = (base.model.grid_size as f64 - 0.5) * cell_m;
-            field.check_covers([[-half, far], [-half, far]]).context("invalid value for `--plume-file`")?;
+            field
+                .check_covers_grid(base.model.grid_size, base.survey.cell_m)
+                .context("invalid value for `--plume-file`")?;
             Some(Arc::new(field))
         }
     };

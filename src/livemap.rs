@@ -85,7 +85,10 @@ pub fn dequantise(q: u8, pmax: f64) -> f64 {
 }
 
 /// The radius around `at` (cells) holding 95% of `cells`' mass, each cell's
-/// mass spread over a 4 × 4 lattice of its square; cells, to 0.05.
+/// mass spread over a 4 × 4 lattice of its square; cells, to 0.05. A
+/// binned, sort-free cousin of [`crate::locate::PositionMass::radii`] (the
+/// end answer's exact radius): cheap enough for a 41 x 41 map at every
+/// update.
 pub fn radius_95_cells(cells: &[f64], n: usize, at: [f64; 2]) -> f64 {
     const PER_SIDE: usize = 4;
     const BIN: f64 = 0.05;

@@ -72,6 +72,8 @@ pub struct PlumeField {
     origin_m: [f64; 2],
     spacing_m: [f64; 2],
     wind_m_s: Option<Vec<[f64; 2]>>,
+    /// The mean of `wind_m_s`'s speeds, m/s.
+    mean_wind_m_s: Option<f64>,
     source_m: [f64; 2],
     rate: Option<f64>,
 }
@@ -101,10 +103,10 @@ type Floats = (Vec<usize>, Vec<f64>);
 /// Reads array `name` as f64 values of any float dtype, with its shape.
 fn floats(
     npz: &mut NpzReader<std::fs::File>,
+    names: &[String],
     path: &Path,
     name: &'static str,
 ) -> Result<Option<Floats>, FieldError> {
-    let names = npz.names().map_err(|e| read_error(path, e))?;
     if !names.iter().any(|n| n == name) {
         return Ok(None);
     }
@@ -167,7 +169,7 @@ impl PlumeField {
             .map_err(|e| bad("concentration", e.to_string()))?
             .mapv(|x| x.max(0.0));
         let mut scalar = |name: &'static str, lengths: &[usize]| -> Result<Option<Vec<f64>>, FieldError> {
-            let Some((sh, values)) = floats(&mut npz, path, name)? else { return Ok(None) };
+            let Some((sh, values)) = floats(&mut npz, &names, path, name)? else { return Ok(None) };
             if !lengths.contains(&values.len()) || sh.len() > 1 {
                 return Err(bad(name, format!("has shape {sh:?}, must hold {lengths:?} values")));
             }
@@ -193,7 +195,7 @@ impl PlumeField {
         if let Some(r) = rate.filter(|&r| r <= 0.0) {
             return Err(bad("rate", format!("is {r}: must be above 0")));
         }
-        let wind_m_s = match floats(&mut npz, path, "wind_m_s")? {
+        let wind_m_s = match floats(&mut npz, &names, path, "wind_m_s")? {
             None => None,
             Some((sh, v)) if sh == [shape[0], 2] && v.iter().all(|x| x.is_finite()) => {
                 Some(v.chunks_exact(2).map(|w| [w[0], w[1]]).collect())
@@ -211,6 +213,9 @@ impl PlumeField {
             sample_hz,
             origin_m: [origin[0], origin[1]],
             spacing_m,
+            mean_wind_m_s: wind_m_s.as_ref().map(|w: &Vec<[f64; 2]>| {
+                w.iter().map(|v| v[0].hypot(v[1])).sum::<f64>() / w.len().max(1) as f64
+            }),
             wind_m_s,
             source_m: [source[0], source[1]],
             rate,
@@ -244,6 +249,14 @@ impl PlumeField {
             [self.origin_m[0], self.origin_m[0] + (s[1] - 1) as f64 * self.spacing_m[0]],
             [self.origin_m[1], self.origin_m[1] + (s[2] - 1) as f64 * self.spacing_m[1]],
         ]
+    }
+
+    /// Refuses a field that does not cover the squares of a survey grid of
+    /// `grid_size` cells a side, each `cell_m` metres (cell `(0, 0)`'s
+    /// centre at the frame's origin).
+    pub fn check_covers_grid(&self, grid_size: usize, cell_m: f64) -> Result<(), FieldError> {
+        let (near, far) = (-0.5 * cell_m, (grid_size as f64 - 0.5) * cell_m);
+        self.check_covers([[near, far], [near, far]])
     }
 
     /// Refuses a field that does not cover `needed_m` (per axis, metres in
@@ -297,8 +310,7 @@ impl PlumeField {
 
     /// The mean wind speed over the record, m/s (`None` without `wind_m_s`).
     pub fn mean_wind_speed_m_s(&self) -> Option<f64> {
-        let w = self.wind_m_s.as_ref()?;
-        Some(w.iter().map(|v| v[0].hypot(v[1])).sum::<f64>() / w.len().max(1) as f64)
+        self.mean_wind_m_s
     }
 }
 

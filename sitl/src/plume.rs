@@ -83,9 +83,7 @@ impl FieldPlacement {
         start_ne_m: [f64; 2],
         wind_from_deg: f64,
     ) -> Result<FieldPlacement, crate::field::FieldError> {
-        let half = 0.5 * cell_m;
-        let far = (grid_size as f64 - 0.5) * cell_m;
-        field.check_covers([[-half, far], [-half, far]])?;
+        field.check_covers_grid(grid_size, cell_m)?;
         let mut p = FieldPlacement {
             field,
             origin_ne_m: start_ne_m,

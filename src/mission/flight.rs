@@ -189,7 +189,10 @@ impl Mission<'_> {
     pub(super) fn send_map(&mut self, survey: &Survey, drone: Cell, hits: usize, step: usize) {
         let update = self.map_update(survey, [drone.i, drone.j], hits as u32, step as u32, false);
         let payloads = self.live_map.update(self.t_s(), &update);
-        self.telemeter(payloads.into_iter().map(map_frame).collect());
+        // An update the budget thinned sends nothing.
+        if !payloads.is_empty() {
+            self.telemeter(payloads.into_iter().map(map_frame).collect());
+        }
     }
 
     /// The map of `survey` as the drone at `drone` saw it.

@@ -374,7 +374,7 @@ impl HitCounter {
         let closed = if later { self.close() } else { None };
         let fault = self.check(t_ms, value);
         let dt_s = self.last_t_ms.map_or(0.0, |l| ((t_ms - l) / 1000.0).clamp(0.0, 1.0));
-        let (counted, excess) = if fault.is_none() { self.count(t_ms, value) } else { (false, 0.0) };
+        let (counted, excess) = if fault.is_none() { self.count(t_ms, dt_s, value) } else { (false, 0.0) };
         if fault.is_none() {
             self.remember(t_ms, value);
             self.track(t_ms);
@@ -416,9 +416,9 @@ impl HitCounter {
     }
 
     /// Whether a good sample is a new hit (the level as it stands before
-    /// it), and its excess over the background in a whiff, ppm·s.
-    fn count(&mut self, t_ms: f64, value: f64) -> (bool, f64) {
-        let dt_s = self.last_t_ms.map_or(0.0, |l| ((t_ms - l) / 1000.0).clamp(0.0, 1.0));
+    /// it), and its excess over the background in a whiff, ppm·s; `dt_s`
+    /// since the last good sample.
+    fn count(&mut self, t_ms: f64, dt_s: f64, value: f64) -> (bool, f64) {
         self.latest.push_back(value);
         if self.latest.len() > SMOOTH_SAMPLES {
             self.latest.pop_front();
