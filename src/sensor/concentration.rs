@@ -46,7 +46,9 @@
 //!   held gas for more than 80% of its time (`count_by_area`; apart, a
 //!   whiff's own size would count a large one as several).
 //!   A linear sensor's excess is the sum of its whiffs', so this counts
-//!   whiffs however they overlap.
+//!   whiffs however they overlap. A calibrated `whiff_ppm_s` counts every
+//!   interval by its gas instead (bursty plumes rarely offer the isolated
+//!   whiffs that size one; docs/flying.md).
 //! - Samples fall into intervals `floor(t / sample_s)` of the sensor's own
 //!   clock (its MAVLink `time_boot_ms`, or the arrival time of a serial
 //!   line); an interval's count is sent when the first sample of a later
@@ -109,6 +111,12 @@ pub struct ConcentrationSection {
     /// excess over the background divided by an isolated whiff's mean
     /// excess, when that is more than the crossings.
     pub count_by_area: bool,
+    /// One whiff's excess over the background, ppm·s, when it is known (a
+    /// calibration: the simulated sensor's is `whiff_ppm * whiff_s`, 1.5):
+    /// every interval then counts its excess in whiffs of this size, a
+    /// count linear in the whiffs however they overlap. Unset: the size is
+    /// learnt from isolated whiffs and weighs only dense intervals.
+    pub whiff_ppm_s: Option<f64>,
 }
 
 impl Default for ConcentrationSection {
@@ -124,6 +132,7 @@ impl Default for ConcentrationSection {
             max_drift_ppm_per_min: 3.0,
             noise_memory_s: 600.0,
             count_by_area: true,
+            whiff_ppm_s: None,
         }
     }
 }
@@ -163,6 +172,11 @@ impl ConcentrationSection {
         }
         if !(self.noise_memory_s.is_finite() && self.noise_memory_s > 0.0) {
             return bad("sensor.concentration.noise_memory_s", self.noise_memory_s, "must be above 0 s");
+        }
+        if let Some(a) = self.whiff_ppm_s
+            && !(a.is_finite() && a > 0.0)
+        {
+            return bad("sensor.concentration.whiff_ppm_s", a, "must be above 0 ppm s");
         }
         let [lo, hi] = self.range_ppm;
         if !(lo.is_finite() && hi.is_finite() && lo < hi) {
@@ -234,7 +248,8 @@ pub struct Window {
     /// The interval's excess over the background, ppm·s.
     #[serde(default)]
     pub excess_ppm_s: f64,
-    /// An isolated whiff's mean excess when the interval closed, ppm·s.
+    /// The whiff size the interval was weighed with, ppm·s: the configured
+    /// `whiff_ppm_s`, or an isolated whiff's mean excess when it closed.
     #[serde(default)]
     pub whiff_ppm_s: Option<f64>,
     /// Seconds of the interval more than half a threshold above the background.
@@ -499,16 +514,21 @@ impl HitCounter {
         let (_, mut w) = self.open.take()?;
         let level = self.level();
         (w.background_ppm, w.threshold_ppm) = (level.map(|l| l.0), level.map(|l| l.1));
-        w.whiff_ppm_s = self.whiff_ppm_s();
-        // Only where the gas hardly left: there whiffs overlap; apart, each
-        // whiff's own size would count (a large one as several).
-        let dense = w.gas_s > 0.8 * self.interval_ms / 1000.0;
-        if let (true, true, Some(area), Some(h)) = (self.cfg.count_by_area, dense, w.whiff_ppm_s, w.hits) {
+        // A configured size counts every interval by its gas; a learnt one
+        // only where the gas hardly left: there whiffs overlap, and apart
+        // each whiff's own size would count (a large one as several).
+        let (size, every) = match self.cfg.whiff_ppm_s {
+            Some(a) => (Some(a), true),
+            None => (self.whiff_ppm_s(), false),
+        };
+        w.whiff_ppm_s = size;
+        let dense = every || w.gas_s > 0.8 * self.interval_ms / 1000.0;
+        if let (true, true, Some(area), Some(h)) = (self.cfg.count_by_area, dense, size, w.hits) {
             // Whole whiffs; the fraction left carries into the next interval
             // (a whiff split between two is counted once).
             let whiffs = w.excess_ppm_s / area + self.carry;
             let by_area = whiffs.floor();
-            if by_area > f64::from(h) {
+            if every || by_area > f64::from(h) {
                 w.hits = Some(by_area as u32);
                 self.carry = whiffs - by_area;
             } else {

@@ -85,6 +85,49 @@ fn overlapping_whiffs_are_counted_by_their_gas() {
 }
 
 #[test]
+fn a_configured_whiff_size_counts_every_interval_by_its_gas() {
+    // Whiffs of 3 ppm for 0.3 s (0.9 ppm s) at 4 a second for a minute,
+    // then one a second: crossings miss most of the dense ones, the gas
+    // counts them all, and the sparse ones one each.
+    let mut rng = Pcg64::seed_from_u64(8);
+    let mut pulses = Vec::new();
+    let mut t = 60.0;
+    while t < 180.0 {
+        pulses.push(t);
+        let gap: f64 = if t < 120.0 { 0.25 } else { 1.0 };
+        t += -gap * (1.0 - rng.random::<f64>()).ln();
+    }
+    let samples: Vec<(f64, f64)> = (0..2000)
+        .map(|k| {
+            let t = k as f64 / 10.0;
+            let gas = pulses.iter().filter(|&&p| t >= p && t < p + 0.3).count() as f64 * 3.0;
+            (t * 1000.0, 2.0 + gas + 0.05 * normal(&mut rng))
+        })
+        .collect();
+    let cfg = ConcentrationSection { whiff_ppm_s: Some(0.9), ..ConcentrationSection::default() };
+    let w = windows(&mut HitCounter::new(cfg, 1.0), &samples);
+    let count = |from: u32, to: u32| -> (f64, f64) {
+        let sel = w.iter().filter(|w| (from..to).contains(&w.end_ms));
+        let truth = pulses
+            .iter()
+            .filter(|&&p| p * 1000.0 >= f64::from(from - 1000) && p * 1000.0 < f64::from(to - 1000));
+        (sel.map(|w| w.reading()).sum(), truth.count() as f64)
+    };
+    let (dense, dense_true) = count(61_000, 121_000);
+    let (sparse, sparse_true) = count(121_000, 181_000);
+    let rises: u32 = w.iter().filter(|w| (61_000..121_000).contains(&w.end_ms)).map(|w| w.rises).sum();
+    assert!((dense / dense_true - 1.0).abs() < 0.15, "{dense} counted of {dense_true} dense whiffs");
+    assert!((sparse / sparse_true - 1.0).abs() < 0.15, "{sparse} counted of {sparse_true} sparse whiffs");
+    assert!(
+        f64::from(rises) < 0.8 * dense_true,
+        "{rises} crossings of {dense_true}: the crossings undercount"
+    );
+    assert!(w.iter().all(|w| w.whiff_ppm_s == Some(0.9)));
+    let bad = ConcentrationSection { whiff_ppm_s: Some(0.0), ..ConcentrationSection::default() };
+    assert_eq!(key(bad.validate().unwrap_err()), "sensor.concentration.whiff_ppm_s");
+}
+
+#[test]
 fn each_whiff_is_one_hit_in_the_interval_it_began() {
     let mut c = HitCounter::new(ConcentrationSection::default(), 1.0);
     // Two whiffs in second 30, one in second 31, one starting at 32.85
