@@ -3,7 +3,9 @@
 //! with the paper's belief; and the kernel build, one update (first and
 //! repeated reading of a cell), the answer and one infotaxis decision (each
 //! objective) with the default field belief, beside the cell-averaged
-//! field belief that was the default before it; and the live map's update.
+//! field belief that was the default before it; the live map's update; and
+//! one decision of the stop-rule value net beside one of infotaxis, with a
+//! Bayes update, on 11 x 11, 21 x 21 and 41 x 41 grids.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -148,5 +150,46 @@ fn live_map(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, engine, field, live_map);
+fn stop_net(c: &mut Criterion) {
+    use plumepilot::policy::StopNetPolicy;
+    use plumepilot::valuenet::StopNet;
+    use std::sync::Arc;
+    let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/nets/stop-fcn-it0.onnx");
+    let bc = BeliefConfig::default();
+    for n in [11, 21, 41] {
+        let cfg = ModelConfig { grid_size: n, ..ModelConfig::default() };
+        let k = HitKernel::for_belief(&cfg, &bc, 10.0).unwrap();
+        let m = n / 2;
+        let mut belief = Belief::uniform(&k);
+        for (i, j, h) in [(m, m, 0), (m - 1, m, 0), (m - 2, m, 1), (m - 2, m + 1, 0), (m - 1, m + 1, 2)] {
+            belief.update(&k, Cell::new(i, j), h).unwrap();
+        }
+        let cell = Cell::new(m - 1, m + 1);
+        let ctx = DecisionContext { kernel: &k, belief: &belief, cell, steps_left: 100 };
+        let mut net = StopNetPolicy::new(Arc::new(StopNet::load_for(&file, &cfg, &bc, &k).unwrap()), 1e-9);
+        // A decision is the update with the last reading, then the plan.
+        c.bench_function(&format!("stop_net_update_and_decision_{n}"), |b| {
+            b.iter_batched_ref(
+                || belief.clone(),
+                |bel| {
+                    bel.update(&k, cell, 0).unwrap();
+                    net.decide(&DecisionContext { belief: bel, ..ctx }).unwrap()
+                },
+                criterion::BatchSize::LargeInput,
+            )
+        });
+        c.bench_function(&format!("infotaxis_update_and_decision_{n}"), |b| {
+            b.iter_batched_ref(
+                || belief.clone(),
+                |bel| {
+                    bel.update(&k, cell, 0).unwrap();
+                    Infotaxis::default().decide(&DecisionContext { belief: bel, ..ctx }).unwrap()
+                },
+                criterion::BatchSize::LargeInput,
+            )
+        });
+    }
+}
+
+criterion_group!(benches, engine, field, live_map, stop_net);
 criterion_main!(benches);

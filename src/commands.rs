@@ -116,6 +116,17 @@ fn simulated(args: &SimArgs) -> Result<(FileConfig, SurveySection, Option<Arc<Pl
     }
     match args.belief.as_deref() {
         Some(kind) => base.belief.kind = BeliefKind::parse(kind).unwrap_or_default(),
+        None if args.policy == "value-net"
+            && let Some(model) = args.model.as_ref().or(base.survey.model.as_ref())
+            && plumepilot::valuenet::is_stop_net(model) =>
+        {
+            // A stop-rule net names its whole belief.
+            let meta = plumepilot::valuenet::read_stop_meta(model)?;
+            if meta.belief != base.belief {
+                eprintln!("note: flying {} on the belief it was trained for", model.display());
+                base.belief = meta.belief;
+            }
+        }
         None if args.policy == "value-net" => {
             // The belief the net was trained for (the shipped nets name theirs).
             let model = args.model.as_ref().or(base.survey.model.as_ref()).context("no model")?;

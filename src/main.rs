@@ -118,8 +118,13 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
     let (report, results) =
         evaluate_under(&world, &stop, &kernel, &model, &spec, args.episodes, args.seed, traced, &tick)?;
     bar.finish_and_clear();
-    if let Some(dir) = &args.samples {
-        write_samples(dir, &kernel, &model, &report, &results)?;
+    match &args.samples {
+        Some(dir) if stop.enabled => {
+            let budget = stop.budget_steps(model.steps);
+            write_stop_samples(dir, &kernel, &model, &belief, budget, &report, &results)?;
+        }
+        Some(dir) => write_samples(dir, &kernel, &model, &report, &results)?,
+        None => {}
     }
     if let Some(path) = &args.trace {
         let file =
@@ -171,6 +176,40 @@ fn write_samples(
         "command": std::env::args().collect::<Vec<_>>().join(" "),
     });
     samples::write(dir, &samples, &check, &walks, meta)?;
+    eprintln!("wrote {} samples to {}", samples.steps_left.len(), dir.display());
+    Ok(())
+}
+
+/// `eval --stop --samples DIR`: the episodes' samples for a stop-rule net
+/// (the default objective and scales, `models/README.md`).
+#[allow(clippy::too_many_arguments)]
+fn write_stop_samples(
+    dir: &std::path::Path,
+    kernel: &HitKernel,
+    model: &plumepilot::ModelConfig,
+    belief: &plumepilot::config::BeliefConfig,
+    budget: usize,
+    report: &EvalReport,
+    results: &[plumepilot::eval::EpisodeResult],
+) -> Result<()> {
+    use plumepilot::eval::stop_samples;
+    let obj = plumepilot::valuenet::StopObjective::default();
+    let samples = stop_samples::collect(kernel, budget, &obj, results)?;
+    let [si, sj] = model.start();
+    let check = stop_samples::check(kernel, Cell::new(si, sj), budget, &obj)?;
+    let meta = serde_json::json!({
+        "signature": plumepilot::valuenet::Signature::of(model, kernel),
+        "belief": belief,
+        "stop_objective": obj,
+        "budget": budget,
+        "policy": report.policy,
+        "world": report.world,
+        "world_label": report.world_label,
+        "episodes": report.episodes,
+        "seed": report.seed,
+        "command": std::env::args().collect::<Vec<_>>().join(" "),
+    });
+    stop_samples::write(dir, &samples, &check, meta)?;
     eprintln!("wrote {} samples to {}", samples.steps_left.len(), dir.display());
     Ok(())
 }

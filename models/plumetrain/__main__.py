@@ -1,4 +1,4 @@
-"""Command line: ``python -m plumetrain {train,export,evaluate,parity}``."""
+"""Command line: ``python -m plumetrain {train,export,evaluate,parity,retarget,stopnet}``."""
 
 from __future__ import annotations
 
@@ -62,7 +62,26 @@ def main(argv: list[str] | None = None) -> int:
     rt.add_argument("--samples", type=Path, required=True, help="a folder written by `plumepilot eval --samples`")
     rt.add_argument("--out", type=Path, required=True)
 
+    st = sub.add_parser("stopnet", help="fit the stop-rule net to `plumepilot eval --stop --samples` folders")
+    st.add_argument("samples", type=Path, nargs="+", help="folders written by `plumepilot eval --stop --samples`")
+    st.add_argument("--out", type=Path, required=True, help="the ONNX file to write (its weights beside it, .pt)")
+    st.add_argument("--width", type=int, default=16)
+    st.add_argument("--epochs", type=int, default=12)
+    st.add_argument("--lr", type=float, default=2e-3)
+    st.add_argument("--batch", type=int, default=256)
+    st.add_argument("--seed", type=int, default=1)
+    st.add_argument("--threads", type=int, default=2)
+    st.add_argument("--init", type=Path, help="start from these weights (.pt)")
+
     args = ap.parse_args(argv)
+    if args.cmd == "stopnet":
+        from .stopnet import fit
+
+        torch.set_num_threads(args.threads)
+        command = "python -m plumetrain " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+        fit(args.samples, args.out, width=args.width, epochs=args.epochs, lr=args.lr, batch=args.batch,
+            seed=args.seed, command=command, init=args.init)
+        return 0
     if args.cmd == "retarget":
         from .retarget import retarget
 

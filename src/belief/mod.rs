@@ -22,6 +22,7 @@ use serde::{Deserialize, Serialize};
 use wide::f64x4;
 
 mod meander;
+mod outcomes;
 mod repeat;
 mod score;
 mod source;

@@ -70,18 +70,7 @@ impl Belief {
     pub fn expected_position_entropy(&self, kernel: &HitKernel, cell: Cell) -> f64 {
         let n2 = self.n * self.n;
         let nf = self.fluxes.len();
-        let mut offsets: Vec<[f64; 2]> = Vec::new();
-        let slot: Vec<usize> = kernel
-            .atmospheres()
-            .iter()
-            .map(|a| match offsets.iter().position(|o| *o == a.source_offset_cells) {
-                Some(k) => k,
-                None => {
-                    offsets.push(a.source_offset_cells);
-                    offsets.len() - 1
-                }
-            })
-            .collect();
+        let (offsets, slot) = super::outcomes::position_slots(kernel);
         let mut total = 0.0;
         let target = |b0: usize| slot.get(b0 / n2 / nf).copied().unwrap_or(0) * n2 + b0 % n2;
         self.for_each_outcome_into(kernel, cell, offsets.len() * n2, target, |m| {

@@ -8,7 +8,7 @@ use plumepilot::HitKernel;
 use plumepilot::config::{BeliefConfig, BeliefKind, ModelConfig, Objective, StopOn, StopRule};
 use plumepilot::mission::config::FileConfig;
 use plumepilot::policy::{PolicyKind, PolicySpec};
-use plumepilot::valuenet::ValueNet;
+use plumepilot::valuenet::{StopNet, ValueNet, is_stop_net};
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -208,7 +208,14 @@ impl EvalArgs {
         if !(self.skip_mass.is_finite() && (0.0..=0.5).contains(&self.skip_mass)) {
             bail!("invalid value for `--skip-mass`: {} (must be within 0..=0.5)", self.skip_mass);
         }
+        let stop_net = match (kind, &self.model_file) {
+            (PolicyKind::ValueNet, Some(path)) if is_stop_net(path) => {
+                Some(Arc::new(StopNet::load_for(path, model, belief, kernel)?))
+            }
+            _ => None,
+        };
         let net = match (kind, &self.model_file) {
+            _ if stop_net.is_some() => None,
             (PolicyKind::ValueNet, Some(path)) => Some(Arc::new(ValueNet::load_for(path, model, kernel)?)),
             (PolicyKind::ValueNet, None) => bail!("--policy value-net needs --model FILE.onnx"),
             (_, Some(_)) => bail!("--model is only used by --policy value-net"),
@@ -220,6 +227,7 @@ impl EvalArgs {
             prune_p: self.prune_p,
             lane_spacing: self.lane_spacing,
             net,
+            stop_net,
             success_steps: self.success_steps,
             success_threshold: model.success_threshold,
             skip_mass: self.skip_mass,

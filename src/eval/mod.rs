@@ -8,6 +8,7 @@ pub mod calibration;
 pub mod episode;
 pub mod samples;
 pub mod stats;
+pub mod stop_samples;
 pub mod world;
 
 pub use episode::{EpisodeError, EpisodeResult, StepRecord, run_episode, run_episode_in, sample_hits};

@@ -10,7 +10,7 @@ use crate::eval::World;
 use crate::link::Endpoint;
 use crate::model::HitKernel;
 use crate::policy::{PolicyKind, PolicySpec};
-use crate::valuenet::{ValueNet, ValueNetError};
+use crate::valuenet::{StopNet, ValueNet, ValueNetError, is_stop_net};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::path::PathBuf;
@@ -125,7 +125,14 @@ impl SurveySection {
         kernel: &HitKernel,
     ) -> Result<PolicySpec, ValueNetError> {
         let kind = PolicyKind::parse(&self.policy).unwrap_or(PolicyKind::Infotaxis);
+        let stop_net = match (kind, &self.model) {
+            (PolicyKind::ValueNet, Some(path)) if is_stop_net(path) => {
+                Some(Arc::new(StopNet::load_for(path, model, belief, kernel)?))
+            }
+            _ => None,
+        };
         let net = match (kind, &self.model) {
+            _ if stop_net.is_some() => None,
             (PolicyKind::ValueNet, Some(path)) => Some(Arc::new(ValueNet::load_for(path, model, kernel)?)),
             _ => None,
         };
@@ -133,6 +140,7 @@ impl SurveySection {
             kind,
             depth: self.depth,
             net,
+            stop_net,
             success_steps: self.success_steps,
             success_threshold: model.success_threshold,
             skip_mass: self.skip_mass,

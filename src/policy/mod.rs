@@ -8,19 +8,21 @@ mod baselines;
 mod infotaxis;
 mod lookahead;
 mod space_aware;
+mod stop_net;
 mod value_net;
 
 pub use baselines::{Lawnmower, RandomWalk, Stay};
 pub use infotaxis::{Infotaxis, expected_entropies};
 pub use lookahead::NStepInfotaxis;
 pub use space_aware::SpaceAwareInfotaxis;
+pub use stop_net::StopNetPolicy;
 pub use value_net::ValueNetPolicy;
 
 use crate::belief::Belief;
 use crate::config::Objective;
 use crate::grid::{Action, Cell, allowed_moves};
 use crate::model::HitKernel;
-use crate::valuenet::ValueNet;
+use crate::valuenet::{StopNet, ValueNet};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
@@ -130,6 +132,9 @@ pub struct PolicySpec {
     pub lane_spacing: usize,
     /// The loaded model of [`PolicyKind::ValueNet`], shared by all episodes.
     pub net: Option<Arc<ValueNet>>,
+    /// The loaded stop-rule net of [`PolicyKind::ValueNet`] (instead of
+    /// `net`: a file whose architecture is `fcn`).
+    pub stop_net: Option<Arc<StopNet>>,
     /// [`PolicyKind::ValueNet`]: over this many last actions, maximise the
     /// probability of success instead of the entropy (0 = never).
     pub success_steps: usize,
@@ -154,6 +159,7 @@ impl Default for PolicySpec {
             prune_p: 1e-9,
             lane_spacing: 2,
             net: None,
+            stop_net: None,
             success_steps: 0,
             success_threshold: 0.5,
             skip_mass: 0.0,
@@ -178,20 +184,25 @@ impl PolicySpec {
             PolicyKind::Random => Box::new(RandomWalk::new(seed)),
             PolicyKind::Lawnmower => Box::new(Lawnmower::new(n, start, self.lane_spacing)),
             PolicyKind::Stay => Box::new(Stay),
-            PolicyKind::ValueNet => match &self.net {
-                Some(net) => Box::new(
+            PolicyKind::ValueNet => match (&self.net, &self.stop_net) {
+                (_, Some(net)) => Box::new(StopNetPolicy::new(net.clone(), self.prune_p)),
+                (Some(net), None) => Box::new(
                     ValueNetPolicy::new(net.clone(), self.depth, self.prune_p)
                         .with_success_steps(self.success_steps, self.success_threshold)
                         .with_skip_mass(self.skip_mass)
                         .with_mirror(self.mirror),
                 ),
-                None => Box::new(NoModel),
+                (None, None) => Box::new(NoModel),
             },
         }
     }
 
     /// The name in reports: the kind, and for a value net its file and depth.
     pub fn label(&self) -> String {
+        if let (PolicyKind::ValueNet, Some(net)) = (&self.kind, &self.stop_net) {
+            let file = net.path().file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
+            return format!("value-net[{file}, stop rule]");
+        }
         match (&self.kind, &self.net) {
             (PolicyKind::ValueNet, Some(net)) => {
                 let file =

@@ -1,0 +1,96 @@
+//! What each reading from a cell would make of the position marginal,
+//! without building the posteriors: the stop-rule value net's lookahead
+//! leaves ([`crate::policy::StopNetPolicy`]).
+
+use super::{Belief, SKIP_MASS};
+use crate::grid::Cell;
+use crate::model::HitKernel;
+
+/// The distinct source offsets of `kernel`'s atmospheres (cells from a
+/// cell's centre; one, `[0, 0]`, without sub-cells) and, per atmosphere,
+/// the index of its offset.
+pub(super) fn position_slots(kernel: &HitKernel) -> (Vec<[f64; 2]>, Vec<usize>) {
+    let mut offsets: Vec<[f64; 2]> = Vec::new();
+    let slot = kernel
+        .atmospheres()
+        .iter()
+        .map(|a| match offsets.iter().position(|o| *o == a.source_offset_cells) {
+            Some(k) => k,
+            None => {
+                offsets.push(a.source_offset_cells);
+                offsets.len() - 1
+            }
+        })
+        .collect();
+    (offsets, slot)
+}
+
+impl Belief {
+    /// For every hit value `h` a reading from `cell` could give, calls
+    /// `f(h, offsets, mass)` with the position mass the Bayes update would
+    /// leave: `mass[k * N*N + i*N + j]` on `offsets[k]` of cell `(i, j)`,
+    /// unnormalised (its sum is the update's normaliser). The update's own
+    /// (tempered) likelihood applies; the repeat-reading power and the
+    /// meander's drift do not. The offsets are those of the kernel's
+    /// atmospheres (cells from a cell's centre).
+    pub fn position_outcomes(
+        &self,
+        kernel: &HitKernel,
+        cell: Cell,
+        mut f: impl FnMut(usize, &[[f64; 2]], &[f64]),
+    ) {
+        let (n, n2, nf) = (self.n, self.n * self.n, self.fluxes.len());
+        let (offsets, slot) = position_slots(kernel);
+        let len = offsets.len() * n2;
+        let nh = kernel.n_hits();
+        let planes: Vec<&[f64]> = (0..nh).map(|h| kernel.update_planes(h).0).collect();
+        // One pass over the belief: each row's mass goes to every outcome.
+        let mut m = vec![0.0; nh * len];
+        kernel.for_each_row(cell, |b0, w0| {
+            if self.row_mass[b0 / n] < SKIP_MASS {
+                return;
+            }
+            let t = slot.get(b0 / n2 / nf).copied().unwrap_or(0) * n2 + b0 % n2;
+            let bs = &self.p[b0..b0 + n];
+            for (h, plane) in planes.iter().enumerate() {
+                let (out, ks) = (&mut m[h * len + t..h * len + t + n], &plane[w0..w0 + n]);
+                for ((o, b), k) in out.iter_mut().zip(bs).zip(ks) {
+                    *o = b.mul_add(*k, *o);
+                }
+            }
+        });
+        for (h, mass) in m.chunks_exact(len).enumerate() {
+            f(h, &offsets, mass);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{BeliefConfig, ModelConfig};
+    use crate::locate::PositionMass;
+
+    #[test]
+    fn each_outcome_is_the_updated_beliefs_position_mass() {
+        let cfg = ModelConfig::default();
+        let kernel = HitKernel::for_belief(&cfg, &BeliefConfig::default(), 10.0).unwrap();
+        let (belief, _) = Belief::replayed(&kernel, &[[5, 5, 1], [4, 5, 0], [4, 6, 2]]).unwrap();
+        let next = Cell::new(4, 7);
+        let n2 = 121;
+        let mut seen = 0;
+        belief.position_outcomes(&kernel, next, |h, offs, mass| {
+            let Ok((post, _)) = belief.updated(&kernel, next, h) else { return };
+            let z: f64 = mass.iter().sum();
+            assert_eq!(offs.len(), 16);
+            let planes: Vec<Vec<f64>> =
+                mass.chunks_exact(n2).map(|c| c.iter().map(|q| q / z).collect()).collect();
+            let got = PositionMass::from_parts(11, offs.to_vec(), planes).locate(0.5);
+            let want = PositionMass::of(&post, &kernel).locate(0.5);
+            assert!((got.within_p - want.within_p).abs() < 1e-9, "h {h}: {got:?} against {want:?}");
+            assert!(crate::locate::dist(got.ij, want.ij) < 1e-9, "h {h}: {got:?} against {want:?}");
+            seen += 1;
+        });
+        assert!(seen >= 3, "{seen} outcomes checked");
+    }
+}

@@ -1,0 +1,107 @@
+//! The stop-rule value net's planner: the move of least expected cost,
+//! one move ahead, with the net at the leaves:
+//! `argmin_a sum_h P(h | b, a) [move_cost + V(b'_{a,h})]`, where `V` is the
+//! net's estimate of what the rest of the survey costs under the stop rule
+//! ([`crate::valuenet::stopnet`]).
+
+use super::{DecisionContext, Policy, PolicyError, TIE_REL};
+use crate::grid::{Action, allowed_moves};
+use crate::locate::PositionMass;
+use crate::valuenet::StopNet;
+use crate::valuenet::stopnet::features_into;
+use std::sync::Arc;
+
+/// Plans one move ahead with a stop-rule value net.
+pub struct StopNetPolicy {
+    net: Arc<StopNet>,
+    prune_p: f64,
+    maps: Vec<f32>,
+    values: Vec<f32>,
+    /// Per leaf: the move's index in the allowed list and the outcome's
+    /// probability.
+    leaves: Vec<(usize, f64)>,
+}
+
+impl StopNetPolicy {
+    /// Outcomes of probability at or below `prune_p` are left out of each
+    /// move's expectation (which is renormalised over the rest).
+    pub fn new(net: Arc<StopNet>, prune_p: f64) -> Self {
+        StopNetPolicy {
+            net,
+            prune_p: prune_p.max(0.0),
+            maps: Vec::new(),
+            values: Vec::new(),
+            leaves: Vec::new(),
+        }
+    }
+
+    /// The net this policy plans with.
+    pub fn net(&self) -> &Arc<StopNet> {
+        &self.net
+    }
+
+    /// Every allowed move's expected cost (moves), in the spec's order.
+    pub fn action_values(&mut self, ctx: &DecisionContext<'_>) -> Result<Vec<(Action, f64)>, PolicyError> {
+        let (kernel, belief) = (ctx.kernel, ctx.belief);
+        let n = kernel.grid_size();
+        let obj = *self.net.objective();
+        let radius_cells = obj.radius_m / kernel.cell_m();
+        let left = ctx.steps_left.saturating_sub(1);
+        let moves: Vec<_> = allowed_moves(ctx.cell, n).collect();
+        self.maps.clear();
+        self.leaves.clear();
+        let mut ph = vec![0.0; kernel.n_hits()];
+        let mut cells = vec![0.0; n * n];
+        for (k, &(_, next)) in moves.iter().enumerate() {
+            belief.predictive(kernel, next, &mut ph);
+            belief.position_outcomes(kernel, next, |h, offsets, mass| {
+                let z: f64 = mass.iter().sum();
+                if ph[h] <= self.prune_p || z.is_nan() || z <= 0.0 {
+                    return;
+                }
+                let planes: Vec<Vec<f64>> =
+                    mass.chunks_exact(n * n).map(|c| c.iter().map(|q| q / z).collect()).collect();
+                cells.fill(0.0);
+                for plane in &planes {
+                    for (c, q) in cells.iter_mut().zip(plane) {
+                        *c += q;
+                    }
+                }
+                let at = PositionMass::from_parts(n, offsets.to_vec(), planes).locate(radius_cells);
+                features_into(&cells, n, next, at.within_p, left, &obj, &mut self.maps);
+                self.leaves.push((k, ph[h]));
+            });
+        }
+        self.net.values(&self.maps, &mut self.values)?;
+        let mut sums = vec![(0.0, 0.0); moves.len()];
+        for (&(k, p), &v) in self.leaves.iter().zip(&self.values) {
+            sums[k].0 += p * (obj.move_cost + f64::from(v));
+            sums[k].1 += p;
+        }
+        Ok(moves
+            .iter()
+            .zip(sums)
+            .map(|(&(a, _), (q, p))| (a, if p > 0.0 { q / p } else { f64::INFINITY }))
+            .collect())
+    }
+}
+
+impl Policy for StopNetPolicy {
+    fn name(&self) -> &'static str {
+        "value-net"
+    }
+
+    fn decide(&mut self, ctx: &DecisionContext<'_>) -> Result<Action, PolicyError> {
+        let mut best: Option<(Action, f64)> = None;
+        for (a, v) in self.action_values(ctx)? {
+            let better = match best {
+                None => true,
+                Some((_, b)) => (b.is_nan() && !v.is_nan()) || v < b - TIE_REL * b.abs(),
+            };
+            if better {
+                best = Some((a, v));
+            }
+        }
+        best.map(|(a, _)| a).ok_or(PolicyError::NoAction(ctx.cell.i, ctx.cell.j))
+    }
+}

@@ -1,0 +1,412 @@
+//! The stop-rule value net: a fully convolutional net that estimates what
+//! the rest of a survey will cost under the stop rule (moves still to fly,
+//! plus a cost for ending sure and wrong or out of budget), from the
+//! position belief as the drone sees it, on any grid size.
+//!
+//! Its input is `maps [B, 4, S, S]`, agent-centred with `S = 2N - 1` for
+//! the running grid's `N` (window `(a, b)` is cell `(i + a - (N-1), j + b -
+//! (N-1))` of a drone at `(i, j)`):
+//! 0. the cell's posterior mass (flux, atmosphere and sub-cell summed out)
+//!    times [`StopObjective::mass_scale`], 0 off the grid;
+//! 1. 1 on the grid, 0 off it;
+//! 2. the stop rule's statistic, the mass within `radius_m` of the
+//!    estimate, everywhere;
+//! 3. the moves left in the budget over [`StopObjective::steps_scale`].
+//!
+//! Its output is `value [B]`, in moves. The net is checked against the
+//! configuration it was trained for at its own grid size (the laws per
+//! offset do not depend on the grid's extent), so one file serves 11 x 11,
+//! 21 x 21 and 41 x 41 surveys.
+
+use super::net::{META_FORMAT, META_KEY, ValueNetError};
+use super::signature::Signature;
+use crate::belief::Belief;
+use crate::config::{BeliefConfig, ModelConfig};
+use crate::grid::Cell;
+use crate::locate::PositionMass;
+use crate::model::HitKernel;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, OnceLock};
+use tract_onnx::prelude::*;
+
+/// Input channels of a stop-rule net.
+pub const STOP_CHANNELS: usize = 4;
+/// The architecture name a stop-rule net's metadata carries.
+pub const STOP_ARCH: &str = "fcn";
+/// Largest batch one plan runs (a depth-1 decision of five moves and
+/// their hit values fits).
+pub const MAX_BATCH: usize = 64;
+/// Relative difference above which tract's check values refuse the file.
+pub const STOP_CHECK_TOLERANCE: f64 = 1e-3;
+
+/// What the net's value counts, and how its inputs are scaled.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StopObjective {
+    /// Cost of one move.
+    pub move_cost: f64,
+    /// Cost of ending sure and wrong.
+    pub wrong_cost: f64,
+    /// Cost of running out of budget without a sure answer.
+    pub unsure_cost: f64,
+    /// Channel 0 is the cell mass times this.
+    pub mass_scale: f64,
+    /// Channel 3 is the moves left over this.
+    pub steps_scale: f64,
+    /// The stop rule's radius, metres (channel 2's statistic).
+    pub radius_m: f64,
+}
+
+impl Default for StopObjective {
+    fn default() -> Self {
+        StopObjective {
+            move_cost: 1.0,
+            wrong_cost: 300.0,
+            unsure_cost: 100.0,
+            mass_scale: 100.0,
+            steps_scale: 150.0,
+            radius_m: 5.0,
+        }
+    }
+}
+
+impl StopObjective {
+    /// The cost of an episode's end: 0 sure and right, [`Self::wrong_cost`]
+    /// sure and wrong, [`Self::unsure_cost`] out of budget.
+    pub fn end_cost(&self, sure: bool, right: bool) -> f64 {
+        match (sure, right) {
+            (true, true) => 0.0,
+            (true, false) => self.wrong_cost,
+            (false, _) => self.unsure_cost,
+        }
+    }
+}
+
+/// One value the trainer computed, on a belief anyone can rebuild.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct StopCheck {
+    /// `[i, j, hits]` observations from the uniform prior, at the net's
+    /// training grid.
+    pub observations: Vec<[usize; 3]>,
+    /// Moves left in the budget after the last observation.
+    pub steps_left: usize,
+    /// The trainer's value.
+    pub value: f64,
+}
+
+/// The metadata a stop-rule net carries (`metadata_props["plumepilot"]`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct StopMeta {
+    /// Metadata format version.
+    pub format: u32,
+    /// The configuration it was trained for, at its training grid.
+    pub signature: Signature,
+    /// The belief it was trained on (`[belief]`).
+    pub belief: BeliefConfig,
+    /// `arch: "fcn"`, layers, parameters.
+    pub architecture: serde_json::Value,
+    /// The objective and input scales.
+    pub stop_objective: StopObjective,
+    /// How it was trained.
+    #[serde(default)]
+    pub training: serde_json::Value,
+    /// Results recorded at export.
+    #[serde(default)]
+    pub results: serde_json::Value,
+    /// Check values for [`StopNet::self_check`].
+    #[serde(default)]
+    pub check: Vec<StopCheck>,
+}
+
+/// Writes the agent-centred input of one belief state into `out` (appended,
+/// `[4][S][S]`): `cell_mass` (`N*N`, summing to 1) for a drone at `cell`.
+pub fn features_into(
+    cell_mass: &[f64],
+    n: usize,
+    cell: Cell,
+    position_p: f64,
+    steps_left: usize,
+    obj: &StopObjective,
+    out: &mut Vec<f32>,
+) {
+    let s = 2 * n - 1;
+    let base = out.len();
+    out.resize(base + STOP_CHANNELS * s * s, 0.0);
+    let (mass, rest) = out[base..].split_at_mut(s * s);
+    let (inside, rest) = rest.split_at_mut(s * s);
+    let (stat, budget) = rest.split_at_mut(s * s);
+    stat.fill(position_p as f32);
+    budget.fill((steps_left as f64 / obj.steps_scale) as f32);
+    for i in 0..n {
+        let a = i + n - 1 - cell.i;
+        for j in 0..n {
+            let b = j + n - 1 - cell.j;
+            mass[a * s + b] = (cell_mass[i * n + j] * obj.mass_scale) as f32;
+            inside[a * s + b] = 1.0;
+        }
+    }
+}
+
+/// The input of `belief` at `cell` with `steps_left` moves of budget left,
+/// appended to `out`; returns the stop statistic.
+pub fn belief_features(
+    kernel: &HitKernel,
+    belief: &Belief,
+    cell: Cell,
+    steps_left: usize,
+    obj: &StopObjective,
+    out: &mut Vec<f32>,
+) -> f64 {
+    let at = PositionMass::of(belief, kernel).locate(obj.radius_m / kernel.cell_m());
+    features_into(&belief.marginal_cell(), belief.grid_size(), cell, at.within_p, steps_left, obj, out);
+    at.within_p
+}
+
+/// The `[belief]` settings in which `model` (the net's) and `running`
+/// differ, as `belief.KEY: model X, running Y`; the infotaxis objective
+/// is not the net's concern.
+fn belief_differences(model: &BeliefConfig, running: &BeliefConfig) -> Vec<String> {
+    let (Ok(serde_json::Value::Object(a)), Ok(serde_json::Value::Object(b))) =
+        (serde_json::to_value(model), serde_json::to_value(running))
+    else {
+        return vec!["belief: unreadable".into()];
+    };
+    a.iter()
+        .filter(|(k, v)| k.as_str() != "objective" && b.get(k.as_str()) != Some(v))
+        .map(|(k, v)| {
+            format!(
+                "belief.{k}: model {v}, running {}",
+                b.get(k.as_str()).unwrap_or(&serde_json::Value::Null)
+            )
+        })
+        .collect()
+}
+
+fn proto_and_meta(path: &Path) -> Result<(tract_onnx::pb::ModelProto, StopMeta), ValueNetError> {
+    let meta_err = |m: String| ValueNetError::Metadata { path: path.into(), message: m };
+    let proto = tract_onnx::onnx()
+        .proto_model_for_path(path)
+        .map_err(|e| ValueNetError::Load { path: path.into(), message: e.to_string() })?;
+    let raw = proto
+        .metadata_props
+        .iter()
+        .find(|p| p.key == META_KEY)
+        .ok_or_else(|| meta_err(format!("no `{META_KEY}` metadata (not exported by plumetrain?)")))?;
+    let meta: StopMeta =
+        serde_json::from_str(&raw.value).map_err(|e| meta_err(format!("unreadable metadata: {e}")))?;
+    if meta.format != META_FORMAT {
+        return Err(meta_err(format!("metadata format {}, this build reads {META_FORMAT}", meta.format)));
+    }
+    Ok((proto, meta))
+}
+
+/// The metadata of the stop-rule net at `path`, without building it (for
+/// example to fly it on the belief it names).
+pub fn read_stop_meta(path: &Path) -> Result<StopMeta, ValueNetError> {
+    proto_and_meta(path).map(|(_, meta)| meta)
+}
+
+/// A loaded stop-rule net, with plans for the running grid.
+pub struct StopNet {
+    meta: StopMeta,
+    path: PathBuf,
+    model: InferenceModel,
+    side: usize,
+    plans: Vec<OnceLock<Arc<TypedRunnableModel>>>,
+}
+
+impl std::fmt::Debug for StopNet {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("StopNet").field("path", &self.path).field("side", &self.side).finish()
+    }
+}
+
+fn run_err(e: impl std::fmt::Display) -> ValueNetError {
+    ValueNetError::Run(e.to_string())
+}
+
+/// Whether the file at `path` is a stop-rule net (its metadata's
+/// architecture is [`STOP_ARCH`]).
+pub fn is_stop_net(path: &Path) -> bool {
+    super::read_meta(path).is_ok_and(|m| m.arch() == STOP_ARCH)
+}
+
+impl StopNet {
+    /// Loads `path` for the running configuration (`cfg`, `belief` and its
+    /// `kernel`): refuses a file whose configuration, rebuilt at the net's
+    /// training grid, differs from the one it records, whose inputs are not
+    /// `maps [B, 4, S, S]`, or whose values under tract differ from the
+    /// trainer's.
+    pub fn load_for(
+        path: &Path,
+        cfg: &ModelConfig,
+        belief: &BeliefConfig,
+        kernel: &HitKernel,
+    ) -> Result<Self, ValueNetError> {
+        let meta_err = |m: String| ValueNetError::Metadata { path: path.into(), message: m };
+        let (proto, meta) = proto_and_meta(path)?;
+        let trained = meta.signature.grid_size;
+        let at_trained = ModelConfig { grid_size: trained, start_cell: None, ..cfg.clone() };
+        let train_kernel = HitKernel::for_belief(&at_trained, belief, kernel.cell_m())
+            .map_err(|e| meta_err(format!("the running configuration at the net's grid {trained}: {e}")))?;
+        let mut running = Signature::of(&at_trained, &train_kernel);
+        // The budget is an input: the planners' horizon is not the net's.
+        running.steps = meta.signature.steps;
+        let mut differences = meta.signature.differences(&running);
+        differences.extend(belief_differences(&meta.belief, belief));
+        if !differences.is_empty() {
+            return Err(ValueNetError::Mismatch { path: path.into(), differences });
+        }
+        let model = std::panic::catch_unwind(|| tract_onnx::onnx().model_for_proto_model(&proto))
+            .map_err(|_| meta_err("tract failed on this graph (a panic, caught)".into()))?
+            .map_err(|e| ValueNetError::Load { path: path.into(), message: e.to_string() })?;
+        let side = 2 * kernel.grid_size() - 1;
+        let net = StopNet {
+            meta,
+            path: path.into(),
+            model,
+            side,
+            plans: (0..MAX_BATCH).map(|_| OnceLock::new()).collect(),
+        };
+        let err = net.self_check(&train_kernel)?;
+        if err > STOP_CHECK_TOLERANCE {
+            return Err(meta_err(format!(
+                "tract's values differ from the trainer's by {err:.2e} (relative), more than {STOP_CHECK_TOLERANCE:e}"
+            )));
+        }
+        // The running grid's plan is built now: a graph tract cannot run
+        // at this size is refused at start-up, not at the first decision.
+        net.plan(1)?;
+        Ok(net)
+    }
+
+    /// The metadata.
+    pub fn meta(&self) -> &StopMeta {
+        &self.meta
+    }
+
+    /// The model file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The objective and input scales.
+    pub fn objective(&self) -> &StopObjective {
+        &self.meta.stop_objective
+    }
+
+    /// Floats per belief state on the running grid.
+    pub fn input_len(&self) -> usize {
+        STOP_CHANNELS * self.side * self.side
+    }
+
+    fn build(&self, batch: usize, side: usize) -> Result<Arc<TypedRunnableModel>, ValueNetError> {
+        let fact = f32::fact([batch, STOP_CHANNELS, side, side]);
+        let built = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            self.model
+                .clone()
+                .with_input_fact(0, fact.into())?
+                .into_typed()?
+                .into_optimized()?
+                .into_runnable()
+        }));
+        match built {
+            Ok(r) => r.map_err(run_err),
+            Err(_) => Err(run_err(format!("tract failed to plan side {side} (a panic, caught)"))),
+        }
+    }
+
+    fn plan(&self, batch: usize) -> Result<&Arc<TypedRunnableModel>, ValueNetError> {
+        let slot = &self.plans[batch - 1];
+        if let Some(p) = slot.get() {
+            return Ok(p);
+        }
+        let plan = self.build(batch, self.side)?;
+        let _ = slot.set(plan);
+        slot.get().ok_or_else(|| run_err("plan was not kept"))
+    }
+
+    fn run(
+        plan: &Arc<TypedRunnableModel>,
+        x: &[f32],
+        shape: [usize; 4],
+        out: &mut Vec<f32>,
+    ) -> Result<(), ValueNetError> {
+        let t = Tensor::from_shape(&shape, x).map_err(run_err)?;
+        let mut state = plan.spawn().map_err(run_err)?;
+        let res = state.run(tvec!(t.into_tvalue())).map_err(run_err)?;
+        let view = res[0].try_as_plain_ram().map_err(run_err)?;
+        let v = view.as_slice::<f32>().map_err(run_err)?;
+        if v.len() != shape[0] {
+            return Err(run_err(format!("output of {} values for a batch of {}", v.len(), shape[0])));
+        }
+        out.extend_from_slice(v);
+        Ok(())
+    }
+
+    /// The values of the belief states in `maps` (each
+    /// [`Self::input_len`] floats, as [`features_into`] lays them out on
+    /// the running grid), in moves, written to `out`.
+    pub fn values(&self, maps: &[f32], out: &mut Vec<f32>) -> Result<(), ValueNetError> {
+        out.clear();
+        let len = self.input_len();
+        if !maps.len().is_multiple_of(len) {
+            return Err(run_err(format!("{} floats are not whole inputs of {len}", maps.len())));
+        }
+        for chunk in maps.chunks(len * MAX_BATCH) {
+            let b = chunk.len() / len;
+            Self::run(self.plan(b)?, chunk, [b, STOP_CHANNELS, self.side, self.side], out)?;
+        }
+        Ok(())
+    }
+
+    /// Replays the check points on `kernel` (the running configuration at
+    /// the net's training grid) and returns the largest relative difference
+    /// from the trainer's values.
+    pub fn self_check(&self, kernel: &HitKernel) -> Result<f64, ValueNetError> {
+        if self.meta.check.is_empty() {
+            return Ok(0.0);
+        }
+        let side = 2 * kernel.grid_size() - 1;
+        let plan = self.build(1, side)?;
+        let mut worst = 0.0f64;
+        let (mut x, mut out) = (Vec::new(), Vec::new());
+        for c in &self.meta.check {
+            let (belief, cell) = Belief::replayed(kernel, &c.observations)
+                .map_err(|e| run_err(format!("check point: {e}")))?;
+            x.clear();
+            out.clear();
+            belief_features(kernel, &belief, cell, c.steps_left, self.objective(), &mut x);
+            Self::run(&plan, &x, [1, STOP_CHANNELS, side, side], &mut out)?;
+            let got = f64::from(out[0]);
+            worst = worst.max((got - c.value).abs() / c.value.abs().max(1.0));
+        }
+        Ok(worst)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_input_is_centred_on_the_drone() {
+        let n = 3;
+        let mass = [0.1, 0.2, 0.0, 0.0, 0.4, 0.0, 0.0, 0.0, 0.3];
+        let obj = StopObjective::default();
+        let mut out = Vec::new();
+        features_into(&mass, n, Cell::new(0, 2), 0.25, 75, &obj, &mut out);
+        let s = 5;
+        assert_eq!(out.len(), STOP_CHANNELS * s * s);
+        let at = |c: usize, a: usize, b: usize| out[c * s * s + a * s + b];
+        // The drone's own cell sits at the window's centre (2, 2).
+        assert_eq!(at(0, 2, 2), 0.0);
+        assert!((at(0, 2, 0) - 10.0).abs() < 1e-6, "cell (0, 0) two columns left of the drone");
+        assert!((at(0, 4, 2) - 30.0).abs() < 1e-6, "cell (2, 2) two rows below the drone");
+        assert_eq!(at(1, 2, 2), 1.0);
+        assert_eq!(at(1, 0, 0), 0.0, "above the grid's first row");
+        assert_eq!(at(1, 2, 3), 0.0, "right of the grid's last column");
+        assert!((at(2, 0, 4) - 0.25).abs() < 1e-7);
+        assert!((at(3, 4, 0) - 0.5).abs() < 1e-7);
+    }
+}

@@ -1,0 +1,157 @@
+//! The stop-rule value net: one file (`tests/data/nets/stop-fcn-it0.onnx`,
+//! the first net fitted to infotaxis's episodes, models/README.md) loads and
+//! plans on 11 x 11, 21 x 21 and 41 x 41 grids, reproduces the trainer's
+//! values under tract, is refused for another belief by name, and flies
+//! simulated surveys under the stop rule; the samples are what the episodes
+//! flew; and the trainer (`plumetrain stopnet`) fits, exports and hands over
+//! a net that loads here (needs `PLUMEPILOT_PYTHON`, as tests/value_net.rs).
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use plumepilot::config::{BeliefConfig, ModelConfig, StopRule};
+use plumepilot::eval::{World, evaluate_under, stop_samples};
+use plumepilot::grid::Cell;
+use plumepilot::policy::{DecisionContext, Policy, PolicyKind, PolicySpec, StopNetPolicy};
+use plumepilot::valuenet::{StopNet, StopObjective, ValueNetError, is_stop_net};
+use plumepilot::{Belief, HitKernel};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+fn shipped() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/nets/stop-fcn-it0.onnx")
+}
+
+fn load(n: usize, belief: &BeliefConfig) -> Result<(ModelConfig, HitKernel, StopNet), ValueNetError> {
+    load_file(&shipped(), n, belief)
+}
+
+fn load_file(
+    path: &Path,
+    n: usize,
+    belief: &BeliefConfig,
+) -> Result<(ModelConfig, HitKernel, StopNet), ValueNetError> {
+    let cfg = ModelConfig { grid_size: n, ..ModelConfig::default() };
+    let kernel = HitKernel::for_belief(&cfg, belief, 10.0).unwrap();
+    let net = StopNet::load_for(path, &cfg, belief, &kernel)?;
+    Ok((cfg, kernel, net))
+}
+
+#[test]
+fn one_net_plans_on_every_grid_size() {
+    assert!(is_stop_net(&shipped()));
+    let belief = BeliefConfig::default();
+    for n in [11, 21, 41] {
+        let (_, kernel, net) = load(n, &belief).unwrap_or_else(|e| panic!("grid {n}: {e}"));
+        assert_eq!(net.input_len(), 4 * (2 * n - 1) * (2 * n - 1));
+        let mut policy = StopNetPolicy::new(Arc::new(net), 1e-9);
+        let c = n / 2;
+        let (belief, cell) = Belief::replayed(&kernel, &[[c, c, 0], [c - 1, c, 1], [c - 2, c, 0]]).unwrap();
+        let ctx = DecisionContext { kernel: &kernel, belief: &belief, cell, steps_left: 100 };
+        let values = policy.action_values(&ctx).unwrap();
+        assert_eq!(values.len(), 5, "grid {n}");
+        assert!(values.iter().all(|(_, v)| v.is_finite()), "grid {n}: {values:?}");
+        // A survey with more budget left can only cost as much or more to
+        // run to its end, never a negative amount.
+        assert!(values.iter().all(|(_, v)| *v > 0.0), "grid {n}: {values:?}");
+        policy.decide(&ctx).unwrap();
+    }
+}
+
+#[test]
+fn another_belief_is_refused_by_name() {
+    let other = BeliefConfig { temper: 1.0, ..BeliefConfig::default() };
+    let err = load(11, &other).map(|_| ()).unwrap_err();
+    let text = err.to_string();
+    assert!(matches!(err, ValueNetError::Mismatch { .. }), "{text}");
+    assert!(text.contains("belief.temper: model 0.8, running 1.0"), "{text}");
+    // The cell belief (one hypothesis a cell) is another belief too.
+    assert!(load(21, &BeliefConfig::cell()).is_err());
+}
+
+#[test]
+fn a_stop_net_flies_surveys_and_the_samples_are_what_was_flown() {
+    let belief = BeliefConfig::default();
+    let (cfg, kernel, net) = load(11, &belief).unwrap();
+    let world = World { source: plumepilot::eval::SourcePlacement::Continuous, ..World::default() };
+    let spec =
+        PolicySpec { kind: PolicyKind::ValueNet, stop_net: Some(Arc::new(net)), ..PolicySpec::default() };
+    assert!(spec.label().contains("stop rule"), "{}", spec.label());
+    let short = StopRule { max_steps: 12, ..StopRule::default() };
+    let (_, flown) = evaluate_under(&world, &short, &kernel, &cfg, &spec, 2, 7, true, &|| {}).unwrap();
+    assert!(flown.iter().all(|r| r.steps_taken == 12 && r.steps.len() == 13));
+    // Samples of infotaxis's surveys (the first iteration's training data):
+    // every decision's belief is one sample; its cost to go counts the
+    // moves still flown plus the end's cost.
+    let infotaxis = PolicySpec { kind: PolicyKind::Infotaxis, ..PolicySpec::default() };
+    let stop = StopRule { max_steps: 150, ..StopRule::default() };
+    let (_, results) = evaluate_under(&world, &stop, &kernel, &cfg, &infotaxis, 4, 7, true, &|| {}).unwrap();
+    let obj = StopObjective::default();
+    let samples = stop_samples::collect(&kernel, 150, &obj, &results).unwrap();
+    let decisions: usize = results.iter().map(|r| r.steps_taken).sum();
+    assert_eq!(samples.steps_left.len(), decisions);
+    let mut at = 0;
+    for r in &results {
+        let end = obj.end_cost(r.end == plumepilot::stop::SurveyEnd::Sure, r.position.right);
+        assert_eq!(f64::from(samples.cost_to_go[at]), r.steps_taken as f64 + end);
+        assert_eq!(samples.steps_left[at], 150.0);
+        at += r.steps_taken;
+    }
+    assert!(results.iter().any(|r| r.end == plumepilot::stop::SurveyEnd::Sure), "no sure survey in 4");
+    let total: f32 = samples.cell_mass.index_axis(ndarray::Axis(0), 0).sum();
+    assert!((total - 1.0).abs() < 1e-4, "{total}");
+    // The check walks' inputs are laid out as the planner lays out its own.
+    let (walks, compact, maps) = stop_samples::check(&kernel, Cell::new(5, 5), 60, &obj).unwrap();
+    assert_eq!(maps.shape(), &[walks.len(), 4, 21, 21]);
+    assert_eq!(compact.steps_left.len(), walks.len());
+}
+
+#[test]
+fn the_trainer_fits_exports_and_hands_over_a_stop_net() {
+    let Some(python) = common::train_python() else { return };
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = tempfile::tempdir().unwrap();
+    let samples = dir.path().join("samples");
+    let bin = env!("CARGO_BIN_EXE_plumepilot");
+    common::run(
+        std::process::Command::new(bin)
+            .args(["eval", "-q", "--stop", "--belief", "field", "--episodes", "3", "--max-steps", "20"])
+            .args(["--world-source", "continuous", "--threads", "1", "--samples"])
+            .arg(&samples),
+    );
+    let out = dir.path().join("net.onnx");
+    let text = common::run(
+        std::process::Command::new(&python)
+            .current_dir(root.join("models"))
+            .args([
+                "-m",
+                "plumetrain",
+                "stopnet",
+                "--epochs",
+                "1",
+                "--batch",
+                "16",
+                "--threads",
+                "1",
+                "--out",
+            ])
+            .arg(&out)
+            .arg(&samples),
+    );
+    assert!(text.contains("onnxruntime against PyTorch on 11/21/41"), "{text}");
+    // Its check values hold under tract, at its own grid and on 41 x 41.
+    for n in [11, 41] {
+        load_file(&out, n, &BeliefConfig::default()).unwrap_or_else(|e| panic!("grid {n}: {e}"));
+    }
+    // A file whose check values were tampered with is refused.
+    let bytes = std::fs::read(&out).unwrap();
+    let text = String::from_utf8_lossy(&bytes);
+    let at = text.find("\"value\": ").expect("a check value in the metadata");
+    let mut tampered = bytes.clone();
+    tampered[at + 9] = if tampered[at + 9] == b'9' { b'1' } else { b'9' };
+    let bad = dir.path().join("bad.onnx");
+    std::fs::write(&bad, tampered).unwrap();
+    let err = load_file(&bad, 11, &BeliefConfig::default()).map(|_| ()).unwrap_err().to_string();
+    assert!(err.contains("differ from the trainer"), "{err}");
+}
