@@ -87,6 +87,11 @@ impl PositionMass {
         PositionMass { n, offsets, mass, points_only: false }
     }
 
+    /// The masses back, `mass[k]` on offset `k` (to refill and reuse).
+    pub fn into_mass(self) -> Vec<Vec<f64>> {
+        self.mass
+    }
+
     /// Grid cells per side.
     pub fn grid_size(&self) -> usize {
         self.n

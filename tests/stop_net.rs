@@ -124,18 +124,9 @@ fn the_trainer_fits_exports_and_hands_over_a_stop_net() {
     let text = common::run(
         std::process::Command::new(&python)
             .current_dir(root.join("models"))
-            .args([
-                "-m",
-                "plumetrain",
-                "stopnet",
-                "--epochs",
-                "1",
-                "--batch",
-                "16",
-                "--threads",
-                "1",
-                "--out",
-            ])
+            .args(["-m", "plumetrain", "stopnet", "--epochs", "2", "--batch", "16", "--threads", "1"])
+            // Two epochs: the second fits TD(0.5) targets from the first's values.
+            .args(["--td-lambda", "0.5", "--out"])
             .arg(&out)
             .arg(&samples),
     );
@@ -146,8 +137,8 @@ fn the_trainer_fits_exports_and_hands_over_a_stop_net() {
     }
     // A file whose check values were tampered with is refused.
     let bytes = std::fs::read(&out).unwrap();
-    let text = String::from_utf8_lossy(&bytes);
-    let at = text.find("\"value\": ").expect("a check value in the metadata");
+    let key = b"\"value\": ";
+    let at = bytes.windows(key.len()).position(|w| w == key).expect("a check value in the metadata");
     let mut tampered = bytes.clone();
     tampered[at + 9] = if tampered[at + 9] == b'9' { b'1' } else { b'9' };
     let bad = dir.path().join("bad.onnx");

@@ -72,6 +72,8 @@ def main(argv: list[str] | None = None) -> int:
     st.add_argument("--seed", type=int, default=1)
     st.add_argument("--threads", type=int, default=2)
     st.add_argument("--init", type=Path, help="start from these weights (.pt)")
+    st.add_argument("--td-lambda", type=float, default=1.0,
+                    help="TD(lambda) targets, recomputed each epoch (1: each survey's own cost to go)")
 
     args = ap.parse_args(argv)
     if args.cmd == "stopnet":
@@ -80,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
         torch.set_num_threads(args.threads)
         command = "python -m plumetrain " + " ".join(shlex.quote(a) for a in sys.argv[1:])
         fit(args.samples, args.out, width=args.width, epochs=args.epochs, lr=args.lr, batch=args.batch,
-            seed=args.seed, command=command, init=args.init)
+            seed=args.seed, command=command, init=args.init, td_lambda=args.td_lambda)
         return 0
     if args.cmd == "retarget":
         from .retarget import retarget

@@ -101,10 +101,25 @@ def load(dirs: list[Path]) -> tuple[dict, dict, dict]:
     return {k: np.concatenate(v) for k, v in arrays.items()}, meta, check
 
 
+def lambda_returns(values: np.ndarray, cost: np.ndarray, nxt: np.ndarray, move_cost: float, lam: float) -> np.ndarray:
+    """TD(lambda) targets: ``G_k = move_cost + (1 - lam) V_{k+1} + lam G_{k+1}``
+    along each survey, and at its last decision the survey's own end
+    (``cost[k]``: the last move plus the end's cost). ``lam = 1`` gives each
+    survey's own cost to go; lower values lean on the net's values of the
+    next beliefs, which vary far less than where one survey's readings fell."""
+    g = cost.astype(np.float64).copy()
+    for k in range(len(g) - 1, -1, -1):
+        j = nxt[k]
+        if j >= 0:
+            g[k] = move_cost + (1.0 - lam) * values[j] + lam * g[j]
+    return g.astype(np.float32)
+
+
 def fit(dirs: list[Path], out: Path, *, width: int, epochs: int, lr: float, batch: int, seed: int,
-        command: str, init: Path | None = None) -> dict:
-    """Fits a net to the samples of ``dirs``, exports it to ``out``; returns
-    the training record."""
+        command: str, init: Path | None = None, td_lambda: float = 1.0) -> dict:
+    """Fits a net to the samples of ``dirs`` (to TD(``td_lambda``) targets,
+    recomputed each epoch; 1: each survey's own cost to go), exports it to
+    ``out``; returns the training record."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     data, meta, check = load(dirs)
@@ -134,14 +149,33 @@ def fit(dirs: list[Path], out: Path, *, width: int, epochs: int, lr: float, batc
             mass = np.where(flip[:, None, None], mass[:, :, ::-1], mass)
             cell[flip, 1] = n - 1 - cell[flip, 1]
         x = features(mass, cell, data["position_p"][idx], data["steps_left"][idx], obj)
-        return torch.from_numpy(x), torch.from_numpy(data["cost_to_go"][idx].astype(np.float32))
+        return torch.from_numpy(x), torch.from_numpy(targets[idx])
+
+    # The next decision of the same survey, -1 at its last.
+    ep, left = data["episode"], data["steps_left"]
+    nxt = np.full(len(ep), -1, dtype=np.int64)
+    same = (ep[1:] == ep[:-1]) & (left[1:] == left[:-1] - 1)
+    nxt[:-1][same] = np.flatnonzero(same) + 1
+    targets = data["cost_to_go"].astype(np.float32)
+
+    def all_values() -> np.ndarray:
+        net.eval()
+        out_v = np.empty(len(ep), dtype=np.float32)
+        with torch.no_grad():
+            for k in range(0, len(ep), 2048):
+                idx = np.arange(k, min(k + 2048, len(ep)))
+                out_v[idx] = net(batch_of(idx, False)[0]).numpy()
+        net.train()
+        return out_v
 
     def val_loss() -> float:
         net.eval()
         with torch.no_grad():
             total = 0.0
             for k in range(0, len(val_idx), 1024):
-                x, y = batch_of(val_idx[k:k + 1024], False)
+                idx = val_idx[k:k + 1024]
+                x, _ = batch_of(idx, False)
+                y = torch.from_numpy(data["cost_to_go"][idx].astype(np.float32))
                 total += float(((net(x) - y) ** 2).sum())
         net.train()
         return (total / max(1, len(val_idx))) ** 0.5
@@ -150,6 +184,8 @@ def fit(dirs: list[Path], out: Path, *, width: int, epochs: int, lr: float, batc
     log = []
     base = float(np.std(data["cost_to_go"][val_idx]))
     for epoch in range(epochs):
+        if td_lambda < 1.0 and (epoch > 0 or init is not None):
+            targets = lambda_returns(all_values(), data["cost_to_go"], nxt, obj["move_cost"], td_lambda)
         order = rng.permutation(train_idx)
         losses = []
         for k in range(0, len(order) - batch + 1, batch):
@@ -170,7 +206,7 @@ def fit(dirs: list[Path], out: Path, *, width: int, epochs: int, lr: float, batc
         "sample_policies": sorted({json.loads((d / "samples.json").read_text())["meta"]["policy"] for d in dirs}),
         "samples_count": int(len(data["cost_to_go"])),
         "episodes": int(len(episodes)),
-        "epochs": epochs, "lr": lr, "batch": batch, "seed": seed,
+        "epochs": epochs, "lr": lr, "batch": batch, "seed": seed, "td_lambda": td_lambda,
         "wall_s": round(time.time() - t0, 1),
         "val_rmse_moves": log[-1]["val_rmse"] if log else None,
         "val_target_std_moves": base,

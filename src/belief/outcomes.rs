@@ -32,11 +32,13 @@ impl Belief {
     /// unnormalised (its sum is the update's normaliser). The update's own
     /// (tempered) likelihood applies; the repeat-reading power and the
     /// meander's drift do not. The offsets are those of the kernel's
-    /// atmospheres (cells from a cell's centre).
+    /// atmospheres (cells from a cell's centre). `scratch` holds the masses
+    /// (kept by the caller between calls, so that a decision allocates once).
     pub fn position_outcomes(
         &self,
         kernel: &HitKernel,
         cell: Cell,
+        scratch: &mut Vec<f64>,
         mut f: impl FnMut(usize, &[[f64; 2]], &[f64]),
     ) {
         let (n, n2, nf) = (self.n, self.n * self.n, self.fluxes.len());
@@ -45,7 +47,9 @@ impl Belief {
         let nh = kernel.n_hits();
         let planes: Vec<&[f64]> = (0..nh).map(|h| kernel.update_planes(h).0).collect();
         // One pass over the belief: each row's mass goes to every outcome.
-        let mut m = vec![0.0; nh * len];
+        scratch.clear();
+        scratch.resize(nh * len, 0.0);
+        let m = scratch;
         kernel.for_each_row(cell, |b0, w0| {
             if self.row_mass[b0 / n] < SKIP_MASS {
                 return;
@@ -79,7 +83,7 @@ mod tests {
         let next = Cell::new(4, 7);
         let n2 = 121;
         let mut seen = 0;
-        belief.position_outcomes(&kernel, next, |h, offs, mass| {
+        belief.position_outcomes(&kernel, next, &mut Vec::new(), |h, offs, mass| {
             let Ok((post, _)) = belief.updated(&kernel, next, h) else { return };
             let z: f64 = mass.iter().sum();
             assert_eq!(offs.len(), 16);

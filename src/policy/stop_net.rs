@@ -20,6 +20,9 @@ pub struct StopNetPolicy {
     /// Per leaf: the move's index in the allowed list and the outcome's
     /// probability.
     leaves: Vec<(usize, f64)>,
+    /// The outcomes' masses and one leaf's normalised planes, reused.
+    scratch: Vec<f64>,
+    planes: Vec<Vec<f64>>,
 }
 
 impl StopNetPolicy {
@@ -32,6 +35,8 @@ impl StopNetPolicy {
             maps: Vec::new(),
             values: Vec::new(),
             leaves: Vec::new(),
+            scratch: Vec::new(),
+            planes: Vec::new(),
         }
     }
 
@@ -52,24 +57,29 @@ impl StopNetPolicy {
         self.leaves.clear();
         let mut ph = vec![0.0; kernel.n_hits()];
         let mut cells = vec![0.0; n * n];
+        let (prune_p, maps, leaves, planes) =
+            (self.prune_p, &mut self.maps, &mut self.leaves, &mut self.planes);
         for (k, &(_, next)) in moves.iter().enumerate() {
             belief.predictive(kernel, next, &mut ph);
-            belief.position_outcomes(kernel, next, |h, offsets, mass| {
+            belief.position_outcomes(kernel, next, &mut self.scratch, |h, offsets, mass| {
                 let z: f64 = mass.iter().sum();
-                if ph[h] <= self.prune_p || z.is_nan() || z <= 0.0 {
+                if ph[h] <= prune_p || z.is_nan() || z <= 0.0 {
                     return;
                 }
-                let planes: Vec<Vec<f64>> =
-                    mass.chunks_exact(n * n).map(|c| c.iter().map(|q| q / z).collect()).collect();
+                planes.resize_with(offsets.len(), Vec::new);
                 cells.fill(0.0);
-                for plane in &planes {
-                    for (c, q) in cells.iter_mut().zip(plane) {
+                for (plane, chunk) in planes.iter_mut().zip(mass.chunks_exact(n * n)) {
+                    plane.clear();
+                    plane.extend(chunk.iter().map(|q| q / z));
+                    for (c, q) in cells.iter_mut().zip(plane.iter()) {
                         *c += q;
                     }
                 }
-                let at = PositionMass::from_parts(n, offsets.to_vec(), planes).locate(radius_cells);
-                features_into(&cells, n, next, at.within_p, left, &obj, &mut self.maps);
-                self.leaves.push((k, ph[h]));
+                let pm = PositionMass::from_parts(n, offsets.to_vec(), std::mem::take(planes));
+                let at = pm.locate(radius_cells);
+                *planes = pm.into_mass();
+                features_into(&cells, n, next, at.within_p, left, &obj, maps);
+                leaves.push((k, ph[h]));
             });
         }
         self.net.values(&self.maps, &mut self.values)?;
