@@ -14,7 +14,7 @@ use plumepilot::config::{BeliefConfig, ModelConfig, StopRule};
 use plumepilot::eval::{World, evaluate_under, stop_samples};
 use plumepilot::grid::Cell;
 use plumepilot::policy::{DecisionContext, Policy, PolicyKind, PolicySpec, StopNetPolicy};
-use plumepilot::valuenet::{StopNet, StopObjective, ValueNetError, is_stop_net};
+use plumepilot::valuenet::{STOP_CHANNELS, StopNet, StopObjective, ValueNetError, is_stop_net};
 use plumepilot::{Belief, HitKernel};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -44,7 +44,7 @@ fn one_net_plans_on_every_grid_size() {
     let belief = BeliefConfig::default();
     for n in [11, 21, 41] {
         let (_, kernel, net) = load(n, &belief).unwrap_or_else(|e| panic!("grid {n}: {e}"));
-        assert_eq!(net.input_len(), 4 * (2 * n - 1) * (2 * n - 1));
+        assert_eq!(net.input_len(), STOP_CHANNELS * (2 * n - 1) * (2 * n - 1));
         let mut policy = StopNetPolicy::new(Arc::new(net), 1e-9);
         let c = n / 2;
         let (belief, cell) = Belief::replayed(&kernel, &[[c, c, 0], [c - 1, c, 1], [c - 2, c, 0]]).unwrap();
@@ -96,6 +96,12 @@ fn a_stop_net_flies_surveys_and_the_samples_are_what_was_flown() {
         let end = obj.end_cost(r.end == plumepilot::stop::SurveyEnd::Sure, r.position.right);
         assert_eq!(f64::from(samples.cost_to_go[at]), r.steps_taken as f64 + end);
         assert_eq!(samples.steps_left[at], 150.0);
+        // A survey's first decision is centred on the start, each later one
+        // on the cell the move before it left.
+        assert_eq!(samples.centre.row(at), samples.cell.row(at));
+        for k in at + 1..at + r.steps_taken {
+            assert_eq!(samples.centre.row(k), samples.cell.row(k - 1), "sample {k}");
+        }
         at += r.steps_taken;
     }
     assert!(results.iter().any(|r| r.end == plumepilot::stop::SurveyEnd::Sure), "no sure survey in 4");
@@ -103,7 +109,7 @@ fn a_stop_net_flies_surveys_and_the_samples_are_what_was_flown() {
     assert!((total - 1.0).abs() < 1e-4, "{total}");
     // The check walks' inputs are laid out as the planner lays out its own.
     let (walks, compact, maps) = stop_samples::check(&kernel, Cell::new(5, 5), 60, &obj).unwrap();
-    assert_eq!(maps.shape(), &[walks.len(), 4, 21, 21]);
+    assert_eq!(maps.shape(), &[walks.len(), STOP_CHANNELS, 21, 21]);
     assert_eq!(compact.steps_left.len(), walks.len());
 }
 

@@ -55,13 +55,19 @@ def export(net: ValueNet, phys: Physics, path: Path, training: dict, results: di
         "training": training,
         "results": results or {},
     }
+    embed_metadata(path, meta)
+    return meta
+
+
+def embed_metadata(path: Path, meta: dict) -> None:
+    """Writes ``meta`` into the ONNX file at ``path`` (``metadata_props``,
+    the key plumepilot reads) and checks the model."""
     model = onnx.load(str(path))
     entry = model.metadata_props.add()
     entry.key, entry.value = META_KEY, json.dumps(meta)
     model.producer_name = "plumetrain"
     onnx.checker.check_model(model)
     onnx.save(model, str(path))
-    return meta
 
 
 CHECK_MOVES = ((1, 0), (0, 1), (-1, 0), (0, -1), (0, 0))

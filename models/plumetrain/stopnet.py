@@ -3,13 +3,16 @@
 A fully convolutional net fitted to the cost to go of episodes that
 ``plumepilot eval --stop --samples DIR`` flew: the moves still flown plus
 the cost of how the survey ended (sure and right 0, sure and wrong and out of
-budget as the samples' ``stop_objective`` says). Its input is agent-centred,
-``maps [B, 4, 2N-1, 2N-1]`` for any grid size ``N``:
+budget as the samples' ``stop_objective`` says). Its input,
+``maps [B, 5, 2N-1, 2N-1]`` for any grid size ``N``, is centred on the cell
+the last move was chosen from (so that the five moves of one decision share
+one window):
 
 0. the cell's posterior mass times ``mass_scale`` (0 off the grid);
 1. 1 on the grid, 0 off it;
 2. the stop statistic (the mass within the rule's radius of the estimate);
 3. the moves left in the budget over ``steps_scale``;
+4. 1 at the drone's cell after the move;
 
 and its output ``value [B]`` is in moves. Convolutions, two of stride 2,
 then the spatial mean and maximum of each channel and two linear layers: the
@@ -27,24 +30,27 @@ import numpy as np
 import torch
 from torch import nn
 
+from .export import embed_metadata
+
 FORMAT = 1
-META_KEY = "plumepilot"
-CHANNELS = 4
+CHANNELS = 5
 #: The net's output is this times its last layer (targets are of this order).
 VALUE_SCALE = 100.0
 
 
-def features(mass: np.ndarray, cell: np.ndarray, stat: np.ndarray, left: np.ndarray, obj: dict) -> np.ndarray:
-    """The inputs ``[S, 4, 2N-1, 2N-1]`` of compact samples (``mass [S, N, N]``)."""
+def features(mass: np.ndarray, cell: np.ndarray, centre: np.ndarray, stat: np.ndarray, left: np.ndarray,
+             obj: dict) -> np.ndarray:
+    """The inputs ``[S, 5, 2N-1, 2N-1]`` of compact samples (``mass [S, N, N]``)."""
     s_count, n, _ = mass.shape
     m = 2 * n - 1
     out = np.zeros((s_count, CHANNELS, m, m), dtype=np.float32)
     out[:, 2] = stat.astype(np.float32)[:, None, None]
     out[:, 3] = (left / obj["steps_scale"]).astype(np.float32)[:, None, None]
     for k in range(s_count):
-        a0, b0 = n - 1 - int(cell[k, 0]), n - 1 - int(cell[k, 1])
+        a0, b0 = n - 1 - int(centre[k, 0]), n - 1 - int(centre[k, 1])
         out[k, 0, a0:a0 + n, b0:b0 + n] = mass[k] * obj["mass_scale"]
         out[k, 1, a0:a0 + n, b0:b0 + n] = 1.0
+        out[k, 4, a0 + int(cell[k, 0]), b0 + int(cell[k, 1])] = 1.0
     return out
 
 
@@ -88,11 +94,11 @@ def load(dirs: list[Path]) -> tuple[dict, dict, dict]:
         doc = json.loads((d / "samples.json").read_text())
         if meta is None:
             meta, check = doc["meta"], doc
-            check["arrays"] = {k: np.load(d / f"check_{k}.npy") for k in ("cell_mass", "cell", "position_p", "steps_left")}
+            check["arrays"] = {k: np.load(d / f"check_{k}.npy") for k in ("cell_mass", "cell", "centre", "position_p", "steps_left")}
             check["maps"] = np.load(d / "check_maps.npy")
         elif doc["meta"]["signature"] != meta["signature"] or doc["meta"]["stop_objective"] != meta["stop_objective"]:
             raise SystemExit(f"{d}: samples of another configuration or objective than {dirs[0]}")
-        for k in ("cell_mass", "cell", "position_p", "steps_left", "cost_to_go", "episode"):
+        for k in ("cell_mass", "cell", "centre", "position_p", "steps_left", "cost_to_go", "episode"):
             a = np.load(d / f"{k}.npy")
             if k == "episode":
                 a = a + offset
@@ -125,8 +131,8 @@ def fit(dirs: list[Path], out: Path, *, width: int, epochs: int, lr: float, batc
     data, meta, check = load(dirs)
     obj = meta["stop_objective"]
     # The trainer's layout must be the daemon's, to the last bit of a float.
-    mine = features(check["arrays"]["cell_mass"], check["arrays"]["cell"], check["arrays"]["position_p"],
-                    check["arrays"]["steps_left"], obj)
+    c = check["arrays"]
+    mine = features(c["cell_mass"], c["cell"], c["centre"], c["position_p"], c["steps_left"], obj)
     if mine.shape != check["maps"].shape or np.abs(mine - check["maps"]).max() > 1e-5:
         raise SystemExit("the trainer's input layout differs from plumepilot's (check_maps.npy)")
     episodes = np.unique(data["episode"])
@@ -142,13 +148,14 @@ def fit(dirs: list[Path], out: Path, *, width: int, epochs: int, lr: float, batc
     n = data["cell_mass"].shape[1]
 
     def batch_of(idx: np.ndarray, mirror: bool) -> tuple[torch.Tensor, torch.Tensor]:
-        mass, cell = data["cell_mass"][idx], data["cell"][idx].copy()
+        mass, cell, centre = data["cell_mass"][idx], data["cell"][idx].copy(), data["centre"][idx].copy()
         if mirror:
             # Crosswind mirror image (j -> N-1-j): the model is symmetric.
             flip = rng.random(len(idx)) < 0.5
             mass = np.where(flip[:, None, None], mass[:, :, ::-1], mass)
             cell[flip, 1] = n - 1 - cell[flip, 1]
-        x = features(mass, cell, data["position_p"][idx], data["steps_left"][idx], obj)
+            centre[flip, 1] = n - 1 - centre[flip, 1]
+        x = features(mass, cell, centre, data["position_p"][idx], data["steps_left"][idx], obj)
         return torch.from_numpy(x), torch.from_numpy(targets[idx])
 
     # The next decision of the same survey, -1 at its last.
@@ -244,14 +251,7 @@ def export(net: StopNet, meta: dict, check: dict, path: Path, training: dict) ->
         "results": {},
         "check": checks,
     }
-    import onnx
-
-    model = onnx.load(str(path))
-    entry = model.metadata_props.add()
-    entry.key, entry.value = META_KEY, json.dumps(doc)
-    model.producer_name = "plumetrain"
-    onnx.checker.check_model(model)
-    onnx.save(model, str(path))
+    embed_metadata(path, doc)
     import onnxruntime as ort
 
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])

@@ -4,7 +4,7 @@
 //!
 //! Each traced episode is replayed through its belief; every belief a
 //! decision was taken on becomes one sample: the cell mass, the drone's
-//! cell, the stop statistic, the moves left in the budget, and what the
+//! cell and the cell its move there was chosen from, the stop statistic, the moves left in the budget, and what the
 //! rest of the episode cost ([`StopObjective`]: the moves flown from there
 //! plus the cost of how it ended, sure and right, sure and wrong or out of
 //! budget, in the true world). A net fitted to these estimates that policy's
@@ -18,7 +18,7 @@ use crate::locate::PositionMass;
 use crate::model::HitKernel;
 use crate::stop::SurveyEnd;
 use crate::valuenet::StopObjective;
-use crate::valuenet::stopnet::features_into;
+use crate::valuenet::stopnet::{NetState, centre_of, features_into};
 use ndarray::{Array1, Array2, Array3, Array4};
 use std::path::{Path, PathBuf};
 
@@ -28,6 +28,9 @@ pub struct StopSamples {
     pub cell_mass: Array3<f32>,
     /// The drone's cell `[S, 2]`.
     pub cell: Array2<i64>,
+    /// The cell the move there was chosen from `[S, 2]` (the start cell
+    /// itself at a survey's first decision): the input window's centre.
+    pub centre: Array2<i64>,
     /// The stop statistic (mass within the radius of the estimate).
     pub position_p: Array1<f32>,
     /// Moves left in the budget.
@@ -62,14 +65,15 @@ pub fn collect(
     results: &[EpisodeResult],
 ) -> Result<StopSamples, SamplesError> {
     let n = kernel.grid_size();
-    let (mut mass, mut cell, mut stat, mut left, mut cost, mut episode) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut mass, mut cell, mut centre, mut stat, mut left, mut cost, mut episode) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for (k, r) in results.iter().enumerate() {
         if r.steps.len() != r.steps_taken + 1 {
             return Err(SamplesError::Untraced(k));
         }
         let end = obj.end_cost(r.end == SurveyEnd::Sure, r.position.right);
         let mut belief = Belief::uniform(kernel);
+        let mut before = r.steps.first().map(|s| s.cell).unwrap_or_default();
         for s in &r.steps {
             let c = Cell::new(s.cell[0], s.cell[1]);
             match belief.update(kernel, c, s.hits) {
@@ -81,16 +85,19 @@ pub fn collect(
                 mass.extend(x.cell_mass.iter().map(|&p| p as f32));
                 stat.push(x.position_p as f32);
                 cell.extend([c.i as i64, c.j as i64]);
+                centre.extend([before[0] as i64, before[1] as i64]);
                 left.push(budget.saturating_sub(s.step) as f32);
                 cost.push((obj.move_cost * (r.steps_taken - s.step) as f64 + end) as f32);
                 episode.push(s.episode as i64);
             }
+            before = s.cell;
         }
     }
     let s = left.len();
     Ok(StopSamples {
         cell_mass: Array3::from_shape_vec((s, n, n), mass).map_err(shape_err)?,
         cell: Array2::from_shape_vec((s, 2), cell).map_err(shape_err)?,
+        centre: Array2::from_shape_vec((s, 2), centre).map_err(shape_err)?,
         position_p: Array1::from(stat),
         steps_left: Array1::from(left),
         cost_to_go: Array1::from(cost),
@@ -110,16 +117,26 @@ pub fn check(
 ) -> Result<(Vec<CheckWalk>, StopSamples, Array4<f32>), SamplesError> {
     let n = kernel.grid_size();
     let walks = check_walks(n, start, budget);
-    let (mut mass, mut cell, mut stat, mut left, mut maps) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut mass, mut cell, mut centre, mut stat, mut left, mut maps) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for (w, walk) in walks.iter().enumerate() {
         let (belief, c) = Belief::replayed(kernel, &walk.observations)
             .map_err(|source| SamplesError::Replay { episode: w, source })?;
         let x = compact(kernel, &belief, obj.radius_m);
-        features_into(&x.cell_mass, n, c, x.position_p, walk.steps_left, obj, &mut maps);
+        let from = centre_of(&walk.observations).unwrap_or(c);
+        let state = NetState {
+            cell_mass: &x.cell_mass,
+            n,
+            centre: from,
+            drone: c,
+            position_p: x.position_p,
+            steps_left: walk.steps_left,
+        };
+        features_into(&state, obj, &mut maps);
         mass.extend(x.cell_mass.iter().map(|&p| p as f32));
         stat.push(x.position_p as f32);
         cell.extend([c.i as i64, c.j as i64]);
+        centre.extend([from.i as i64, from.j as i64]);
         left.push(walk.steps_left as f32);
     }
     let w = walks.len();
@@ -127,6 +144,7 @@ pub fn check(
     let compact = StopSamples {
         cell_mass: Array3::from_shape_vec((w, n, n), mass).map_err(shape_err)?,
         cell: Array2::from_shape_vec((w, 2), cell).map_err(shape_err)?,
+        centre: Array2::from_shape_vec((w, 2), centre).map_err(shape_err)?,
         position_p: Array1::from(stat),
         steps_left: Array1::from(left),
         cost_to_go: Array1::zeros(w),
@@ -154,6 +172,7 @@ pub fn write(
         let e = |path: PathBuf| move |x: ndarray_npy::WriteNpyError| err(&path, &x);
         ndarray_npy::write_npy(p("cell_mass"), &s.cell_mass).map_err(e(p("cell_mass")))?;
         ndarray_npy::write_npy(p("cell"), &s.cell).map_err(e(p("cell")))?;
+        ndarray_npy::write_npy(p("centre"), &s.centre).map_err(e(p("centre")))?;
         ndarray_npy::write_npy(p("position_p"), &s.position_p).map_err(e(p("position_p")))?;
         ndarray_npy::write_npy(p("steps_left"), &s.steps_left).map_err(e(p("steps_left")))?;
         ndarray_npy::write_npy(p("cost_to_go"), &s.cost_to_go).map_err(e(p("cost_to_go")))?;

@@ -251,6 +251,22 @@ impl Policy for NoModel {
     }
 }
 
+/// The action of least value among `values` (in the spec's order; ties
+/// within [`TIE_REL`] to the first, a NaN never over a number).
+pub fn least(values: impl IntoIterator<Item = (Action, f64)>) -> Option<Action> {
+    let mut best: Option<(Action, f64)> = None;
+    for (a, v) in values {
+        let better = match best {
+            None => true,
+            Some((_, b)) => (b.is_nan() && !v.is_nan()) || v < b - TIE_REL * b.abs(),
+        };
+        if better {
+            best = Some((a, v));
+        }
+    }
+    best.map(|(a, _)| a)
+}
+
 /// The allowed action of least value (ties to the lowest index), given a
 /// value per allowed move.
 pub fn argmin_allowed(
@@ -258,17 +274,9 @@ pub fn argmin_allowed(
     n: usize,
     mut value: impl FnMut(Action, Cell) -> Result<f64, PolicyError>,
 ) -> Result<Action, PolicyError> {
-    let mut best: Option<(Action, f64)> = None;
+    let mut values = Vec::with_capacity(5);
     for (a, next) in allowed_moves(cell, n) {
-        let v = value(a, next)?;
-        let better = match best {
-            None => true,
-            // A NaN value never wins over a number.
-            Some((_, b)) => (b.is_nan() && !v.is_nan()) || v < b - TIE_REL * b.abs(),
-        };
-        if better {
-            best = Some((a, v));
-        }
+        values.push((a, value(a, next)?));
     }
-    best.map(|(a, _)| a).ok_or(PolicyError::NoAction(cell.i, cell.j))
+    least(values).ok_or(PolicyError::NoAction(cell.i, cell.j))
 }

@@ -4,11 +4,11 @@
 //! net's estimate of what the rest of the survey costs under the stop rule
 //! ([`crate::valuenet::stopnet`]).
 
-use super::{DecisionContext, Policy, PolicyError, TIE_REL};
+use super::{DecisionContext, Policy, PolicyError, least};
 use crate::grid::{Action, allowed_moves};
 use crate::locate::PositionMass;
 use crate::valuenet::StopNet;
-use crate::valuenet::stopnet::features_into;
+use crate::valuenet::stopnet::{NetState, features_into};
 use std::sync::Arc;
 
 /// Plans one move ahead with a stop-rule value net.
@@ -57,6 +57,7 @@ impl StopNetPolicy {
         self.leaves.clear();
         let mut ph = vec![0.0; kernel.n_hits()];
         let mut cells = vec![0.0; n * n];
+        let centre = ctx.cell;
         let (prune_p, maps, leaves, planes) =
             (self.prune_p, &mut self.maps, &mut self.leaves, &mut self.planes);
         for (k, &(_, next)) in moves.iter().enumerate() {
@@ -78,7 +79,15 @@ impl StopNetPolicy {
                 let pm = PositionMass::from_parts(n, offsets.to_vec(), std::mem::take(planes));
                 let at = pm.locate(radius_cells);
                 *planes = pm.into_mass();
-                features_into(&cells, n, next, at.within_p, left, &obj, maps);
+                let x = NetState {
+                    cell_mass: &cells,
+                    n,
+                    centre,
+                    drone: next,
+                    position_p: at.within_p,
+                    steps_left: left,
+                };
+                features_into(&x, &obj, maps);
                 leaves.push((k, ph[h]));
             });
         }
@@ -102,16 +111,6 @@ impl Policy for StopNetPolicy {
     }
 
     fn decide(&mut self, ctx: &DecisionContext<'_>) -> Result<Action, PolicyError> {
-        let mut best: Option<(Action, f64)> = None;
-        for (a, v) in self.action_values(ctx)? {
-            let better = match best {
-                None => true,
-                Some((_, b)) => (b.is_nan() && !v.is_nan()) || v < b - TIE_REL * b.abs(),
-            };
-            if better {
-                best = Some((a, v));
-            }
-        }
-        best.map(|(a, _)| a).ok_or(PolicyError::NoAction(ctx.cell.i, ctx.cell.j))
+        least(self.action_values(ctx)?).ok_or(PolicyError::NoAction(ctx.cell.i, ctx.cell.j))
     }
 }

@@ -2,7 +2,7 @@
 //! `depth` steps ahead over every allowed move and hit value, with the
 //! value net at the leaves. Depth 1 is the paper's policy.
 
-use super::{DecisionContext, Policy, PolicyError, TIE_REL};
+use super::{DecisionContext, Policy, PolicyError, least};
 use crate::belief::Belief;
 use crate::grid::{Action, Cell, allowed_moves};
 use crate::model::HitKernel;
@@ -307,16 +307,6 @@ impl Policy for ValueNetPolicy {
         } else {
             self.action_values(ctx)?
         };
-        let mut best: Option<(Action, f64)> = None;
-        for (a, v) in values {
-            let better = match best {
-                None => true,
-                Some((_, b)) => (b.is_nan() && !v.is_nan()) || v < b - TIE_REL * b.abs(),
-            };
-            if better {
-                best = Some((a, v));
-            }
-        }
-        best.map(|(a, _)| a).ok_or(PolicyError::NoAction(ctx.cell.i, ctx.cell.j))
+        least(values).ok_or(PolicyError::NoAction(ctx.cell.i, ctx.cell.j))
     }
 }

@@ -3,15 +3,19 @@
 //! plus a cost for ending sure and wrong or out of budget), from the
 //! position belief as the drone sees it, on any grid size.
 //!
-//! Its input is `maps [B, 4, S, S]`, agent-centred with `S = 2N - 1` for
-//! the running grid's `N` (window `(a, b)` is cell `(i + a - (N-1), j + b -
-//! (N-1))` of a drone at `(i, j)`):
+//! Its input is `maps [B, 5, S, S]`, `S = 2N - 1` for the running grid's
+//! `N`, centred on the cell the drone decided in (window `(a, b)` is cell
+//! `(i + a - (N-1), j + b - (N-1))` of a centre `(i, j)`): the belief after
+//! the move and its reading, in the window of the cell the move was chosen
+//! from, so that the five moves of one decision share one window and differ
+//! only in what they would teach and where they lead:
 //! 0. the cell's posterior mass (flux, atmosphere and sub-cell summed out)
 //!    times [`StopObjective::mass_scale`], 0 off the grid;
 //! 1. 1 on the grid, 0 off it;
 //! 2. the stop rule's statistic, the mass within `radius_m` of the
 //!    estimate, everywhere;
-//! 3. the moves left in the budget over [`StopObjective::steps_scale`].
+//! 3. the moves left in the budget over [`StopObjective::steps_scale`];
+//! 4. 1 at the drone's cell after the move, 0 elsewhere.
 //!
 //! Its output is `value [B]`, in moves. The net is checked against the
 //! configuration it was trained for at its own grid size (the laws per
@@ -31,7 +35,7 @@ use std::sync::{Arc, OnceLock};
 use tract_onnx::prelude::*;
 
 /// Input channels of a stop-rule net.
-pub const STOP_CHANNELS: usize = 4;
+pub const STOP_CHANNELS: usize = 5;
 /// The architecture name a stop-rule net's metadata carries.
 pub const STOP_ARCH: &str = "fcn";
 /// Largest batch one plan runs (a depth-1 decision of five moves and
@@ -118,48 +122,75 @@ pub struct StopMeta {
     pub check: Vec<StopCheck>,
 }
 
-/// Writes the agent-centred input of one belief state into `out` (appended,
-/// `[4][S][S]`): `cell_mass` (`N*N`, summing to 1) for a drone at `cell`.
-pub fn features_into(
-    cell_mass: &[f64],
-    n: usize,
-    cell: Cell,
-    position_p: f64,
-    steps_left: usize,
-    obj: &StopObjective,
-    out: &mut Vec<f32>,
-) {
+/// One belief state as the net sees it.
+#[derive(Debug, Clone, Copy)]
+pub struct NetState<'a> {
+    /// Posterior mass of each cell (`N*N`, summing to 1).
+    pub cell_mass: &'a [f64],
+    /// Cells per side.
+    pub n: usize,
+    /// The window's centre: the cell the move was chosen from.
+    pub centre: Cell,
+    /// The drone's cell after the move.
+    pub drone: Cell,
+    /// The stop statistic.
+    pub position_p: f64,
+    /// Moves left in the budget.
+    pub steps_left: usize,
+}
+
+/// Writes the input of one belief state into `out` (appended, `[5][S][S]`).
+pub fn features_into(x: &NetState<'_>, obj: &StopObjective, out: &mut Vec<f32>) {
+    let (n, c) = (x.n, x.centre);
     let s = 2 * n - 1;
     let base = out.len();
     out.resize(base + STOP_CHANNELS * s * s, 0.0);
     let (mass, rest) = out[base..].split_at_mut(s * s);
     let (inside, rest) = rest.split_at_mut(s * s);
-    let (stat, budget) = rest.split_at_mut(s * s);
-    stat.fill(position_p as f32);
-    budget.fill((steps_left as f64 / obj.steps_scale) as f32);
+    let (stat, rest) = rest.split_at_mut(s * s);
+    let (budget, drone) = rest.split_at_mut(s * s);
+    stat.fill(x.position_p as f32);
+    budget.fill((x.steps_left as f64 / obj.steps_scale) as f32);
+    let at = |i: usize, j: usize| (i + n - 1 - c.i) * s + (j + n - 1 - c.j);
     for i in 0..n {
-        let a = i + n - 1 - cell.i;
         for j in 0..n {
-            let b = j + n - 1 - cell.j;
-            mass[a * s + b] = (cell_mass[i * n + j] * obj.mass_scale) as f32;
-            inside[a * s + b] = 1.0;
+            mass[at(i, j)] = (x.cell_mass[i * n + j] * obj.mass_scale) as f32;
+            inside[at(i, j)] = 1.0;
         }
     }
+    drone[at(x.drone.i, x.drone.j)] = 1.0;
 }
 
-/// The input of `belief` at `cell` with `steps_left` moves of budget left,
-/// appended to `out`; returns the stop statistic.
+/// The input of `belief`, the drone at `drone` after a move from `centre`,
+/// with `steps_left` moves of budget left, appended to `out`; returns the
+/// stop statistic.
 pub fn belief_features(
     kernel: &HitKernel,
     belief: &Belief,
-    cell: Cell,
+    (centre, drone): (Cell, Cell),
     steps_left: usize,
     obj: &StopObjective,
     out: &mut Vec<f32>,
 ) -> f64 {
     let at = PositionMass::of(belief, kernel).locate(obj.radius_m / kernel.cell_m());
-    features_into(&belief.marginal_cell(), belief.grid_size(), cell, at.within_p, steps_left, obj, out);
+    let cells = belief.marginal_cell();
+    let x = NetState {
+        cell_mass: &cells,
+        n: belief.grid_size(),
+        centre,
+        drone,
+        position_p: at.within_p,
+        steps_left,
+    };
+    features_into(&x, obj, out);
     at.within_p
+}
+
+/// The cell a walk's last move was chosen from: its last observation but
+/// one (the last itself for a single observation).
+pub fn centre_of(observations: &[[usize; 3]]) -> Option<Cell> {
+    let k = observations.len().checked_sub(2).or(observations.len().checked_sub(1))?;
+    observations.get(k).map(|o| Cell::new(o[0], o[1]))
 }
 
 /// The `[belief]` settings in which `model` (the net's) and `running`
@@ -376,7 +407,8 @@ impl StopNet {
                 .map_err(|e| run_err(format!("check point: {e}")))?;
             x.clear();
             out.clear();
-            belief_features(kernel, &belief, cell, c.steps_left, self.objective(), &mut x);
+            let centre = centre_of(&c.observations).unwrap_or(cell);
+            belief_features(kernel, &belief, (centre, cell), c.steps_left, self.objective(), &mut x);
             Self::run(&plan, &x, [1, STOP_CHANNELS, side, side], &mut out)?;
             let got = f64::from(out[0]);
             worst = worst.max((got - c.value).abs() / c.value.abs().max(1.0));
@@ -390,23 +422,36 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_input_is_centred_on_the_drone() {
+    fn the_input_is_centred_on_the_cell_the_move_left() {
         let n = 3;
         let mass = [0.1, 0.2, 0.0, 0.0, 0.4, 0.0, 0.0, 0.0, 0.3];
         let obj = StopObjective::default();
         let mut out = Vec::new();
-        features_into(&mass, n, Cell::new(0, 2), 0.25, 75, &obj, &mut out);
+        let x = NetState {
+            cell_mass: &mass,
+            n,
+            centre: Cell::new(0, 2),
+            drone: Cell::new(1, 2),
+            position_p: 0.25,
+            steps_left: 75,
+        };
+        features_into(&x, &obj, &mut out);
         let s = 5;
         assert_eq!(out.len(), STOP_CHANNELS * s * s);
         let at = |c: usize, a: usize, b: usize| out[c * s * s + a * s + b];
-        // The drone's own cell sits at the window's centre (2, 2).
+        // The centre cell sits at the window's centre (2, 2).
         assert_eq!(at(0, 2, 2), 0.0);
-        assert!((at(0, 2, 0) - 10.0).abs() < 1e-6, "cell (0, 0) two columns left of the drone");
-        assert!((at(0, 4, 2) - 30.0).abs() < 1e-6, "cell (2, 2) two rows below the drone");
+        assert!((at(0, 2, 0) - 10.0).abs() < 1e-6, "cell (0, 0) two columns left of the centre");
+        assert!((at(0, 4, 2) - 30.0).abs() < 1e-6, "cell (2, 2) two rows below the centre");
         assert_eq!(at(1, 2, 2), 1.0);
         assert_eq!(at(1, 0, 0), 0.0, "above the grid's first row");
         assert_eq!(at(1, 2, 3), 0.0, "right of the grid's last column");
         assert!((at(2, 0, 4) - 0.25).abs() < 1e-7);
         assert!((at(3, 4, 0) - 0.5).abs() < 1e-7);
+        // The drone, one row below the centre after its move.
+        assert_eq!(at(4, 3, 2), 1.0);
+        assert_eq!(out[4 * s * s..].iter().sum::<f32>(), 1.0);
+        assert_eq!(centre_of(&[[5, 5, 0], [4, 5, 1]]), Some(Cell::new(5, 5)));
+        assert_eq!(centre_of(&[[5, 5, 0]]), Some(Cell::new(5, 5)));
     }
 }
