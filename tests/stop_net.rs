@@ -68,6 +68,11 @@ fn another_belief_is_refused_by_name() {
     assert!(text.contains("belief.temper: model 0.8, running 1.0"), "{text}");
     // The cell belief (one hypothesis a cell) is another belief too.
     assert!(load(21, &BeliefConfig::cell()).is_err());
+    // A net of the paper's objective is no stop-rule net.
+    let paper = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/fc.onnx");
+    assert!(!is_stop_net(&paper));
+    let err = load_file(&paper, 11, &BeliefConfig::default()).map(|_| ()).unwrap_err().to_string();
+    assert!(err.contains("unreadable metadata"), "{err}");
 }
 
 #[test]

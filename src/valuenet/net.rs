@@ -353,7 +353,7 @@ fn meta_of(path: &Path, proto: &tract_onnx::pb::ModelProto) -> Result<ModelMeta,
 }
 
 /// The dimensions of an ONNX graph input; `None` for a symbolic one.
-fn input_dims(input: &tract_onnx::pb::ValueInfoProto) -> Vec<Option<usize>> {
+pub(super) fn input_dims(input: &tract_onnx::pb::ValueInfoProto) -> Vec<Option<usize>> {
     use tract_onnx::pb::{tensor_shape_proto::dimension::Value, type_proto::Value as Ty};
     let Some(Ty::TensorType(tt)) = input.r#type.as_ref().and_then(|t| t.value.as_ref()) else {
         return Vec::new();

@@ -266,7 +266,7 @@ impl StopNet {
     /// Loads `path` for the running configuration (`cfg`, `belief` and its
     /// `kernel`): refuses a file whose configuration, rebuilt at the net's
     /// training grid, differs from the one it records, whose inputs are not
-    /// `maps [B, 4, S, S]`, or whose values under tract differ from the
+    /// `maps [B, 5, S, S]`, or whose values under tract differ from the
     /// trainer's.
     pub fn load_for(
         path: &Path,
@@ -287,6 +287,22 @@ impl StopNet {
         differences.extend(belief_differences(&meta.belief, belief));
         if !differences.is_empty() {
             return Err(ValueNetError::Mismatch { path: path.into(), differences });
+        }
+        let inputs = proto.graph.as_ref().map(|g| g.input.as_slice()).unwrap_or_default();
+        let dims: Vec<Vec<Option<usize>>> = inputs.iter().map(super::net::input_dims).collect();
+        let fits = inputs.len() == 1
+            && inputs[0].name == "maps"
+            && dims[0].len() == 4
+            && dims[0][1] == Some(STOP_CHANNELS);
+        if !fits {
+            let found: Vec<String> =
+                inputs.iter().zip(&dims).map(|(i, d)| format!("{} {d:?}", i.name)).collect();
+            return Err(ValueNetError::Shape {
+                path: path.into(),
+                input: found.join(", "),
+                found: format!("{} inputs", inputs.len()),
+                expected: format!("one input `maps` of [batch, {STOP_CHANNELS}, side, side]"),
+            });
         }
         let model = std::panic::catch_unwind(|| tract_onnx::onnx().model_for_proto_model(&proto))
             .map_err(|_| meta_err("tract failed on this graph (a panic, caught)".into()))?
