@@ -284,7 +284,7 @@ fn checked_proto(
     let meta_err = |m: String| ValueNetError::Metadata { path: path.into(), message: m };
     let onnx = tract_onnx::onnx();
     let proto = onnx.proto_model_for_read(&mut &bytes[..]).map_err(|e| load_err(&e))?;
-    let meta = meta_of(path, &proto)?;
+    let meta: ModelMeta = meta_of(path, &proto)?;
     if meta.format != META_FORMAT {
         return Err(meta_err(format!("metadata format {}, this build reads {META_FORMAT}", meta.format)));
     }
@@ -342,7 +342,12 @@ pub fn read_meta(path: &Path) -> Result<ModelMeta, ValueNetError> {
     meta_of(path, &proto)
 }
 
-fn meta_of(path: &Path, proto: &tract_onnx::pb::ModelProto) -> Result<ModelMeta, ValueNetError> {
+/// The `plumepilot` metadata of an ONNX model, read as `T` (a paper net's
+/// [`ModelMeta`] or a stop-rule net's).
+pub(super) fn meta_of<T: serde::de::DeserializeOwned>(
+    path: &Path,
+    proto: &tract_onnx::pb::ModelProto,
+) -> Result<T, ValueNetError> {
     let meta_err = |m: String| ValueNetError::Metadata { path: path.into(), message: m };
     let raw = proto
         .metadata_props

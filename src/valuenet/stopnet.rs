@@ -22,7 +22,7 @@
 //! offset do not depend on the grid's extent), so one file serves 11 x 11,
 //! 21 x 21 and 41 x 41 surveys.
 
-use super::net::{META_FORMAT, META_KEY, ValueNetError};
+use super::net::{META_FORMAT, ValueNetError};
 use super::signature::Signature;
 use crate::belief::Belief;
 use crate::config::{BeliefConfig, ModelConfig};
@@ -214,19 +214,15 @@ fn belief_differences(model: &BeliefConfig, running: &BeliefConfig) -> Vec<Strin
 }
 
 fn proto_and_meta(path: &Path) -> Result<(tract_onnx::pb::ModelProto, StopMeta), ValueNetError> {
-    let meta_err = |m: String| ValueNetError::Metadata { path: path.into(), message: m };
     let proto = tract_onnx::onnx()
         .proto_model_for_path(path)
         .map_err(|e| ValueNetError::Load { path: path.into(), message: e.to_string() })?;
-    let raw = proto
-        .metadata_props
-        .iter()
-        .find(|p| p.key == META_KEY)
-        .ok_or_else(|| meta_err(format!("no `{META_KEY}` metadata (not exported by plumetrain?)")))?;
-    let meta: StopMeta =
-        serde_json::from_str(&raw.value).map_err(|e| meta_err(format!("unreadable metadata: {e}")))?;
+    let meta: StopMeta = super::net::meta_of(path, &proto)?;
     if meta.format != META_FORMAT {
-        return Err(meta_err(format!("metadata format {}, this build reads {META_FORMAT}", meta.format)));
+        return Err(ValueNetError::Metadata {
+            path: path.into(),
+            message: format!("metadata format {}, this build reads {META_FORMAT}", meta.format),
+        });
     }
     Ok((proto, meta))
 }
@@ -278,9 +274,17 @@ impl StopNet {
         let (proto, meta) = proto_and_meta(path)?;
         let trained = meta.signature.grid_size;
         let at_trained = ModelConfig { grid_size: trained, start_cell: None, ..cfg.clone() };
-        let train_kernel = HitKernel::for_belief(&at_trained, belief, kernel.cell_m())
-            .map_err(|e| meta_err(format!("the running configuration at the net's grid {trained}: {e}")))?;
-        let mut running = Signature::of(&at_trained, &train_kernel);
+        // On the net's own grid the running kernel is the one to check.
+        let own;
+        let train_kernel = if kernel.grid_size() == trained {
+            kernel
+        } else {
+            own = HitKernel::for_belief(&at_trained, belief, kernel.cell_m()).map_err(|e| {
+                meta_err(format!("the running configuration at the net's grid {trained}: {e}"))
+            })?;
+            &own
+        };
+        let mut running = Signature::of(&at_trained, train_kernel);
         // The budget is an input: the planners' horizon is not the net's.
         running.steps = meta.signature.steps;
         let mut differences = meta.signature.differences(&running);
@@ -315,7 +319,7 @@ impl StopNet {
             side,
             plans: (0..MAX_BATCH).map(|_| OnceLock::new()).collect(),
         };
-        let err = net.self_check(&train_kernel)?;
+        let err = net.self_check(train_kernel)?;
         if err > STOP_CHECK_TOLERANCE {
             return Err(meta_err(format!(
                 "tract's values differ from the trainer's by {err:.2e} (relative), more than {STOP_CHECK_TOLERANCE:e}"
@@ -415,7 +419,8 @@ impl StopNet {
             return Ok(0.0);
         }
         let side = 2 * kernel.grid_size() - 1;
-        let plan = self.build(1, side)?;
+        // The running grid's own plan when the check is on it.
+        let plan = if side == self.side { Arc::clone(self.plan(1)?) } else { self.build(1, side)? };
         let mut worst = 0.0f64;
         let (mut x, mut out) = (Vec::new(), Vec::new());
         for c in &self.meta.check {
