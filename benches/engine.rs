@@ -154,7 +154,7 @@ fn stop_net(c: &mut Criterion) {
     use plumepilot::policy::StopNetPolicy;
     use plumepilot::valuenet::StopNet;
     use std::sync::Arc;
-    let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/nets/stop-fcn-it0.onnx");
+    let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/stop-summary.onnx");
     let bc = BeliefConfig::default();
     for n in [11, 21, 41] {
         let cfg = ModelConfig { grid_size: n, ..ModelConfig::default() };

@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
-# The stop-rule value net, first iteration (models/README.md, "The
-# stop-rule net"): infotaxis's surveys under the default stop rule and
-# position belief in four eval worlds, then a fit of the fully
-# convolutional net to their cost to go. About 6 min of episodes and
-# 1.5 min of fitting on 2 cores.
+# The stop-rule value net (models/README.md, "The stop-rule net"):
+# infotaxis's surveys under the default stop rule and position belief in
+# four eval worlds, then fits to their cost to go of the shipped summary net
+# (models/stop-summary.onnx is this script's it0-summary.onnx) and of the
+# fully convolutional net (the tests' tests/data/nets/stop-fcn-e0.onnx).
+# About 7 min of episodes and 3 min of fitting on 2 cores.
 #
 # Usage: bash models/stopnet.sh [OUT_DIR]   (default target/stopnet; a path
 # relative to the repository, as the net's metadata records it)
@@ -21,5 +22,8 @@ ev --episodes 300 --seed 1001 $cs --samples "$out/it0/cs" > "$out/it0-cs.txt"
 ev --episodes 100 --seed 2001 $cs --world-V 3 --samples "$out/it0/v15" > "$out/it0-v15.txt"
 ev --episodes 100 --seed 3001 $cs --world-zero-p 0.3 --samples "$out/it0/zero03" > "$out/it0-zero03.txt"
 ev --episodes 100 --seed 4001 $cs --world-V 1 --samples "$out/it0/v05" > "$out/it0-v05.txt"
-(cd models && "$py" -m plumetrain stopnet "../$out/it0/cs" "../$out/it0/v15" "../$out/it0/zero03" \
-    "../$out/it0/v05" --out "../$out/it0.onnx" --epochs 10 --threads 2)
+dirs=("../$out/it0/cs" "../$out/it0/v15" "../$out/it0/zero03" "../$out/it0/v05")
+(cd models && "$py" -m plumetrain stopnet "${dirs[@]}" --arch summary --out "../$out/it0-summary.onnx" \
+    --epochs 20 --lr 3e-3 --threads 2)
+(cd models && "$py" -m plumetrain stopnet "${dirs[@]}" --arch fcn --out "../$out/it0-fcn.onnx" \
+    --epochs 10 --threads 2)

@@ -91,6 +91,7 @@ fn the_debian_package_installs_a_daemon_that_flies() {
         "usr/share/plumepilot/models/fc-field.onnx",
         "usr/share/plumepilot/models/fc.onnx",
         "usr/share/plumepilot/models/cnn.onnx",
+        "usr/share/plumepilot/models/stop-summary.onnx",
         "usr/share/doc/plumepilot/README.md",
         "usr/share/doc/plumepilot/operations.md",
     ] {

@@ -1,10 +1,15 @@
-//! The stop-rule value net: one file (`tests/data/nets/stop-fcn-it0.onnx`,
-//! the first net fitted to infotaxis's episodes, models/README.md) loads and
-//! plans on 11 x 11, 21 x 21 and 41 x 41 grids, reproduces the trainer's
-//! values under tract, is refused for another belief by name, and flies
-//! simulated surveys under the stop rule; the samples are what the episodes
-//! flew; and the trainer (`plumetrain stopnet`) fits, exports and hands over
-//! a net that loads here (needs `PLUMEPILOT_PYTHON`, as tests/value_net.rs).
+//! The stop-rule value net: the shipped summary net
+//! (`models/stop-summary.onnx`) and a fully convolutional one
+//! (`tests/data/nets/stop-fcn-e0.onnx`), both fitted to infotaxis's
+//! episodes (models/README.md), load and plan on 11 x 11, 21 x 21 and
+//! 41 x 41 grids and reproduce the trainer's values under tract; the summary
+//! net's value rises with the joint entropy and the cell mass's spread; a
+//! net for another belief is refused by name, and one of the earlier
+//! five-channel input (`stop-fcn-it0.onnx`) by its shape; the shipped net
+//! flies simulated surveys under the stop rule; the samples are what the
+//! episodes flew; and the trainer (`plumetrain stopnet`) fits, exports and
+//! hands over a net of either architecture that loads here (needs
+//! `PLUMEPILOT_PYTHON`, as tests/value_net.rs).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -14,13 +19,17 @@ use plumepilot::config::{BeliefConfig, ModelConfig, StopRule};
 use plumepilot::eval::{World, evaluate_under, stop_samples};
 use plumepilot::grid::Cell;
 use plumepilot::policy::{DecisionContext, Policy, PolicyKind, PolicySpec, StopNetPolicy};
-use plumepilot::valuenet::{STOP_CHANNELS, StopNet, StopObjective, ValueNetError, is_stop_net};
+use plumepilot::valuenet::{STOP_CHANNELS, StopNet, StopObjective, ValueNetError, is_stop_net, stopnet};
 use plumepilot::{Belief, HitKernel};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 fn shipped() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/nets/stop-fcn-it0.onnx")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("models/stop-summary.onnx")
+}
+
+fn fcn() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/nets/stop-fcn-e0.onnx")
 }
 
 fn load(n: usize, belief: &BeliefConfig) -> Result<(ModelConfig, HitKernel, StopNet), ValueNetError> {
@@ -40,10 +49,16 @@ fn load_file(
 
 #[test]
 fn one_net_plans_on_every_grid_size() {
-    assert!(is_stop_net(&shipped()));
+    for file in [shipped(), fcn()] {
+        plans_on_every_grid_size(&file);
+    }
+}
+
+fn plans_on_every_grid_size(file: &Path) {
+    assert!(is_stop_net(file), "{}", file.display());
     let belief = BeliefConfig::default();
     for n in [11, 21, 41] {
-        let (_, kernel, net) = load(n, &belief).unwrap_or_else(|e| panic!("grid {n}: {e}"));
+        let (_, kernel, net) = load_file(file, n, &belief).unwrap_or_else(|e| panic!("grid {n}: {e}"));
         assert_eq!(net.input_len(), STOP_CHANNELS * (2 * n - 1) * (2 * n - 1));
         let mut policy = StopNetPolicy::new(Arc::new(net), 1e-9);
         let c = n / 2;
@@ -60,6 +75,42 @@ fn one_net_plans_on_every_grid_size() {
 }
 
 #[test]
+fn the_summary_nets_value_rises_with_what_the_belief_does_not_know() {
+    let (_, kernel, net) = load(11, &BeliefConfig::default()).unwrap();
+    let (belief, cell) = Belief::replayed(&kernel, &[[5, 5, 0], [4, 5, 1]]).unwrap();
+    let obj = *net.objective();
+    let mut base = Vec::new();
+    stopnet::belief_features(&kernel, &belief, (Cell::new(5, 5), cell), 100, &obj, &mut base);
+    let plane = 21 * 21;
+    let values = |maps: &[f32]| {
+        let mut out = Vec::new();
+        net.values(maps, &mut out).unwrap();
+        out
+    };
+    // The same maps with the joint entropy (channel 5) rising.
+    let mut maps = Vec::new();
+    for v in [0.1f32, 0.3, 0.5, 0.8, 1.2] {
+        let mut x = base.clone();
+        x[5 * plane..6 * plane].fill(v);
+        maps.extend(x);
+    }
+    let by_joint = values(&maps);
+    assert!(by_joint.windows(2).all(|w| w[1] >= w[0]), "value against the joint entropy: {by_joint:?}");
+    assert!(by_joint[4] > by_joint[0] + 5.0, "{by_joint:?}");
+    // The cell mass on one cell, then spread over four.
+    let scale = obj.mass_scale as f32;
+    let mut one = base.clone();
+    one[..plane].fill(0.0);
+    one[10 * 21 + 10] = scale;
+    let mut four = one.clone();
+    for at in [10 * 21 + 10, 10 * 21 + 11, 11 * 21 + 10, 11 * 21 + 11] {
+        four[at] = scale / 4.0;
+    }
+    let by_cells = values(&[one, four].concat());
+    assert!(by_cells[1] > by_cells[0], "one cell against four: {by_cells:?}");
+}
+
+#[test]
 fn another_belief_is_refused_by_name() {
     let other = BeliefConfig { temper: 1.0, ..BeliefConfig::default() };
     let err = load(11, &other).map(|_| ()).unwrap_err();
@@ -73,6 +124,13 @@ fn another_belief_is_refused_by_name() {
     assert!(!is_stop_net(&paper));
     let err = load_file(&paper, 11, &BeliefConfig::default()).map(|_| ()).unwrap_err().to_string();
     assert!(err.contains("unreadable metadata"), "{err}");
+    // The first nets read five channels (no joint entropy): refused by
+    // their input's shape, not run on inputs they were not trained for.
+    let five = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/nets/stop-fcn-it0.onnx");
+    let err = load_file(&five, 11, &BeliefConfig::default()).map(|_| ()).unwrap_err();
+    let text = err.to_string();
+    assert!(matches!(err, ValueNetError::Shape { .. }), "{text}");
+    assert!(text.contains("[batch, 6, side, side]"), "{text}");
 }
 
 #[test]
@@ -85,7 +143,7 @@ fn a_stop_net_flies_surveys_and_the_samples_are_what_was_flown() {
     assert!(spec.label().contains("stop rule"), "{}", spec.label());
     let short = StopRule { max_steps: 12, ..StopRule::default() };
     let (_, flown) = evaluate_under(&world, &short, &kernel, &cfg, &spec, 2, 7, true, &|| {}).unwrap();
-    assert!(flown.iter().all(|r| r.steps_taken == 12 && r.steps.len() == 13));
+    assert!(flown.iter().all(|r| r.steps_taken <= 12 && r.steps.len() == r.steps_taken + 1));
     // Samples of infotaxis's surveys (the first iteration's training data):
     // every decision's belief is one sample; its cost to go counts the
     // moves still flown plus the end's cost.
@@ -131,21 +189,24 @@ fn the_trainer_fits_exports_and_hands_over_a_stop_net() {
             .args(["--world-source", "continuous", "--threads", "1", "--samples"])
             .arg(&samples),
     );
-    let out = dir.path().join("net.onnx");
-    let text = common::run(
-        std::process::Command::new(&python)
-            .current_dir(root.join("models"))
-            .args(["-m", "plumetrain", "stopnet", "--epochs", "2", "--batch", "16", "--threads", "1"])
-            // Two epochs: the second fits TD(0.5) targets from the first's values.
-            .args(["--td-lambda", "0.5", "--out"])
-            .arg(&out)
-            .arg(&samples),
-    );
-    assert!(text.contains("onnxruntime against PyTorch on 11/21/41"), "{text}");
-    // Its check values hold under tract, at its own grid and on 41 x 41.
-    for n in [11, 41] {
-        load_file(&out, n, &BeliefConfig::default()).unwrap_or_else(|e| panic!("grid {n}: {e}"));
+    for arch in ["fcn", "summary"] {
+        let out = dir.path().join(format!("{arch}.onnx"));
+        let text = common::run(
+            std::process::Command::new(&python)
+                .current_dir(root.join("models"))
+                .args(["-m", "plumetrain", "stopnet", "--epochs", "2", "--batch", "16", "--threads", "1"])
+                // Two epochs: the second fits TD(0.5) targets from the first's values.
+                .args(["--arch", arch, "--td-lambda", "0.5", "--out"])
+                .arg(&out)
+                .arg(&samples),
+        );
+        assert!(text.contains("onnxruntime against PyTorch on 11/21/41"), "{text}");
+        // Its check values hold under tract, at its own grid and on 41 x 41.
+        for n in [11, 41] {
+            load_file(&out, n, &BeliefConfig::default()).unwrap_or_else(|e| panic!("{arch}, grid {n}: {e}"));
+        }
     }
+    let out = dir.path().join("fcn.onnx");
     // A file whose check values were tampered with is refused.
     let bytes = std::fs::read(&out).unwrap();
     let key = b"\"value\": ";

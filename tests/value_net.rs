@@ -29,6 +29,8 @@ fn shipped_models() -> Vec<PathBuf> {
         .unwrap()
         .map(|e| e.unwrap().path())
         .filter(|p| p.extension().is_some_and(|e| e == "onnx"))
+        // The stop-rule net is tests/stop_net.rs's.
+        .filter(|p| !plumepilot::valuenet::is_stop_net(p))
         .collect();
     models.sort();
     assert!(models.len() >= 2, "models/ should ship the FC and CNN value nets, found {models:?}");

@@ -74,6 +74,10 @@ def main(argv: list[str] | None = None) -> int:
     st.add_argument("--init", type=Path, help="start from these weights (.pt)")
     st.add_argument("--td-lambda", type=float, default=1.0,
                     help="TD(lambda) targets, recomputed each epoch (1: each survey's own cost to go)")
+    st.add_argument("--arch", choices=("summary", "fcn"), default="summary",
+                    help="summary: a monotone MLP of the belief's statistics; fcn: convolutions of the maps")
+    st.add_argument("--loss", choices=("mse", "huber"), default="mse",
+                    help="mse: the mean cost to go (what a decision needs); huber: close to its median")
 
     args = ap.parse_args(argv)
     if args.cmd == "stopnet":
@@ -82,7 +86,8 @@ def main(argv: list[str] | None = None) -> int:
         torch.set_num_threads(args.threads)
         command = "python -m plumetrain " + " ".join(shlex.quote(a) for a in sys.argv[1:])
         fit(args.samples, args.out, width=args.width, epochs=args.epochs, lr=args.lr, batch=args.batch,
-            seed=args.seed, command=command, init=args.init, td_lambda=args.td_lambda)
+            seed=args.seed, command=command, init=args.init, td_lambda=args.td_lambda,
+            loss=args.loss, arch=args.arch)
         return 0
     if args.cmd == "retarget":
         from .retarget import retarget

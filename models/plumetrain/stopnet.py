@@ -4,7 +4,7 @@ A fully convolutional net fitted to the cost to go of episodes that
 ``plumepilot eval --stop --samples DIR`` flew: the moves still flown plus
 the cost of how the survey ended (sure and right 0, sure and wrong and out of
 budget as the samples' ``stop_objective`` says). Its input,
-``maps [B, 5, 2N-1, 2N-1]`` for any grid size ``N``, is centred on the cell
+``maps [B, 6, 2N-1, 2N-1]`` for any grid size ``N``, is centred on the cell
 the last move was chosen from (so that the five moves of one decision share
 one window):
 
@@ -13,10 +13,24 @@ one window):
 2. the stop statistic (the mass within the rule's radius of the estimate);
 3. the moves left in the budget over ``steps_scale``;
 4. 1 at the drone's cell after the move;
+5. the belief's joint entropy (source, flux and atmosphere, nats) over
+   ``entropy_scale``;
 
-and its output ``value [B]`` is in moves. Convolutions, two of stride 2,
-then the spatial mean and maximum of each channel and two linear layers: the
-same weights run on every grid size.
+and its output ``value [B]`` is in moves. Two architectures read it:
+
+- ``fcn``: convolutions, two of stride 2, then the spatial mean and maximum
+  of each channel and two linear layers;
+- ``summary``: two statistics of the belief read from the maps in the
+  graph, the cell mass's entropy (where the source is) and the joint
+  entropy (source, flux and atmosphere), and the moves left, through a
+  small MLP whose value can only rise with either entropy (non-negative
+  weights on their paths), so that a decision's lookahead always prefers
+  what it expects to teach; the moves left enter every layer freely (they
+  are the same for every move of one decision). The stop statistic is left
+  out on purpose: given it, the fit leaned on it and the planner went
+  greedily for the nearest mode (models/README.md).
+
+Either runs the same weights on every grid size.
 """
 
 from __future__ import annotations
@@ -33,25 +47,64 @@ from torch import nn
 from .export import embed_metadata
 
 FORMAT = 1
-CHANNELS = 5
+CHANNELS = 6
+#: The objective's scale of channel 5 where its metadata predates it.
+ENTROPY_SCALE = 10.0
 #: The net's output is this times its last layer (targets are of this order).
 VALUE_SCALE = 100.0
 
 
 def features(mass: np.ndarray, cell: np.ndarray, centre: np.ndarray, stat: np.ndarray, left: np.ndarray,
-             obj: dict) -> np.ndarray:
-    """The inputs ``[S, 5, 2N-1, 2N-1]`` of compact samples (``mass [S, N, N]``)."""
+             entropy: np.ndarray, obj: dict) -> np.ndarray:
+    """The inputs ``[S, 6, 2N-1, 2N-1]`` of compact samples (``mass [S, N, N]``)."""
     s_count, n, _ = mass.shape
     m = 2 * n - 1
     out = np.zeros((s_count, CHANNELS, m, m), dtype=np.float32)
     out[:, 2] = stat.astype(np.float32)[:, None, None]
     out[:, 3] = (left / obj["steps_scale"]).astype(np.float32)[:, None, None]
+    out[:, 5] = (entropy / obj.get("entropy_scale", ENTROPY_SCALE)).astype(np.float32)[:, None, None]
     for k in range(s_count):
         a0, b0 = n - 1 - int(centre[k, 0]), n - 1 - int(centre[k, 1])
         out[k, 0, a0:a0 + n, b0:b0 + n] = mass[k] * obj["mass_scale"]
         out[k, 1, a0:a0 + n, b0:b0 + n] = 1.0
         out[k, 4, a0 + int(cell[k, 0]), b0 + int(cell[k, 1])] = 1.0
     return out
+
+
+class SummaryNet(nn.Module):
+    """A value monotone in the belief's statistics (module docstring)."""
+
+    def __init__(self, mass_scale: float, hidden: int = 16):
+        super().__init__()
+        self.mass_scale, self.hidden = float(mass_scale), hidden
+        h = hidden
+        self.w1 = nn.Parameter(torch.rand(2, h) * 0.5)
+        self.l1 = nn.Parameter(torch.randn(1, h))
+        self.b1 = nn.Parameter(torch.zeros(h))
+        self.w2 = nn.Parameter(torch.rand(h, h) * 0.3)
+        self.l2 = nn.Parameter(torch.randn(1, h))
+        self.b2 = nn.Parameter(torch.zeros(h))
+        self.w3 = nn.Parameter(torch.rand(h, 1) * 0.3)
+        self.b3 = nn.Parameter(torch.zeros(1))
+
+    def forward(self, maps: torch.Tensor) -> torch.Tensor:
+        m = maps[:, 0] / self.mass_scale
+        entropy = -(m * torch.log(m + 1e-12)).sum(dim=(1, 2)) / 5.0
+        left = maps[:, 3].mean(dim=(1, 2))[:, None]
+        joint = maps[:, 5].mean(dim=(1, 2))
+        # Each column rises as the belief knows less.
+        u = torch.stack([entropy, joint], dim=1)
+        x = torch.tanh(u @ self.w1.abs() + left @ self.l1 + self.b1)
+        x = torch.tanh(x @ self.w2.abs() + left @ self.l2 + self.b2)
+        return (x @ self.w3.abs() + self.b3).squeeze(1) * VALUE_SCALE
+
+    def describe(self) -> dict:
+        return {
+            "arch": "summary",
+            "layers": f"cell and joint entropy from the maps, moves left; tanh MLP"
+                      f" 2->{self.hidden}->{self.hidden}->1 monotone in the statistics, x{VALUE_SCALE:g}",
+            "parameters": sum(p.numel() for p in self.parameters()),
+        }
 
 
 class StopNet(nn.Module):
@@ -84,6 +137,10 @@ class StopNet(nn.Module):
         }
 
 
+#: The arrays of a sample the inputs are made of.
+SAMPLE_KEYS = ("cell_mass", "cell", "centre", "position_p", "steps_left", "entropy")
+
+
 def load(dirs: list[Path]) -> tuple[dict, dict, dict]:
     """The samples of every folder (episodes renumbered), the first folder's
     metadata and its check walks (every folder must share the signature)."""
@@ -94,11 +151,11 @@ def load(dirs: list[Path]) -> tuple[dict, dict, dict]:
         doc = json.loads((d / "samples.json").read_text())
         if meta is None:
             meta, check = doc["meta"], doc
-            check["arrays"] = {k: np.load(d / f"check_{k}.npy") for k in ("cell_mass", "cell", "centre", "position_p", "steps_left")}
+            check["arrays"] = {k: np.load(d / f"check_{k}.npy") for k in SAMPLE_KEYS}
             check["maps"] = np.load(d / "check_maps.npy")
         elif doc["meta"]["signature"] != meta["signature"] or doc["meta"]["stop_objective"] != meta["stop_objective"]:
             raise SystemExit(f"{d}: samples of another configuration or objective than {dirs[0]}")
-        for k in ("cell_mass", "cell", "centre", "position_p", "steps_left", "cost_to_go", "episode"):
+        for k in SAMPLE_KEYS + ("cost_to_go", "episode"):
             a = np.load(d / f"{k}.npy")
             if k == "episode":
                 a = a + offset
@@ -122,24 +179,30 @@ def lambda_returns(values: np.ndarray, cost: np.ndarray, nxt: np.ndarray, move_c
 
 
 def fit(dirs: list[Path], out: Path, *, width: int, epochs: int, lr: float, batch: int, seed: int,
-        command: str, init: Path | None = None, td_lambda: float = 1.0) -> dict:
+        command: str, init: Path | None = None, td_lambda: float = 1.0, loss: str = "mse",
+        arch: str = "summary") -> dict:
     """Fits a net to the samples of ``dirs`` (to TD(``td_lambda``) targets,
     recomputed each epoch; 1: each survey's own cost to go), exports it to
-    ``out``; returns the training record."""
+    ``out``; returns the training record.
+
+    ``loss`` is ``"mse"`` (the net estimates the mean cost to go, which is
+    what a decision's expectation needs; a survey's cost is bimodal, sure
+    soon or out of budget) or ``"huber"`` (smooth L1 of beta 0.1 on the
+    targets over ``VALUE_SCALE``: close to the median, the first nets')."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     data, meta, check = load(dirs)
     obj = meta["stop_objective"]
     # The trainer's layout must be the daemon's, to the last bit of a float.
     c = check["arrays"]
-    mine = features(c["cell_mass"], c["cell"], c["centre"], c["position_p"], c["steps_left"], obj)
+    mine = features(c["cell_mass"], c["cell"], c["centre"], c["position_p"], c["steps_left"], c["entropy"], obj)
     if mine.shape != check["maps"].shape or np.abs(mine - check["maps"]).max() > 1e-5:
         raise SystemExit("the trainer's input layout differs from plumepilot's (check_maps.npy)")
     episodes = np.unique(data["episode"])
     held = rng.choice(episodes, size=max(1, len(episodes) // 10), replace=False)
     val = np.isin(data["episode"], held)
     train_idx, val_idx = np.flatnonzero(~val), np.flatnonzero(val)
-    net = StopNet(width)
+    net = SummaryNet(obj["mass_scale"]) if arch == "summary" else StopNet(width)
     if init is not None:
         net.load_state_dict(torch.load(init))
     opt = torch.optim.Adam(net.parameters(), lr=lr)
@@ -155,7 +218,7 @@ def fit(dirs: list[Path], out: Path, *, width: int, epochs: int, lr: float, batc
             mass = np.where(flip[:, None, None], mass[:, :, ::-1], mass)
             cell[flip, 1] = n - 1 - cell[flip, 1]
             centre[flip, 1] = n - 1 - centre[flip, 1]
-        x = features(mass, cell, centre, data["position_p"][idx], data["steps_left"][idx], obj)
+        x = features(mass, cell, centre, data["position_p"][idx], data["steps_left"][idx], data["entropy"][idx], obj)
         return torch.from_numpy(x), torch.from_numpy(targets[idx])
 
     # The next decision of the same survey, -1 at its last.
@@ -197,12 +260,15 @@ def fit(dirs: list[Path], out: Path, *, width: int, epochs: int, lr: float, batc
         losses = []
         for k in range(0, len(order) - batch + 1, batch):
             x, y = batch_of(order[k:k + batch], True)
-            loss = nn.functional.smooth_l1_loss(net(x) / VALUE_SCALE, y / VALUE_SCALE, beta=0.1)
+            if loss == "mse":
+                err = nn.functional.mse_loss(net(x) / VALUE_SCALE, y / VALUE_SCALE)
+            else:
+                err = nn.functional.smooth_l1_loss(net(x) / VALUE_SCALE, y / VALUE_SCALE, beta=0.1)
             opt.zero_grad()
-            loss.backward()
+            err.backward()
             opt.step()
             sched.step()
-            losses.append(loss.item())
+            losses.append(err.item())
         rmse = val_loss()
         log.append({"epoch": epoch + 1, "train_loss": float(np.mean(losses)), "val_rmse": rmse})
         print(f"epoch {epoch + 1}/{epochs}  train {np.mean(losses):.4f}  val rmse {rmse:.1f} moves"
@@ -213,7 +279,7 @@ def fit(dirs: list[Path], out: Path, *, width: int, epochs: int, lr: float, batc
         "sample_policies": sorted({json.loads((d / "samples.json").read_text())["meta"]["policy"] for d in dirs}),
         "samples_count": int(len(data["cost_to_go"])),
         "episodes": int(len(episodes)),
-        "epochs": epochs, "lr": lr, "batch": batch, "seed": seed, "td_lambda": td_lambda,
+        "epochs": epochs, "lr": lr, "batch": batch, "seed": seed, "td_lambda": td_lambda, "loss": loss, "arch": arch,
         "wall_s": round(time.time() - t0, 1),
         "val_rmse_moves": log[-1]["val_rmse"] if log else None,
         "val_target_std_moves": base,
@@ -225,7 +291,7 @@ def fit(dirs: list[Path], out: Path, *, width: int, epochs: int, lr: float, batc
     return record
 
 
-def export(net: StopNet, meta: dict, check: dict, path: Path, training: dict) -> dict:
+def export(net: nn.Module, meta: dict, check: dict, path: Path, training: dict) -> dict:
     """Writes ``net`` to ``path`` with its metadata (dynamic batch and grid
     size) and checks onnxruntime against PyTorch on three grid sizes."""
     net = net.eval()

@@ -27,44 +27,56 @@ pub(super) fn position_slots(kernel: &HitKernel) -> (Vec<[f64; 2]>, Vec<usize>) 
 
 impl Belief {
     /// For every hit value `h` a reading from `cell` could give, calls
-    /// `f(h, offsets, mass)` with the position mass the Bayes update would
-    /// leave: `mass[k * N*N + i*N + j]` on `offsets[k]` of cell `(i, j)`,
-    /// unnormalised (its sum is the update's normaliser). The update's own
-    /// (tempered) likelihood applies; the repeat-reading power and the
-    /// meander's drift do not. The offsets are those of the kernel's
-    /// atmospheres (cells from a cell's centre). `scratch` holds the masses
-    /// (kept by the caller between calls, so that a decision allocates once).
+    /// `f(h, offsets, mass, entropy)` with the position mass the Bayes update
+    /// would leave: `mass[k * N*N + i*N + j]` on `offsets[k]` of cell
+    /// `(i, j)`, unnormalised (its sum is the update's normaliser), and the
+    /// updated belief's joint entropy (nats, every hypothesis of source,
+    /// flux and atmosphere): `ln Z - sum_k b_k w_k (ln b_k + ln w_k) / Z`
+    /// for the likelihood `w` of `h`. The update's own (tempered)
+    /// likelihood applies; the repeat-reading power and the meander's drift
+    /// do not. The offsets are those of the kernel's atmospheres (cells
+    /// from a cell's centre). `scratch` holds the masses (kept by the
+    /// caller between calls, so that a decision allocates once).
     pub fn position_outcomes(
         &self,
         kernel: &HitKernel,
         cell: Cell,
         scratch: &mut Vec<f64>,
-        mut f: impl FnMut(usize, &[[f64; 2]], &[f64]),
+        mut f: impl FnMut(usize, &[[f64; 2]], &[f64], f64),
     ) {
         let (n, n2, nf) = (self.n, self.n * self.n, self.fluxes.len());
         let (offsets, slot) = position_slots(kernel);
         let len = offsets.len() * n2;
         let nh = kernel.n_hits();
-        let planes: Vec<&[f64]> = (0..nh).map(|h| kernel.update_planes(h).0).collect();
-        // One pass over the belief: each row's mass goes to every outcome.
+        let planes: Vec<(&[f64], &[f64])> = (0..nh).map(|h| kernel.update_planes(h)).collect();
+        // One pass over the belief: each row's mass goes to every outcome,
+        // and `cross[h]` gathers `sum b w (ln b + ln w)` for its entropy.
         scratch.clear();
         scratch.resize(nh * len, 0.0);
         let m = scratch;
+        let mut cross = vec![0.0; nh];
         kernel.for_each_row(cell, |b0, w0| {
             if self.row_mass[b0 / n] < SKIP_MASS {
                 return;
             }
             let t = slot.get(b0 / n2 / nf).copied().unwrap_or(0) * n2 + b0 % n2;
-            let bs = &self.p[b0..b0 + n];
-            for (h, plane) in planes.iter().enumerate() {
-                let (out, ks) = (&mut m[h * len + t..h * len + t + n], &plane[w0..w0 + n]);
-                for ((o, b), k) in out.iter_mut().zip(bs).zip(ks) {
-                    *o = b.mul_add(*k, *o);
+            let (bs, lbs) = (&self.p[b0..b0 + n], &self.ln_p[b0..b0 + n]);
+            for (h, (plane, ln_plane)) in planes.iter().enumerate() {
+                let out = &mut m[h * len + t..h * len + t + n];
+                let (ks, lks) = (&plane[w0..w0 + n], &ln_plane[w0..w0 + n]);
+                let mut c = 0.0;
+                for (((o, b), k), (lb, lk)) in out.iter_mut().zip(bs).zip(ks).zip(lbs.iter().zip(lks)) {
+                    let q = b * k;
+                    *o += q;
+                    c = q.mul_add(lb + lk, c);
                 }
+                cross[h] += c;
             }
         });
-        for (h, mass) in m.chunks_exact(len).enumerate() {
-            f(h, &offsets, mass);
+        for ((h, mass), c) in m.chunks_exact(len).enumerate().zip(cross) {
+            let z: f64 = mass.iter().sum();
+            let entropy = if z > 0.0 { (z.ln() - c / z).max(0.0) } else { 0.0 };
+            f(h, &offsets, mass, entropy);
         }
     }
 }
@@ -83,8 +95,13 @@ mod tests {
         let next = Cell::new(4, 7);
         let n2 = 121;
         let mut seen = 0;
-        belief.position_outcomes(&kernel, next, &mut Vec::new(), |h, offs, mass| {
+        belief.position_outcomes(&kernel, next, &mut Vec::new(), |h, offs, mass, entropy| {
             let Ok((post, _)) = belief.updated(&kernel, next, h) else { return };
+            assert!(
+                (entropy - post.entropy()).abs() < 1e-9,
+                "h {h}: entropy {entropy} against {}",
+                post.entropy()
+            );
             let z: f64 = mass.iter().sum();
             assert_eq!(offs.len(), 16);
             let planes: Vec<Vec<f64>> =

@@ -4,7 +4,8 @@
 //!
 //! Each traced episode is replayed through its belief; every belief a
 //! decision was taken on becomes one sample: the cell mass, the drone's
-//! cell and the cell its move there was chosen from, the stop statistic, the moves left in the budget, and what the
+//! cell and the cell its move there was chosen from, the stop statistic,
+//! the belief's joint entropy, the moves left in the budget, and what the
 //! rest of the episode cost ([`StopObjective`]: the moves flown from there
 //! plus the cost of how it ended, sure and right, sure and wrong or out of
 //! budget, in the true world). A net fitted to these estimates that policy's
@@ -33,6 +34,8 @@ pub struct StopSamples {
     pub centre: Array2<i64>,
     /// The stop statistic (mass within the radius of the estimate).
     pub position_p: Array1<f32>,
+    /// The belief's joint entropy, nats.
+    pub entropy: Array1<f32>,
     /// Moves left in the budget.
     pub steps_left: Array1<f32>,
     /// What the rest of the episode cost, moves.
@@ -45,11 +48,12 @@ pub struct StopSamples {
 struct Compact {
     cell_mass: Vec<f64>,
     position_p: f64,
+    entropy: f64,
 }
 
 fn compact(kernel: &HitKernel, belief: &Belief, radius_m: f64) -> Compact {
     let at = PositionMass::of(belief, kernel).locate(radius_m / kernel.cell_m());
-    Compact { cell_mass: belief.marginal_cell(), position_p: at.within_p }
+    Compact { cell_mass: belief.marginal_cell(), position_p: at.within_p, entropy: belief.entropy() }
 }
 
 fn shape_err(e: ndarray::ShapeError) -> SamplesError {
@@ -67,6 +71,7 @@ pub fn collect(
     let n = kernel.grid_size();
     let (mut mass, mut cell, mut centre, mut stat, mut left, mut cost, mut episode) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut entropy = Vec::new();
     for (k, r) in results.iter().enumerate() {
         if r.steps.len() != r.steps_taken + 1 {
             return Err(SamplesError::Untraced(k));
@@ -84,6 +89,7 @@ pub fn collect(
                 let x = compact(kernel, &belief, obj.radius_m);
                 mass.extend(x.cell_mass.iter().map(|&p| p as f32));
                 stat.push(x.position_p as f32);
+                entropy.push(x.entropy as f32);
                 cell.extend([c.i as i64, c.j as i64]);
                 centre.extend([before[0] as i64, before[1] as i64]);
                 left.push(budget.saturating_sub(s.step) as f32);
@@ -99,6 +105,7 @@ pub fn collect(
         cell: Array2::from_shape_vec((s, 2), cell).map_err(shape_err)?,
         centre: Array2::from_shape_vec((s, 2), centre).map_err(shape_err)?,
         position_p: Array1::from(stat),
+        entropy: Array1::from(entropy),
         steps_left: Array1::from(left),
         cost_to_go: Array1::from(cost),
         episode: Array1::from(episode),
@@ -107,7 +114,7 @@ pub fn collect(
 
 /// The check walks of a budget of `budget` moves from `start`, their
 /// beliefs' compact forms and the net's inputs as this build lays them out
-/// (`[W, 4, 2N-1, 2N-1]`): the trainer checks its own layout against them
+/// (`[W, 6, 2N-1, 2N-1]`): the trainer checks its own layout against them
 /// and records its values on them.
 pub fn check(
     kernel: &HitKernel,
@@ -119,6 +126,7 @@ pub fn check(
     let walks = check_walks(n, start, budget);
     let (mut mass, mut cell, mut centre, mut stat, mut left, mut maps) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut entropy = Vec::new();
     for (w, walk) in walks.iter().enumerate() {
         let (belief, c) = Belief::replayed(kernel, &walk.observations)
             .map_err(|source| SamplesError::Replay { episode: w, source })?;
@@ -131,10 +139,12 @@ pub fn check(
             drone: c,
             position_p: x.position_p,
             steps_left: walk.steps_left,
+            entropy: x.entropy,
         };
         features_into(&state, obj, &mut maps);
         mass.extend(x.cell_mass.iter().map(|&p| p as f32));
         stat.push(x.position_p as f32);
+        entropy.push(x.entropy as f32);
         cell.extend([c.i as i64, c.j as i64]);
         centre.extend([from.i as i64, from.j as i64]);
         left.push(walk.steps_left as f32);
@@ -146,6 +156,7 @@ pub fn check(
         cell: Array2::from_shape_vec((w, 2), cell).map_err(shape_err)?,
         centre: Array2::from_shape_vec((w, 2), centre).map_err(shape_err)?,
         position_p: Array1::from(stat),
+        entropy: Array1::from(entropy),
         steps_left: Array1::from(left),
         cost_to_go: Array1::zeros(w),
         episode: Array1::zeros(w),
@@ -174,6 +185,7 @@ pub fn write(
         ndarray_npy::write_npy(p("cell"), &s.cell).map_err(e(p("cell")))?;
         ndarray_npy::write_npy(p("centre"), &s.centre).map_err(e(p("centre")))?;
         ndarray_npy::write_npy(p("position_p"), &s.position_p).map_err(e(p("position_p")))?;
+        ndarray_npy::write_npy(p("entropy"), &s.entropy).map_err(e(p("entropy")))?;
         ndarray_npy::write_npy(p("steps_left"), &s.steps_left).map_err(e(p("steps_left")))?;
         ndarray_npy::write_npy(p("cost_to_go"), &s.cost_to_go).map_err(e(p("cost_to_go")))?;
         ndarray_npy::write_npy(p("episode"), &s.episode).map_err(e(p("episode")))

@@ -62,7 +62,7 @@ impl StopNetPolicy {
             (self.prune_p, &mut self.maps, &mut self.leaves, &mut self.planes);
         for (k, &(_, next)) in moves.iter().enumerate() {
             belief.predictive(kernel, next, &mut ph);
-            belief.position_outcomes(kernel, next, &mut self.scratch, |h, offsets, mass| {
+            belief.position_outcomes(kernel, next, &mut self.scratch, |h, offsets, mass, entropy| {
                 let z: f64 = mass.iter().sum();
                 if ph[h] <= prune_p || z.is_nan() || z <= 0.0 {
                     return;
@@ -86,6 +86,7 @@ impl StopNetPolicy {
                     drone: next,
                     position_p: at.within_p,
                     steps_left: left,
+                    entropy,
                 };
                 features_into(&x, &obj, maps);
                 leaves.push((k, ph[h]));

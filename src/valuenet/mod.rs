@@ -12,5 +12,5 @@ pub use net::{CheckPoint, ModelMeta, Objective, ValueNet, ValueNetError, read_me
 pub use plans::{Batching, DEFAULT_MAX_BATCH, DEFAULT_MAX_EXACT, NodeTime, Session};
 pub use signature::{Signature, kernel_array, kernel_sha256, matching_belief, world_array};
 pub use stopnet::{
-    STOP_ARCH, STOP_CHANNELS, StopCheck, StopMeta, StopNet, StopObjective, is_stop_net, read_stop_meta,
+    STOP_ARCHS, STOP_CHANNELS, StopCheck, StopMeta, StopNet, StopObjective, is_stop_net, read_stop_meta,
 };

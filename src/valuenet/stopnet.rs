@@ -3,7 +3,7 @@
 //! plus a cost for ending sure and wrong or out of budget), from the
 //! position belief as the drone sees it, on any grid size.
 //!
-//! Its input is `maps [B, 5, S, S]`, `S = 2N - 1` for the running grid's
+//! Its input is `maps [B, 6, S, S]`, `S = 2N - 1` for the running grid's
 //! `N`, centred on the cell the drone decided in (window `(a, b)` is cell
 //! `(i + a - (N-1), j + b - (N-1))` of a centre `(i, j)`): the belief after
 //! the move and its reading, in the window of the cell the move was chosen
@@ -15,7 +15,10 @@
 //! 2. the stop rule's statistic, the mass within `radius_m` of the
 //!    estimate, everywhere;
 //! 3. the moves left in the budget over [`StopObjective::steps_scale`];
-//! 4. 1 at the drone's cell after the move, 0 elsewhere.
+//! 4. 1 at the drone's cell after the move, 0 elsewhere;
+//! 5. the belief's joint entropy (source, flux and atmosphere; nats) over
+//!    [`StopObjective::entropy_scale`], everywhere: what infotaxis
+//!    minimises, which the cell mass alone does not show.
 //!
 //! Its output is `value [B]`, in moves. The net is checked against the
 //! configuration it was trained for at its own grid size (the laws per
@@ -35,9 +38,11 @@ use std::sync::{Arc, OnceLock};
 use tract_onnx::prelude::*;
 
 /// Input channels of a stop-rule net.
-pub const STOP_CHANNELS: usize = 5;
-/// The architecture name a stop-rule net's metadata carries.
-pub const STOP_ARCH: &str = "fcn";
+pub const STOP_CHANNELS: usize = 6;
+/// The architecture names a stop-rule net's metadata may carry: `fcn`
+/// (convolutions of the maps) or `summary` (an MLP of belief statistics
+/// the graph computes from the maps); both read the same input.
+pub const STOP_ARCHS: [&str; 2] = ["fcn", "summary"];
 /// Largest batch one plan runs (a depth-1 decision of five moves and
 /// their hit values fits).
 pub const MAX_BATCH: usize = 64;
@@ -59,6 +64,13 @@ pub struct StopObjective {
     pub steps_scale: f64,
     /// The stop rule's radius, metres (channel 2's statistic).
     pub radius_m: f64,
+    /// Channel 5 is the joint entropy (nats) over this.
+    #[serde(default = "default_entropy_scale")]
+    pub entropy_scale: f64,
+}
+
+fn default_entropy_scale() -> f64 {
+    10.0
 }
 
 impl Default for StopObjective {
@@ -70,6 +82,7 @@ impl Default for StopObjective {
             mass_scale: 100.0,
             steps_scale: 150.0,
             radius_m: 5.0,
+            entropy_scale: default_entropy_scale(),
         }
     }
 }
@@ -107,7 +120,7 @@ pub struct StopMeta {
     pub signature: Signature,
     /// The belief it was trained on (`[belief]`).
     pub belief: BeliefConfig,
-    /// `arch: "fcn"`, layers, parameters.
+    /// `arch` (one of [`STOP_ARCHS`]), layers, parameters.
     pub architecture: serde_json::Value,
     /// The objective and input scales.
     pub stop_objective: StopObjective,
@@ -137,9 +150,11 @@ pub struct NetState<'a> {
     pub position_p: f64,
     /// Moves left in the budget.
     pub steps_left: usize,
+    /// The belief's joint entropy, nats.
+    pub entropy: f64,
 }
 
-/// Writes the input of one belief state into `out` (appended, `[5][S][S]`).
+/// Writes the input of one belief state into `out` (appended, `[6][S][S]`).
 pub fn features_into(x: &NetState<'_>, obj: &StopObjective, out: &mut Vec<f32>) {
     let (n, c) = (x.n, x.centre);
     let s = 2 * n - 1;
@@ -148,9 +163,11 @@ pub fn features_into(x: &NetState<'_>, obj: &StopObjective, out: &mut Vec<f32>) 
     let (mass, rest) = out[base..].split_at_mut(s * s);
     let (inside, rest) = rest.split_at_mut(s * s);
     let (stat, rest) = rest.split_at_mut(s * s);
-    let (budget, drone) = rest.split_at_mut(s * s);
+    let (budget, rest) = rest.split_at_mut(s * s);
+    let (drone, entropy) = rest.split_at_mut(s * s);
     stat.fill(x.position_p as f32);
     budget.fill((x.steps_left as f64 / obj.steps_scale) as f32);
+    entropy.fill((x.entropy / obj.entropy_scale) as f32);
     let at = |i: usize, j: usize| (i + n - 1 - c.i) * s + (j + n - 1 - c.j);
     for i in 0..n {
         for j in 0..n {
@@ -181,6 +198,7 @@ pub fn belief_features(
         drone,
         position_p: at.within_p,
         steps_left,
+        entropy: belief.entropy(),
     };
     features_into(&x, obj, out);
     at.within_p
@@ -253,16 +271,16 @@ fn run_err(e: impl std::fmt::Display) -> ValueNetError {
 }
 
 /// Whether the file at `path` is a stop-rule net (its metadata's
-/// architecture is [`STOP_ARCH`]).
+/// architecture is one of [`STOP_ARCHS`]).
 pub fn is_stop_net(path: &Path) -> bool {
-    super::read_meta(path).is_ok_and(|m| m.arch() == STOP_ARCH)
+    super::read_meta(path).is_ok_and(|m| STOP_ARCHS.contains(&m.arch()))
 }
 
 impl StopNet {
     /// Loads `path` for the running configuration (`cfg`, `belief` and its
     /// `kernel`): refuses a file whose configuration, rebuilt at the net's
     /// training grid, differs from the one it records, whose inputs are not
-    /// `maps [B, 5, S, S]`, or whose values under tract differ from the
+    /// `maps [B, 6, S, S]`, or whose values under tract differ from the
     /// trainer's.
     pub fn load_for(
         path: &Path,
@@ -455,6 +473,7 @@ mod tests {
             drone: Cell::new(1, 2),
             position_p: 0.25,
             steps_left: 75,
+            entropy: 2.5,
         };
         features_into(&x, &obj, &mut out);
         let s = 5;
@@ -471,7 +490,8 @@ mod tests {
         assert!((at(3, 4, 0) - 0.5).abs() < 1e-7);
         // The drone, one row below the centre after its move.
         assert_eq!(at(4, 3, 2), 1.0);
-        assert_eq!(out[4 * s * s..].iter().sum::<f32>(), 1.0);
+        assert_eq!(out[4 * s * s..5 * s * s].iter().sum::<f32>(), 1.0);
+        assert!((at(5, 1, 3) - 0.25).abs() < 1e-7, "the entropy over its scale, everywhere");
         assert_eq!(centre_of(&[[5, 5, 0], [4, 5, 1]]), Some(Cell::new(5, 5)));
         assert_eq!(centre_of(&[[5, 5, 0]]), Some(Cell::new(5, 5)));
     }
