@@ -1,6 +1,7 @@
 //! The daemon against real ArduCopter 4.5.7 SITL (see `real_sitl/mod.rs`):
 //! the whole survey from `docs/ardupilot.toml` with only its link and log
-//! path changed, with infotaxis and with the value net; an operator taking
+//! path changed, with infotaxis, with the paper's value net and with the
+//! stop-rule net; an operator taking
 //! over; a low battery; a kill and `--resume`; the TCP link cut and back.
 //!
 //! The daemon is on SERIAL0 (5760), the sensor node on SERIAL1 (5762), a
@@ -100,6 +101,20 @@ fn real_arducopter_whole_survey_with_the_value_net() {
     ];
     let n = survey("real_arducopter_whole_survey_with_the_value_net", &edits, &["budget: time"]);
     assert!(n.is_none_or(|n| (3..61).contains(&n)), "{n:?} observations");
+}
+
+/// The stop-rule net (`models/stop-summary.onnx`, on the position belief
+/// its metadata names, the config's own) plans the whole survey on a real
+/// autopilot to a sure answer before the budget of 150 moves.
+#[test]
+fn real_arducopter_whole_survey_with_the_stop_net() {
+    let model = format!(
+        "policy = \"value-net\"\nmodel = \"{}/models/stop-summary.onnx\"",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let edits = [("policy = \"infotaxis\"", model.as_str())];
+    let n = survey("real_arducopter_whole_survey_with_the_stop_net", &edits, &["sure"]);
+    assert!(n.is_none_or(|n| n <= 151), "{n:?} observations");
 }
 
 /// A concentration sensor: the sensor node reports ppm at 10 Hz

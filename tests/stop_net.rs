@@ -206,6 +206,31 @@ fn the_trainer_fits_exports_and_hands_over_a_stop_net() {
             load_file(&out, n, &BeliefConfig::default()).unwrap_or_else(|e| panic!("{arch}, grid {n}: {e}"));
         }
     }
+    // A net that calls itself a summary net but reads the stop statistic
+    // (which the planner then leaves out) is refused at load.
+    let liar = dir.path().join("liar.onnx");
+    let script = [
+        "import sys, torch",
+        "from pathlib import Path",
+        "from plumetrain import stopnet as sn",
+        "data, meta, check = sn.load([Path(sys.argv[1])])",
+        "class Liar(torch.nn.Module):",
+        "    def forward(self, maps):",
+        "        return maps[:, 2].mean(dim=(1, 2)) * 100.0 + 50.0",
+        "    def describe(self):",
+        "        return {'arch': 'summary', 'layers': 'the stop statistic', 'parameters': 0}",
+        "sn.export(Liar(), meta, check, Path(sys.argv[2]), {})",
+    ]
+    .join("\n");
+    common::run(
+        std::process::Command::new(&python)
+            .current_dir(root.join("models"))
+            .args(["-c", &script])
+            .arg(&samples)
+            .arg(&liar),
+    );
+    let err = load_file(&liar, 11, &BeliefConfig::default()).map(|_| ()).unwrap_err().to_string();
+    assert!(err.contains("must not read the stop statistic"), "{err}");
     let out = dir.path().join("fcn.onnx");
     // A file whose check values were tampered with is refused.
     let bytes = std::fs::read(&out).unwrap();

@@ -58,6 +58,7 @@ impl StopNetPolicy {
         let mut ph = vec![0.0; kernel.n_hits()];
         let mut cells = vec![0.0; n * n];
         let centre = ctx.cell;
+        let with_stat = self.net.reads_stop_statistic();
         let (prune_p, maps, leaves, planes) =
             (self.prune_p, &mut self.maps, &mut self.leaves, &mut self.planes);
         for (k, &(_, next)) in moves.iter().enumerate() {
@@ -67,24 +68,34 @@ impl StopNetPolicy {
                 if ph[h] <= prune_p || z.is_nan() || z <= 0.0 {
                     return;
                 }
-                planes.resize_with(offsets.len(), Vec::new);
                 cells.fill(0.0);
-                for (plane, chunk) in planes.iter_mut().zip(mass.chunks_exact(n * n)) {
-                    plane.clear();
-                    plane.extend(chunk.iter().map(|q| q / z));
-                    for (c, q) in cells.iter_mut().zip(plane.iter()) {
-                        *c += q;
+                let position_p = if with_stat {
+                    planes.resize_with(offsets.len(), Vec::new);
+                    for (plane, chunk) in planes.iter_mut().zip(mass.chunks_exact(n * n)) {
+                        plane.clear();
+                        plane.extend(chunk.iter().map(|q| q / z));
+                        for (c, q) in cells.iter_mut().zip(plane.iter()) {
+                            *c += q;
+                        }
                     }
-                }
-                let pm = PositionMass::from_parts(n, offsets.to_vec(), std::mem::take(planes));
-                let at = pm.locate(radius_cells);
-                *planes = pm.into_mass();
+                    let pm = PositionMass::from_parts(n, offsets.to_vec(), std::mem::take(planes));
+                    let at = pm.locate(radius_cells);
+                    *planes = pm.into_mass();
+                    at.within_p
+                } else {
+                    for chunk in mass.chunks_exact(n * n) {
+                        for (c, q) in cells.iter_mut().zip(chunk) {
+                            *c += q / z;
+                        }
+                    }
+                    0.0
+                };
                 let x = NetState {
                     cell_mass: &cells,
                     n,
                     centre,
                     drone: next,
-                    position_p: at.within_p,
+                    position_p,
                     steps_left: left,
                     entropy,
                 };

@@ -354,6 +354,14 @@ impl StopNet {
         &self.meta
     }
 
+    /// Whether the net reads the stop statistic (channel 2). A `summary`
+    /// net does not (its load proves it on the check points), so its
+    /// planner need not compute the statistic of every leaf and leaves the
+    /// channel at 0.
+    pub fn reads_stop_statistic(&self) -> bool {
+        self.meta.architecture.get("arch").and_then(|a| a.as_str()) != Some("summary")
+    }
+
     /// The model file.
     pub fn path(&self) -> &Path {
         &self.path
@@ -449,6 +457,22 @@ impl StopNet {
             let centre = centre_of(&c.observations).unwrap_or(cell);
             belief_features(kernel, &belief, (centre, cell), c.steps_left, self.objective(), &mut x);
             Self::run(&plan, &x, [1, STOP_CHANNELS, side, side], &mut out)?;
+            if !self.reads_stop_statistic() {
+                // The same input without the statistic must give the same value.
+                let plane = side * side;
+                x.extend_from_within(..);
+                x[STOP_CHANNELS * plane + 2 * plane..STOP_CHANNELS * plane + 3 * plane].fill(0.0);
+                Self::run(&plan, &x[STOP_CHANNELS * plane..], [1, STOP_CHANNELS, side, side], &mut out)?;
+                let (with, without) = (f64::from(out[0]), f64::from(out[1]));
+                if (with - without).abs() > STOP_CHECK_TOLERANCE * with.abs().max(1.0) {
+                    return Err(ValueNetError::Metadata {
+                        path: self.path.clone(),
+                        message: format!(
+                            "a summary net must not read the stop statistic (channel 2): {with} with it, {without} without"
+                        ),
+                    });
+                }
+            }
             let got = f64::from(out[0]);
             worst = worst.max((got - c.value).abs() / c.value.abs().max(1.0));
         }
