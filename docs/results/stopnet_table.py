@@ -1,0 +1,34 @@
+"""The rows of docs/results.md's stop-rule net tables from the JSON files
+that docs/results/stopnet.sh wrote: python3 docs/results/stopnet_table.py"""
+
+import json
+from pathlib import Path
+
+HERE = Path(__file__).parent / "stopnet"
+
+
+def row(name: str) -> str:
+    path = HERE / f"{name}.json"
+    if not path.exists():
+        return f"| {name} | (not run) |"
+    a = json.loads(path.read_text())["answers"]
+    err = a["position_error_m"]
+    # The widest gap between right and stated among bins of 10 surveys or
+    # more (+: right more often than stated, under-confident).
+    gaps = [b["right"] - b["stated_p"] for b in a["position_calibration"] if b["surveys"] >= 10]
+    gap = f"{100 * max(gaps, key=abs):+.0f}" if gaps else "-"
+    cov = "/".join(f"{100 * c:.0f}" for c in a["radius_coverage"])
+    return (f"| {name} | {100 * a['sure_right']:.1f}% | {100 * a['sure_wrong']:.1f}% | {a['steps_mean']:.1f} |"
+            f" {err['median']:.1f} / {err['p90']:.1f} m | {cov}% | {100 * a['coverage_90']:.0f}% | {gap} |")
+
+
+print("| run | sure and right | sure and wrong | mean moves | position error median / p90 | 50/90/95% disks hold the source | 90% region holds it | widest calibration gap, right minus stated, points (bins of 10+) |")
+print("|---|---|---|---|---|---|---|---|")
+for world in ("continuous-sd05", "continuous-sd05-V2", "continuous-sd05-wind15"):
+    for who in ("infotaxis", "net"):
+        print(row(f"eval-{world}-{who}"))
+for plume in ("mean", "filament"):
+    for who in ("infotaxis", "net"):
+        print(row(f"flights-{plume}-{who}"))
+for who in ("infotaxis", "net"):
+    print(row(f"grid21-{who}"))
