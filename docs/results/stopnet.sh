@@ -8,7 +8,8 @@
 #   flights  the mock's mean and filament plumes, seeds 1..SEEDS
 #   grid21   continuous-sd05 on a 21 x 21 grid (the net trained on 11 x 11),
 #            EPISODES21 episodes
-# Writes docs/results/stopnet/NAME.json.
+# Writes docs/results/stopnet/NAME.json. WHO=net (or infotaxis) runs one
+# planner's rows only (after a retrained net: infotaxis's rows do not change).
 # Usage: bash docs/results/stopnet.sh [eval|flights|grid21|all] [EPISODES] [SEEDS] [EPISODES21]
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -22,8 +23,11 @@ out=docs/results/stopnet
 net=(--policy value-net --model models/stop-summary.onnx)
 mkdir -p "$out"
 cs="--world-source continuous --world-position-sd-m 0.5"
+who="${WHO:-both}"
+mine() { [ "$who" = both ] || [ "$who" = "$1" ]; }
 ev() { # NAME ARGS...: one eval run under the stop rule
   local name=$1; shift
+  mine "${name##*-}" || return 0
   # shellcheck disable=SC2086
   $bin eval -q --stop --belief field --threads 2 --seed 1 "$@" --json "$out/$name.json" > /dev/null
   echo "$name"
@@ -39,10 +43,14 @@ if [ "$what" = eval ] || [ "$what" = all ]; then
 fi
 if [ "$what" = flights ] || [ "$what" = all ]; then
   for plume in mean filament; do
-    $bin flights -q --seeds "1..$seeds" --plume "$plume" --json "$out/flights-$plume-infotaxis.json" > /dev/null
-    echo "flights-$plume-infotaxis"
-    $bin flights -q --seeds "1..$seeds" --plume "$plume" "${net[@]}" --json "$out/flights-$plume-net.json" > /dev/null
-    echo "flights-$plume-net"
+    if mine infotaxis; then
+      $bin flights -q --seeds "1..$seeds" --plume "$plume" --json "$out/flights-$plume-infotaxis.json" > /dev/null
+      echo "flights-$plume-infotaxis"
+    fi
+    if mine net; then
+      $bin flights -q --seeds "1..$seeds" --plume "$plume" "${net[@]}" --json "$out/flights-$plume-net.json" > /dev/null
+      echo "flights-$plume-net"
+    fi
   done
 fi
 if [ "$what" = grid21 ] || [ "$what" = all ]; then

@@ -22,7 +22,9 @@ and its output ``value [B]`` is in moves. Two architectures read it:
   of each channel and two linear layers;
 - ``summary``: two statistics of the belief read from the maps in the
   graph, the cell mass's entropy (where the source is) and the joint
-  entropy (source, flux and atmosphere), and the moves left, through a
+  entropy (source, flux and atmosphere), each less ``ln(N*N)`` of the
+  running grid (counted off the on-grid mask: what the readings have
+  taught, on one scale for every grid size), and the moves left, through a
   small MLP whose value can only rise with either entropy (non-negative
   weights on their paths), so that a decision's lookahead always prefers
   what it expects to teach; the moves left enter every layer freely (they
@@ -74,9 +76,9 @@ def features(mass: np.ndarray, cell: np.ndarray, centre: np.ndarray, stat: np.nd
 class SummaryNet(nn.Module):
     """A value monotone in the belief's statistics (module docstring)."""
 
-    def __init__(self, mass_scale: float, hidden: int = 16):
+    def __init__(self, mass_scale: float, entropy_scale: float = ENTROPY_SCALE, hidden: int = 16):
         super().__init__()
-        self.mass_scale, self.hidden = float(mass_scale), hidden
+        self.mass_scale, self.entropy_scale, self.hidden = float(mass_scale), float(entropy_scale), hidden
         h = hidden
         self.w1 = nn.Parameter(torch.rand(2, h) * 0.5)
         self.l1 = nn.Parameter(torch.randn(1, h))
@@ -89,9 +91,10 @@ class SummaryNet(nn.Module):
 
     def forward(self, maps: torch.Tensor) -> torch.Tensor:
         m = maps[:, 0] / self.mass_scale
-        entropy = -(m * torch.log(m + 1e-12)).sum(dim=(1, 2)) / 5.0
+        ln_cells = torch.log(maps[:, 1].sum(dim=(1, 2)))
+        entropy = (-(m * torch.log(m + 1e-12)).sum(dim=(1, 2)) - ln_cells) / 5.0
         left = maps[:, 3].mean(dim=(1, 2))[:, None]
-        joint = maps[:, 5].mean(dim=(1, 2))
+        joint = maps[:, 5].mean(dim=(1, 2)) - ln_cells / self.entropy_scale
         # Each column rises as the belief knows less.
         u = torch.stack([entropy, joint], dim=1)
         x = torch.tanh(u @ self.w1.abs() + left @ self.l1 + self.b1)
@@ -101,7 +104,7 @@ class SummaryNet(nn.Module):
     def describe(self) -> dict:
         return {
             "arch": "summary",
-            "layers": f"cell and joint entropy from the maps, moves left; tanh MLP"
+            "layers": f"cell and joint entropy less ln(N*N) from the maps, moves left; tanh MLP"
                       f" 2->{self.hidden}->{self.hidden}->1 monotone in the statistics, x{VALUE_SCALE:g}",
             "parameters": sum(p.numel() for p in self.parameters()),
         }
@@ -202,7 +205,8 @@ def fit(dirs: list[Path], out: Path, *, width: int, epochs: int, lr: float, batc
     held = rng.choice(episodes, size=max(1, len(episodes) // 10), replace=False)
     val = np.isin(data["episode"], held)
     train_idx, val_idx = np.flatnonzero(~val), np.flatnonzero(val)
-    net = SummaryNet(obj["mass_scale"]) if arch == "summary" else StopNet(width)
+    net = (SummaryNet(obj["mass_scale"], obj.get("entropy_scale", ENTROPY_SCALE)) if arch == "summary"
+           else StopNet(width))
     if init is not None:
         net.load_state_dict(torch.load(init))
     opt = torch.optim.Adam(net.parameters(), lr=lr)
