@@ -1,5 +1,6 @@
-//! The stop-rule value net: a fully convolutional net that estimates what
-//! the rest of a survey will cost under the stop rule (moves still to fly,
+//! The stop-rule value net: a net (fully convolutional, or a summary of the
+//! belief's entropies, [`STOP_ARCHS`]) that estimates what the rest of a
+//! survey will cost under the stop rule (moves still to fly,
 //! plus a cost for ending sure and wrong or out of budget), from the
 //! position belief as the drone sees it, on any grid size.
 //!
