@@ -243,3 +243,23 @@ fn the_trainer_fits_exports_and_hands_over_a_stop_net() {
     let err = load_file(&bad, 11, &BeliefConfig::default()).map(|_| ()).unwrap_err().to_string();
     assert!(err.contains("differ from the trainer"), "{err}");
 }
+
+/// On the real clock at the demo's 20x a decision of the stop net spans
+/// seconds of vehicle time (the first, which builds tract's plans, about
+/// three); the setpoint stream is vouched for while the planner decides,
+/// so PX4 keeps OFFBOARD and the survey runs to its own end instead of
+/// stopping on an offboard failsafe read as an operator's takeover.
+#[test]
+fn the_demo_flies_the_stop_net_on_the_real_clock() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_plumepilot"))
+        .args(["demo", "--json", "--seed", "7", "--policy", "value-net", "--model"])
+        .arg(shipped())
+        .arg("--log")
+        .arg(dir.path().join("d.jsonl"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["steps"].as_u64().is_some_and(|s| s >= 3), "{v}");
+}

@@ -201,6 +201,12 @@ const WIND_COV_ID: u32 = 231;
 /// PX4 SITL under a loaded host has needed more than 60.
 const PREARM_WAIT_S: f64 = 180.0;
 
+/// The wall time a decision may take while the setpoint stream is vouched
+/// for (the stop-rule net's decision at 41 x 41 took 0.75 s on one core of
+/// the development machine, docs/performance.md; a slower companion board
+/// needs a smaller grid).
+const DECISION_WALL_BUDGET: std::time::Duration = std::time::Duration::from_secs(2);
+
 struct Mission<'a> {
     cfg: &'a FileConfig,
     vehicle: Vehicle,
@@ -264,6 +270,15 @@ impl Mission<'_> {
     /// Vouches for the setpoint stream for 1.5 more vehicle seconds.
     fn alive(&self) {
         self.vehicle.link().refresh_health(self.vehicle.wall(1.5));
+    }
+
+    /// Vouches for the setpoint stream while the planner decides, which
+    /// blocks this task: 1.5 vehicle seconds or [`DECISION_WALL_BUDGET`],
+    /// whichever is longer (a sped-up simulation would otherwise leave a
+    /// slow planner a few tens of milliseconds). A decision that outlasts
+    /// it is taken for hung: the stream stops and PX4's failsafe engages.
+    fn deciding(&self) {
+        self.vehicle.link().refresh_health(self.vehicle.wall(1.5).max(DECISION_WALL_BUDGET));
     }
 
     /// Awaits `op` (a bounded command exchange or pause) while vouching for

@@ -69,6 +69,7 @@ impl Mission<'_> {
         cell: Cell,
     ) -> Result<(Option<Action>, Vec<Cell>), Stop> {
         let blocked = self.fleet.as_ref().map(|f| f.blocked()).unwrap_or_default();
+        self.deciding();
         let action = survey.decide_avoiding(cell, &blocked).map_err(|e| Stop::Failed(e.to_string()))?;
         if let (Some(f), Some(a)) = (&self.fleet, action) {
             let next = cell.step(a, self.cfg.model.grid_size).unwrap_or(cell);
