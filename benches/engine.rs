@@ -38,7 +38,13 @@ fn engine(c: &mut Criterion) {
             criterion::BatchSize::SmallInput,
         )
     });
-    let ctx = DecisionContext { kernel: &k, belief: &belief, cell: Cell::new(4, 6), steps_left: 15 };
+    let ctx = DecisionContext {
+        kernel: &k,
+        belief: &belief,
+        cell: Cell::new(4, 6),
+        steps_left: 15,
+        entropy_offset_nats: 0.0,
+    };
     c.bench_function("infotaxis_decision", |b| {
         b.iter(|| Infotaxis::default().decide(black_box(&ctx)).unwrap())
     });
@@ -70,7 +76,13 @@ fn field(c: &mut Criterion) {
             criterion::BatchSize::SmallInput,
         )
     });
-    let ctx = DecisionContext { kernel: &k, belief: &belief, cell: Cell::new(4, 6), steps_left: 15 };
+    let ctx = DecisionContext {
+        kernel: &k,
+        belief: &belief,
+        cell: Cell::new(4, 6),
+        steps_left: 15,
+        entropy_offset_nats: 0.0,
+    };
     for (name, objective) in [
         ("field_infotaxis_decision", Objective::Joint),
         ("field_source_infotaxis_decision", Objective::Source),
@@ -108,7 +120,13 @@ fn field(c: &mut Criterion) {
             criterion::BatchSize::SmallInput,
         )
     });
-    let ctx_cell = DecisionContext { kernel: &kc, belief: &bcell, cell: Cell::new(4, 6), steps_left: 15 };
+    let ctx_cell = DecisionContext {
+        kernel: &kc,
+        belief: &bcell,
+        cell: Cell::new(4, 6),
+        steps_left: 15,
+        entropy_offset_nats: 0.0,
+    };
     let mut policy = Infotaxis::default();
     c.bench_function("field_cell_infotaxis_decision", |b| {
         b.iter(|| policy.decide(black_box(&ctx_cell)).unwrap())
@@ -151,7 +169,8 @@ fn live_map(c: &mut Criterion) {
 }
 
 fn stop_net(c: &mut Criterion) {
-    use plumepilot::policy::StopNetPolicy;
+    use plumepilot::belief::Coarsening;
+    use plumepilot::policy::{COARSE_PLAN, Coarse, Policy, StopNetPolicy};
     use plumepilot::valuenet::StopNet;
     use std::sync::Arc;
     let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/stop-summary.onnx");
@@ -159,35 +178,40 @@ fn stop_net(c: &mut Criterion) {
     for n in [11, 21, 41] {
         let cfg = ModelConfig { grid_size: n, ..ModelConfig::default() };
         let k = HitKernel::for_belief(&cfg, &bc, 10.0).unwrap();
+        let plan = Arc::new(Coarsening::of(&cfg, &bc, &k).unwrap().unwrap());
         let m = n / 2;
         let mut belief = Belief::uniform(&k);
         for (i, j, h) in [(m, m, 0), (m - 1, m, 0), (m - 2, m, 1), (m - 2, m + 1, 0), (m - 1, m + 1, 2)] {
             belief.update(&k, Cell::new(i, j), h).unwrap();
         }
         let cell = Cell::new(m - 1, m + 1);
-        let ctx = DecisionContext { kernel: &k, belief: &belief, cell, steps_left: 100 };
-        let mut net = StopNetPolicy::new(Arc::new(StopNet::load_for(&file, &cfg, &bc, &k).unwrap()), 1e-9);
-        // A decision is the update with the last reading, then the plan.
-        c.bench_function(&format!("stop_net_update_and_decision_{n}"), |b| {
-            b.iter_batched_ref(
-                || belief.clone(),
-                |bel| {
-                    bel.update(&k, cell, 0).unwrap();
-                    net.decide(&DecisionContext { belief: bel, ..ctx }).unwrap()
-                },
-                criterion::BatchSize::LargeInput,
-            )
-        });
-        c.bench_function(&format!("infotaxis_update_and_decision_{n}"), |b| {
-            b.iter_batched_ref(
-                || belief.clone(),
-                |bel| {
-                    bel.update(&k, cell, 0).unwrap();
-                    Infotaxis::default().decide(&DecisionContext { belief: bel, ..ctx }).unwrap()
-                },
-                criterion::BatchSize::LargeInput,
-            )
-        });
+        let ctx =
+            DecisionContext { kernel: &k, belief: &belief, cell, steps_left: 100, entropy_offset_nats: 0.0 };
+        let net = Arc::new(StopNet::load_for(&file, &cfg, &bc, &k).unwrap());
+        // A decision is the update with the last reading, then the plan:
+        // on the survey's belief, and on cells (the default switch, here
+        // on cells: the sub-cell positions are near uniform this early).
+        let planners: [(&str, Box<dyn Policy>); 4] = [
+            ("stop_net", Box::new(StopNetPolicy::new(net.clone(), 1e-9))),
+            ("infotaxis", Box::new(Infotaxis::default())),
+            (
+                "stop_net_cells",
+                Box::new(Coarse::new(Box::new(StopNetPolicy::new(net, 1e-9)), plan.clone(), COARSE_PLAN)),
+            ),
+            ("infotaxis_cells", Box::new(Coarse::new(Box::new(Infotaxis::default()), plan, COARSE_PLAN))),
+        ];
+        for (name, mut policy) in planners {
+            c.bench_function(&format!("{name}_update_and_decision_{n}"), |b| {
+                b.iter_batched_ref(
+                    || belief.clone(),
+                    |bel| {
+                        bel.update(&k, cell, 0).unwrap();
+                        policy.decide(&DecisionContext { belief: bel, ..ctx }).unwrap()
+                    },
+                    criterion::BatchSize::LargeInput,
+                )
+            });
+        }
     }
 }
 

@@ -191,6 +191,12 @@ fn simulated(args: &SimArgs) -> Result<(FileConfig, SurveySection, Option<Arc<Pl
     } else if args.policy == "value-net" {
         survey.depth = 1;
     }
+    if let Some(f) = args.coarse_plan {
+        if !(f.is_finite() && f >= 0.0) {
+            bail!("invalid value for `--coarse-plan`: {f} (must be finite and >= 0)");
+        }
+        survey.coarse_plan = f;
+    }
     Ok((base, survey, plume_field))
 }
 
@@ -556,8 +562,9 @@ pub fn replay(args: &ReplayArgs) -> Result<()> {
     let (map, wind) = plumepilot::mission::flightlog::survey_grid(&records)
         .with_context(|| format!("{} has no grid", args.log.display()))?;
     let kernel = plumepilot::mission::wind::kernel_for(config, wind.as_ref())?;
+    let belief = plumepilot::mission::wind::belief_for(config, wind.as_ref());
     let spec = match config.survey.policy_spec(&config.model, &config.belief, &kernel) {
-        Ok(spec) => spec,
+        Ok(spec) => spec.with_coarse(&config.model, &belief, &kernel, config.survey.coarse_plan)?,
         Err(e) => {
             eprintln!("warning: {e}; the logged actions are checked against infotaxis instead");
             PolicySpec::default()

@@ -21,6 +21,7 @@ use crate::model::kernel::LN_ZERO;
 use serde::{Deserialize, Serialize};
 use wide::f64x4;
 
+mod coarse;
 mod meander;
 mod outcomes;
 mod repeat;
@@ -28,6 +29,7 @@ mod score;
 mod source;
 mod tensor;
 
+pub use coarse::Coarsening;
 pub use score::drps;
 
 /// A Bayes update that cannot be applied.

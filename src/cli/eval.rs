@@ -65,6 +65,11 @@ pub struct EvalArgs {
     /// crosswind mirror image (twice the net evaluations).
     #[arg(long)]
     pub mirror: bool,
+    /// With sub-cell source positions: plan on cells while the sub-cell
+    /// positions hold at least this fraction of their uniform entropy
+    /// (`[survey] coarse_plan`; 0 = always, above 1 = never).
+    #[arg(long, default_value_t = plumepilot::policy::COARSE_PLAN)]
+    pub coarse_plan: f64,
     /// No progress bar.
     #[arg(long, short)]
     pub quiet: bool,
@@ -205,6 +210,9 @@ impl EvalArgs {
         if depth == 0 {
             bail!("invalid value for `--depth`: 0 (must be at least 1)");
         }
+        if !(self.coarse_plan.is_finite() && self.coarse_plan >= 0.0) {
+            bail!("invalid value for `--coarse-plan`: {} (must be finite and >= 0)", self.coarse_plan);
+        }
         if !(self.skip_mass.is_finite() && (0.0..=0.5).contains(&self.skip_mass)) {
             bail!("invalid value for `--skip-mass`: {} (must be within 0..=0.5)", self.skip_mass);
         }
@@ -233,7 +241,9 @@ impl EvalArgs {
             skip_mass: self.skip_mass,
             mirror: self.mirror,
             objective: belief.objective,
-        })
+            ..PolicySpec::default()
+        }
+        .with_coarse(model, belief, kernel, self.coarse_plan)?)
     }
 
     /// The belief: `--belief` with the file's `[belief]` settings and

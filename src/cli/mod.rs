@@ -124,9 +124,13 @@ pub struct SimArgs {
     /// Lookahead depth of the n-step (default 2) and value-net (default 1) policies.
     #[arg(long)]
     pub depth: Option<usize>,
+    /// With sub-cell source positions: plan on cells while the sub-cell
+    /// positions hold at least this fraction of their uniform entropy (0 =
+    /// always, above 1 = never); default: the config's `survey.coarse_plan`.
+    #[arg(long)]
+    pub coarse_plan: Option<f64>,
     /// The belief: field or paper. Default: the config's `belief.kind`
-    /// (field), but paper with `--policy value-net`, as the shipped nets
-    /// were trained for the paper's belief.
+    /// (field); with `--policy value-net`, the belief the net names.
     #[arg(long, value_parser = ["paper", "field"])]
     pub belief: Option<String>,
     /// The world's plume: mean (Eq. 1, Poisson hits) or filament (puffs

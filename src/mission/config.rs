@@ -386,6 +386,12 @@ pub struct SurveySection {
     /// Value net: average the net over each leaf and its crosswind mirror
     /// image (twice the net evaluations).
     pub mirror: bool,
+    /// With sub-cell source positions (`belief.source_hypotheses > 1`):
+    /// plan on cells (the sub-cells summed out, `K²` times cheaper) while
+    /// the sub-cell positions hold at least this fraction of their uniform
+    /// entropy; 0 = always, above 1 = never (docs/results.md, "Planning on
+    /// cells").
+    pub coarse_plan: f64,
     /// Seed of random policies.
     pub seed: u64,
     /// After the last step: `rtl` or `land`.
@@ -444,6 +450,7 @@ impl Default for SurveySection {
             success_steps: 0,
             skip_mass: 0.0,
             mirror: false,
+            coarse_plan: crate::policy::COARSE_PLAN,
             seed: 1,
             finish: Finish::Rtl,
             min_battery_pct: 30.0,
@@ -565,6 +572,9 @@ pub fn validate(
     positive("survey.override_wait_s", survey.override_wait_s)?;
     if !(survey.skip_mass.is_finite() && (0.0..=0.5).contains(&survey.skip_mass)) {
         return Err(invalid("survey.skip_mass", survey.skip_mass, "must be within 0..=0.5"));
+    }
+    if !(survey.coarse_plan.is_finite() && survey.coarse_plan >= 0.0) {
+        return Err(invalid("survey.coarse_plan", survey.coarse_plan, "must be finite and >= 0"));
     }
     if survey.depth == 0 {
         return Err(invalid("survey.depth", survey.depth, "must be at least 1"));

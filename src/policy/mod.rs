@@ -5,6 +5,7 @@
 //! moves off the grid are never chosen.
 
 mod baselines;
+mod coarse;
 mod infotaxis;
 mod lookahead;
 mod space_aware;
@@ -12,16 +13,18 @@ mod stop_net;
 mod value_net;
 
 pub use baselines::{Lawnmower, RandomWalk, Stay};
+pub use coarse::{COARSE_PLAN, Coarse};
 pub use infotaxis::{Infotaxis, expected_entropies};
 pub use lookahead::NStepInfotaxis;
 pub use space_aware::SpaceAwareInfotaxis;
 pub use stop_net::StopNetPolicy;
 pub use value_net::ValueNetPolicy;
 
-use crate::belief::Belief;
-use crate::config::Objective;
+use crate::belief::{Belief, Coarsening};
+use crate::config::{BeliefConfig, ModelConfig, Objective};
 use crate::grid::{Action, Cell, allowed_moves};
 use crate::model::HitKernel;
+use crate::model::kernel::KernelError;
 use crate::valuenet::{StopNet, ValueNet};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -40,6 +43,9 @@ pub struct DecisionContext<'a> {
     pub cell: Cell,
     /// Actions left in the episode, this one included (`>= 1`).
     pub steps_left: usize,
+    /// Joint entropy (nats) the survey's belief holds beyond `belief`'s:
+    /// what a coarsened belief summed out ([`Coarse`]); 0 otherwise.
+    pub entropy_offset_nats: f64,
 }
 
 /// A policy failed to decide.
@@ -149,6 +155,13 @@ pub struct PolicySpec {
     pub mirror: bool,
     /// [`PolicyKind::Infotaxis`] with a field belief: which entropy.
     pub objective: Objective,
+    /// The belief's coarsening, for planning on cells while the sub-cell
+    /// positions do not matter ([`Coarse`]); none = always the survey's
+    /// own belief.
+    pub coarse: Option<Arc<Coarsening>>,
+    /// [`Coarse`]'s switch: plan on cells while the sub-cell positions hold
+    /// at least this fraction of `ln K²`.
+    pub coarse_plan: f64,
 }
 
 impl Default for PolicySpec {
@@ -165,14 +178,48 @@ impl Default for PolicySpec {
             skip_mass: 0.0,
             mirror: false,
             objective: Objective::Joint,
+            coarse: None,
+            coarse_plan: COARSE_PLAN,
         }
     }
 }
 
 impl PolicySpec {
+    /// This spec planning on cells while the sub-cell positions are near
+    /// uniform (`coarse_plan`, see [`Coarse`]), where `belief` has sub-cell
+    /// positions to sum out; `kernel` is the survey's, of `model` and
+    /// `belief`.
+    pub fn with_coarse(
+        mut self,
+        model: &ModelConfig,
+        belief: &BeliefConfig,
+        kernel: &HitKernel,
+        coarse_plan: f64,
+    ) -> Result<Self, KernelError> {
+        self.coarse_plan = coarse_plan;
+        self.coarse =
+            if coarse_plan <= 1.0 { Coarsening::of(model, belief, kernel)?.map(Arc::new) } else { None };
+        Ok(self)
+    }
+
     /// A new policy for one episode starting in `start` on an `n × n` grid;
     /// `seed` drives any randomness it has.
     pub fn build(&self, n: usize, start: Cell, seed: u64) -> Box<dyn Policy> {
+        let policy = self.build_fine(n, start, seed);
+        // The planners of the belief; a paper-style net was checked against
+        // the survey's own kernel and plans on it.
+        let plans = match self.kind {
+            PolicyKind::Infotaxis | PolicyKind::NStep | PolicyKind::SpaceAware => true,
+            PolicyKind::ValueNet => self.stop_net.is_some(),
+            PolicyKind::Random | PolicyKind::Lawnmower | PolicyKind::Stay => false,
+        };
+        match &self.coarse {
+            Some(plan) if plans => Box::new(Coarse::new(policy, plan.clone(), self.coarse_plan)),
+            _ => policy,
+        }
+    }
+
+    fn build_fine(&self, n: usize, start: Cell, seed: u64) -> Box<dyn Policy> {
         match self.kind {
             PolicyKind::Infotaxis => Box::new(Infotaxis {
                 objective: self.objective,

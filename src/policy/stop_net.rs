@@ -97,7 +97,7 @@ impl StopNetPolicy {
                     drone: next,
                     position_p,
                     steps_left: left,
-                    entropy,
+                    entropy: entropy + ctx.entropy_offset_nats,
                 };
                 features_into(&x, &obj, maps);
                 leaves.push((k, ph[h]));
