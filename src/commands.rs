@@ -562,9 +562,8 @@ pub fn replay(args: &ReplayArgs) -> Result<()> {
     let (map, wind) = plumepilot::mission::flightlog::survey_grid(&records)
         .with_context(|| format!("{} has no grid", args.log.display()))?;
     let kernel = plumepilot::mission::wind::kernel_for(config, wind.as_ref())?;
-    let belief = plumepilot::mission::wind::belief_for(config, wind.as_ref());
     let spec = match config.survey.policy_spec(&config.model, &config.belief, &kernel) {
-        Ok(spec) => spec.with_coarse(&config.model, &belief, &kernel, config.survey.coarse_plan)?,
+        Ok(spec) => spec,
         Err(e) => {
             eprintln!("warning: {e}; the logged actions are checked against infotaxis instead");
             PolicySpec::default()

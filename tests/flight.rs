@@ -11,7 +11,6 @@ use plumepilot::demo::{DemoOptions, run};
 use plumepilot::mission::config::{FileConfig, SurveySection};
 use plumepilot::mission::flightlog::{LogRecord, read_log};
 use plumepilot::mission::survey::Survey;
-use plumepilot::policy::PolicySpec;
 use plumepilot::{Cell, HitKernel};
 use plumepilot_sitl::Autopilot;
 use std::time::Duration;
@@ -76,9 +75,15 @@ async fn survey(autopilot: Autopilot, seed: u64) {
     assert!(matches!(records.last(), Some(LogRecord::End { reason, .. }) if *reason == m.reason));
     let cfg = FileConfig::default();
     let kernel = HitKernel::for_belief(&cfg.model, &cfg.belief, cfg.survey.cell_m).unwrap();
-    let (replayed, _, mismatches) =
-        Survey::replay(kernel.clone(), &PolicySpec::default(), Cell::new(5, 5), cfg.plan(), 1, &records)
-            .unwrap();
+    let (replayed, _, mismatches) = Survey::replay(
+        kernel.clone(),
+        &cfg.survey.policy_spec(&cfg.model, &cfg.belief, &kernel).unwrap(),
+        Cell::new(5, 5),
+        cfg.plan(),
+        1,
+        &records,
+    )
+    .unwrap();
     assert_eq!(replayed.end().map(|e| e.reason()), Some(m.reason.as_str()), "replay ends as the flight did");
     assert!(mismatches.is_empty(), "{mismatches:?}");
     let e = replayed.estimate(&m.map, None);

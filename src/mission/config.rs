@@ -10,7 +10,7 @@ use crate::eval::World;
 use crate::link::Endpoint;
 use crate::model::HitKernel;
 use crate::policy::{PolicyKind, PolicySpec};
-use crate::valuenet::{StopNet, ValueNet, ValueNetError, is_stop_net};
+use crate::valuenet::{StopNet, ValueNet, is_stop_net};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::path::PathBuf;
@@ -115,15 +115,17 @@ impl FileConfig {
 }
 
 impl SurveySection {
-    /// The policy of this survey section: its kind and depth, and for
+    /// The policy of this survey section: its kind and depth, for
     /// `value-net` the model of `self.model`, loaded and checked against
-    /// the running configuration.
+    /// the running configuration, and its planning on cells
+    /// (`coarse_plan`); `kernel` is the survey's (of `belief`, its wind
+    /// factors scaled to a measured wind or not).
     pub fn policy_spec(
         &self,
         model: &ModelConfig,
         belief: &BeliefConfig,
         kernel: &HitKernel,
-    ) -> Result<PolicySpec, ValueNetError> {
+    ) -> Result<PolicySpec, crate::mission::MissionError> {
         let kind = PolicyKind::parse(&self.policy).unwrap_or(PolicyKind::Infotaxis);
         let stop_net = match (kind, &self.model) {
             (PolicyKind::ValueNet, Some(path)) if is_stop_net(path) => {
@@ -147,7 +149,8 @@ impl SurveySection {
             mirror: self.mirror,
             objective: belief.objective,
             ..PolicySpec::default()
-        })
+        }
+        .with_coarse(model, belief, kernel, self.coarse_plan)?)
     }
 }
 

@@ -109,12 +109,7 @@ pub async fn fly(
     };
     let kernel = wind::kernel_for(cfg, resume.as_ref().and_then(|r| r.wind.as_ref()))?;
     // The policy (and its model, if any) is ready before anything is opened.
-    let spec = cfg.survey.policy_spec(&cfg.model, &cfg.belief, &kernel)?.with_coarse(
-        &cfg.model,
-        &wind::belief_for(cfg, resume.as_ref().and_then(|r| r.wind.as_ref())),
-        &kernel,
-        cfg.survey.coarse_plan,
-    )?;
+    let spec = cfg.survey.policy_spec(&cfg.model, &cfg.belief, &kernel)?;
     // A fleet's key is read (and its permissions checked) before anything opens.
     let fleet_key = match &cfg.fleet {
         Some(f) => Some(f.key().map_err(MissionError::Config)?),
