@@ -190,3 +190,34 @@ fn plot_filament_draws_a_turbulent_plume() {
     let bad = bin().args(["plot", "filament", "--sensor", "11,0", "--out"]).arg(&out).output().unwrap();
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("inside the 11×11 grid"));
 }
+
+/// The large area end to end: `demo` on 41 x 41 cells of 10 m (a
+/// 400 m square) flies the mock to an answer whose 90% region holds the
+/// truth; the world follows the grid (the source anywhere in the 400 m).
+/// The planner decides on cells while the sub-cells do not matter, which
+/// keeps a decision near a tenth of a second here.
+#[test]
+fn demo_flies_a_400_m_survey_to_an_answer() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = bin()
+        .args(["demo", "--json", "--virtual-clock", "--seed", "1", "--config"])
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/results/large/grid-41.toml"))
+        .arg("--log")
+        .arg(dir.path().join("d.jsonl"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["completed"], true, "{v}");
+    assert!(v["steps"].as_u64().is_some_and(|s| s >= 50), "{v}");
+    let truth = &v["truth"];
+    let (i, j) = (truth["i"].as_u64().unwrap(), truth["j"].as_u64().unwrap());
+    assert!(i < 41 && j < 41, "{truth}");
+    let (north, east) = (truth["north_m"].as_f64().unwrap(), truth["east_m"].as_f64().unwrap());
+    assert!(north.abs() <= 205.0 && east.abs() <= 205.0 && north.hypot(east) > 100.0, "{truth}");
+    let region = v["answer"]["region_90"].as_array().unwrap();
+    assert!(
+        region.iter().any(|c| c[0] == i && c[1] == j),
+        "the 90% region {region:?} misses the truth {truth}"
+    );
+}

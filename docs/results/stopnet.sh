@@ -8,19 +8,28 @@
 #   flights  the mock's mean and filament plumes, seeds 1..SEEDS
 #   grid21   continuous-sd05 on a 21 x 21 grid (the net trained on 11 x 11),
 #            EPISODES21 episodes
-# Writes docs/results/stopnet/NAME.json. WHO=net (or infotaxis) runs one
-# planner's rows only (after a retrained net: infotaxis's rows do not change).
-# Usage: bash docs/results/stopnet.sh [eval|flights|grid21|all] [EPISODES] [SEEDS] [EPISODES21]
+#   flights21, flights41  the mock's mean and filament plumes on 21 x 21
+#            and 41 x 41 cells of 10 m (docs/results/large/grid-21.toml,
+#            grid-41.toml), seeds 1..SEEDS41
+# Writes docs/results/stopnet/NAME.json (OUT=DIR elsewhere). WHO=net (or
+# infotaxis) runs one planner's rows only (after a retrained net:
+# infotaxis's rows do not change). COARSE_PLAN=F passes `--coarse-plan F`
+# to every run (2: plan on the whole belief throughout, the rows of
+# docs/results/stopnet/whole/).
+# Usage: bash docs/results/stopnet.sh [eval|flights|grid21|flights21|flights41|all] [EPISODES] [SEEDS] [EPISODES21] [SEEDS41]
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 what="${1:-all}"
 episodes="${2:-100}"
 seeds="${3:-50}"
 episodes21="${4:-20}"
+seeds41="${5:-30}"
 bin="${PLUMEPILOT_BIN:-target/debug/plumepilot}"   # a pinned copy while you edit
 [ -n "${PLUMEPILOT_BIN:-}" ] || cargo build --quiet
-out=docs/results/stopnet
+out="${OUT:-docs/results/stopnet}"
 net=(--policy value-net --model models/stop-summary.onnx)
+plan=()
+[ -z "${COARSE_PLAN:-}" ] || plan=(--coarse-plan "$COARSE_PLAN")
 mkdir -p "$out"
 cs="--world-source continuous --world-position-sd-m 0.5"
 who="${WHO:-both}"
@@ -29,7 +38,7 @@ ev() { # NAME ARGS...: one eval run under the stop rule
   local name=$1; shift
   mine "${name##*-}" || return 0
   # shellcheck disable=SC2086
-  $bin eval -q --stop --belief field --threads 2 --seed 1 "$@" --json "$out/$name.json" > /dev/null
+  $bin eval -q --stop --belief field --threads 2 --seed 1 "${plan[@]}" "$@" --json "$out/$name.json" > /dev/null
   echo "$name"
 }
 if [ "$what" = eval ] || [ "$what" = all ]; then
@@ -41,17 +50,21 @@ if [ "$what" = eval ] || [ "$what" = all ]; then
     ev "eval-$name-net" --episodes "$episodes" $cs ${row#*|} "${net[@]}"
   done
 fi
-if [ "$what" = flights ] || [ "$what" = all ]; then
+fl() { # PREFIX SEEDS ARGS...: mean and filament flights, both planners
+  local prefix=$1 n=$2; shift 2
   for plume in mean filament; do
     if mine infotaxis; then
-      $bin flights -q --seeds "1..$seeds" --plume "$plume" --json "$out/flights-$plume-infotaxis.json" > /dev/null
-      echo "flights-$plume-infotaxis"
+      $bin flights -q --seeds "1..$n" --plume "$plume" "${plan[@]}" "$@" --json "$out/$prefix-$plume-infotaxis.json" > /dev/null
+      echo "$prefix-$plume-infotaxis"
     fi
     if mine net; then
-      $bin flights -q --seeds "1..$seeds" --plume "$plume" "${net[@]}" --json "$out/flights-$plume-net.json" > /dev/null
-      echo "flights-$plume-net"
+      $bin flights -q --seeds "1..$n" --plume "$plume" "${plan[@]}" "$@" "${net[@]}" --json "$out/$prefix-$plume-net.json" > /dev/null
+      echo "$prefix-$plume-net"
     fi
   done
+}
+if [ "$what" = flights ] || [ "$what" = all ]; then
+  fl flights "$seeds"
 fi
 if [ "$what" = grid21 ] || [ "$what" = all ]; then
   # shellcheck disable=SC2086
@@ -59,3 +72,8 @@ if [ "$what" = grid21 ] || [ "$what" = all ]; then
   # shellcheck disable=SC2086
   ev grid21-net --episodes "$episodes21" --grid-size 21 $cs "${net[@]}"
 fi
+for n in 21 41; do
+  if [ "$what" = "flights$n" ] || [ "$what" = all ]; then
+    fl "grid$n" "$seeds41" --config "docs/results/large/grid-$n.toml"
+  fi
+done

@@ -1,10 +1,36 @@
 """The rows of docs/results.md's stop-rule net tables from the JSON files
-that docs/results/stopnet.sh wrote: python3 docs/results/stopnet_table.py"""
+that docs/results/stopnet.sh wrote:
+python3 docs/results/stopnet_table.py [DIR]  (default docs/results/stopnet;
+docs/results/stopnet/whole holds the rows planned on the whole belief);
+python3 docs/results/stopnet_table.py --compare  (whole belief against
+cells, both planners)"""
 
 import json
+import sys
 from pathlib import Path
 
-HERE = Path(__file__).parent / "stopnet"
+ROOT = Path(__file__).parent / "stopnet"
+COMPARE = sys.argv[1:] == ["--compare"]
+HERE = Path(sys.argv[1]) if len(sys.argv) > 1 and not COMPARE else ROOT
+NAMES = ([f"eval-{w}" for w in ("continuous-sd05", "continuous-sd05-V2", "continuous-sd05-wind15")]
+         + [f"flights-{p}" for p in ("mean", "filament")] + ["grid21"]
+         + [f"grid{n}-{p}" for n in (21, 41) for p in ("mean", "filament")])
+
+
+def brief(path: Path) -> str:
+    if not path.exists():
+        return "(not run)"
+    a = json.loads(path.read_text())["answers"]
+    return f"{100 * a['sure_right']:.1f} / {100 * a['sure_wrong']:.1f}%, {a['steps_mean']:.1f}"
+
+
+if COMPARE:
+    print("| run | infotaxis, whole belief | infotaxis, on cells | net, whole belief | net, on cells |")
+    print("|---|---|---|---|---|")
+    for name in NAMES:
+        cells = [brief(d / f"{name}-{who}.json") for who in ("infotaxis", "net") for d in (ROOT / "whole", ROOT)]
+        print(f"| {name} | " + " | ".join(cells) + " |")
+    sys.exit(0)
 
 
 def row(name: str) -> str:
@@ -24,11 +50,6 @@ def row(name: str) -> str:
 
 print("| run | sure and right | sure and wrong | mean moves | position error median / p90 | 50/90/95% disks hold the source | 90% region holds it | widest calibration gap, right minus stated, points (bins of 10+) |")
 print("|---|---|---|---|---|---|---|---|")
-for world in ("continuous-sd05", "continuous-sd05-V2", "continuous-sd05-wind15"):
+for name in NAMES:
     for who in ("infotaxis", "net"):
-        print(row(f"eval-{world}-{who}"))
-for plume in ("mean", "filament"):
-    for who in ("infotaxis", "net"):
-        print(row(f"flights-{plume}-{who}"))
-for who in ("infotaxis", "net"):
-    print(row(f"grid21-{who}"))
+        print(row(f"{name}-{who}"))
