@@ -38,13 +38,7 @@ fn engine(c: &mut Criterion) {
             criterion::BatchSize::SmallInput,
         )
     });
-    let ctx = DecisionContext {
-        kernel: &k,
-        belief: &belief,
-        cell: Cell::new(4, 6),
-        steps_left: 15,
-        entropy_offset_nats: 0.0,
-    };
+    let ctx = DecisionContext::new(&k, &belief, Cell::new(4, 6), 15);
     c.bench_function("infotaxis_decision", |b| {
         b.iter(|| Infotaxis::default().decide(black_box(&ctx)).unwrap())
     });
@@ -76,13 +70,7 @@ fn field(c: &mut Criterion) {
             criterion::BatchSize::SmallInput,
         )
     });
-    let ctx = DecisionContext {
-        kernel: &k,
-        belief: &belief,
-        cell: Cell::new(4, 6),
-        steps_left: 15,
-        entropy_offset_nats: 0.0,
-    };
+    let ctx = DecisionContext::new(&k, &belief, Cell::new(4, 6), 15);
     for (name, objective) in [
         ("field_infotaxis_decision", Objective::Joint),
         ("field_source_infotaxis_decision", Objective::Source),
@@ -120,13 +108,7 @@ fn field(c: &mut Criterion) {
             criterion::BatchSize::SmallInput,
         )
     });
-    let ctx_cell = DecisionContext {
-        kernel: &kc,
-        belief: &bcell,
-        cell: Cell::new(4, 6),
-        steps_left: 15,
-        entropy_offset_nats: 0.0,
-    };
+    let ctx_cell = DecisionContext::new(&kc, &bcell, Cell::new(4, 6), 15);
     let mut policy = Infotaxis::default();
     c.bench_function("field_cell_infotaxis_decision", |b| {
         b.iter(|| policy.decide(black_box(&ctx_cell)).unwrap())
@@ -185,8 +167,7 @@ fn stop_net(c: &mut Criterion) {
             belief.update(&k, Cell::new(i, j), h).unwrap();
         }
         let cell = Cell::new(m - 1, m + 1);
-        let ctx =
-            DecisionContext { kernel: &k, belief: &belief, cell, steps_left: 100, entropy_offset_nats: 0.0 };
+        let ctx = DecisionContext::new(&k, &belief, cell, 100);
         let net = Arc::new(StopNet::load_for(&file, &cfg, &bc, &k).unwrap());
         // A decision is the update with the last reading, then the plan:
         // on the survey's belief, and on cells (the default switch, here

@@ -25,13 +25,7 @@ fn valuenet(c: &mut Criterion) {
     for (i, j, h) in [(5, 5, 0), (4, 5, 0), (3, 5, 1), (3, 6, 0), (4, 6, 2)] {
         belief.update(&k, Cell::new(i, j), h).unwrap();
     }
-    let ctx = DecisionContext {
-        kernel: &k,
-        belief: &belief,
-        cell: Cell::new(4, 6),
-        steps_left: 15,
-        entropy_offset_nats: 0.0,
-    };
+    let ctx = DecisionContext::new(&k, &belief, Cell::new(4, 6), 15);
     let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
     for name in ["fc", "cnn"] {
         let net = Arc::new(ValueNet::load_for(&models.join(format!("{name}.onnx")), &cfg, &k).unwrap());
@@ -57,13 +51,7 @@ fn valuenet(c: &mut Criterion) {
     for (i, j, h) in [(5, 5, 0), (4, 5, 0), (3, 5, 1), (3, 6, 0), (4, 6, 2)] {
         belief.update(&field, Cell::new(i, j), h).unwrap();
     }
-    let ctx = DecisionContext {
-        kernel: &field,
-        belief: &belief,
-        cell: Cell::new(4, 6),
-        steps_left: 15,
-        entropy_offset_nats: 0.0,
-    };
+    let ctx = DecisionContext::new(&field, &belief, Cell::new(4, 6), 15);
     let net = Arc::new(ValueNet::load_for(&models.join("fc-field.onnx"), &cfg, &field).unwrap());
     let mut one = ValueNetPolicy::new(net, 1, 1e-9);
     c.bench_function("valuenet_fc_field_decision", |b| b.iter(|| one.decide(black_box(&ctx)).unwrap()));

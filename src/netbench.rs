@@ -100,8 +100,7 @@ pub fn run(args: &NetbenchArgs) -> Result<()> {
     }
     // A whole decision (successors, entropies, net, argmin) with the default plans.
     let net = Arc::new(net);
-    let ctx =
-        DecisionContext { kernel: &kernel, belief: &belief, cell, steps_left, entropy_offset_nats: 0.0 };
+    let ctx = DecisionContext::new(&kernel, &belief, cell, steps_left);
     let time = |mut policy: ValueNetPolicy, repeats: usize| -> Result<(f64, usize)> {
         let ms = median_ms(repeats, || {
             policy.decide(&ctx)?;

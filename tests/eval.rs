@@ -122,15 +122,7 @@ fn policies_never_leave_the_grid() {
         for cell in [Cell::new(0, 0), Cell::new(0, 4), Cell::new(4, 0), Cell::new(4, 4), Cell::new(2, 0)] {
             let mut p = spec(kind).build(5, cell, 9);
             for steps_left in [1, 5] {
-                let a = p
-                    .decide(&DecisionContext {
-                        kernel: &k,
-                        belief: &b,
-                        cell,
-                        steps_left,
-                        entropy_offset_nats: 0.0,
-                    })
-                    .unwrap();
+                let a = p.decide(&DecisionContext::new(&k, &b, cell, steps_left)).unwrap();
                 assert!(allowed_moves(cell, 5).any(|(m, _)| m == a), "{kind:?} at {cell:?} chose {a:?}");
             }
         }

@@ -63,13 +63,7 @@ fn plans_on_every_grid_size(file: &Path) {
         let mut policy = StopNetPolicy::new(Arc::new(net), 1e-9);
         let c = n / 2;
         let (belief, cell) = Belief::replayed(&kernel, &[[c, c, 0], [c - 1, c, 1], [c - 2, c, 0]]).unwrap();
-        let ctx = DecisionContext {
-            kernel: &kernel,
-            belief: &belief,
-            cell,
-            steps_left: 100,
-            entropy_offset_nats: 0.0,
-        };
+        let ctx = DecisionContext::new(&kernel, &belief, cell, 100);
         let values = policy.action_values(&ctx).unwrap();
         assert_eq!(values.len(), 5, "grid {n}");
         assert!(values.iter().all(|(_, v)| v.is_finite()), "grid {n}: {values:?}");

@@ -107,13 +107,7 @@ fn shipped_models_load_match_the_trainer_and_play() {
         for (i, j, h) in [(5, 5, 0), (4, 5, 0), (3, 5, 1), (3, 6, 0), (4, 6, 2)] {
             b.update(kernel, Cell::new(i, j), h).unwrap();
         }
-        let ctx = DecisionContext {
-            kernel,
-            belief: &b,
-            cell: Cell::new(4, 6),
-            steps_left: 15,
-            entropy_offset_nats: 0.0,
-        };
+        let ctx = DecisionContext::new(kernel, &b, Cell::new(4, 6), 15);
         let mut exact = ValueNetPolicy::new(net.clone(), 1, 1e-9);
         let mut skipping = ValueNetPolicy::new(net.clone(), 1, 1e-9).with_skip_mass(0.01);
         let (qe, qs) = (exact.action_values(&ctx).unwrap(), skipping.action_values(&ctx).unwrap());
@@ -138,13 +132,7 @@ fn shipped_models_load_match_the_trainer_and_play() {
         for (i, j, h) in [(5, 5, 0), (4, 5, 0), (3, 5, 1), (3, 4, 0), (4, 4, 2)] {
             m.update(kernel, Cell::new(i, j), h).unwrap();
         }
-        let mctx = DecisionContext {
-            kernel,
-            belief: &m,
-            cell: Cell::new(4, 4),
-            steps_left: 15,
-            entropy_offset_nats: 0.0,
-        };
+        let mctx = DecisionContext::new(kernel, &m, Cell::new(4, 4), 15);
         let swap = |a: Action| match a {
             Action::JMinus => Action::JPlus,
             Action::JPlus => Action::JMinus,
@@ -282,13 +270,7 @@ fn the_trainer_trains_exports_and_hands_over_a_model() {
         assert!(net.self_check(&kernel).unwrap() < 1e-4);
         let mut policy = ValueNetPolicy::new(Arc::new(net), 2, 1e-9);
         let belief = Belief::uniform(&kernel);
-        let ctx = DecisionContext {
-            kernel: &kernel,
-            belief: &belief,
-            cell: Cell::new(2, 2),
-            steps_left: 4,
-            entropy_offset_nats: 0.0,
-        };
+        let ctx = DecisionContext::new(&kernel, &belief, Cell::new(2, 2), 4);
         let values = policy.action_values(&ctx).unwrap();
         assert_eq!(values.len(), 5);
         assert!(values.iter().all(|(_, v)| v.is_finite() && *v > 0.0), "{values:?}");
@@ -302,13 +284,7 @@ fn the_trainer_trains_exports_and_hands_over_a_model() {
         for (i, j, h) in [(2, 2, 1), (2, 1, 2), (1, 1, 0)] {
             belief.update(&kernel, Cell::new(i, j), h).unwrap();
         }
-        let ctx = DecisionContext {
-            kernel: &kernel,
-            belief: &belief,
-            cell: Cell::new(1, 1),
-            steps_left: 1,
-            entropy_offset_nats: 0.0,
-        };
+        let ctx = DecisionContext::new(&kernel, &belief, Cell::new(1, 1), 1);
         let mut ph = vec![0.0; kernel.n_hits()];
         let mut reached = false;
         for (a, v) in policy.action_values(&ctx).unwrap() {

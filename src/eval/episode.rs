@@ -210,7 +210,7 @@ pub fn run_episode_in(
     while !sure && taken < budget {
         let step = taken + 1;
         let steps_left = (budget - taken).min(cfg.steps.max(1));
-        let ctx = DecisionContext { kernel, belief: &belief, cell, steps_left, entropy_offset_nats: 0.0 };
+        let ctx = DecisionContext::new(kernel, &belief, cell, steps_left);
         let action = policy.decide(&ctx)?;
         cell = cell.step(action, n).ok_or(PolicyError::NoAction(cell.i, cell.j))?;
         observe(&mut belief, cell, step, Some(action), rng)?;

@@ -237,13 +237,7 @@ impl Survey {
             return Ok(None);
         }
         let steps_left = (self.budget + 1).saturating_sub(self.taken).clamp(1, self.horizon);
-        let ctx = DecisionContext {
-            kernel: &self.kernel,
-            belief: &self.belief,
-            cell,
-            steps_left,
-            entropy_offset_nats: 0.0,
-        };
+        let ctx = DecisionContext::new(&self.kernel, &self.belief, cell, steps_left);
         let n = self.kernel.grid_size();
         let free = |c: Cell| c == cell || !blocked.contains(&c);
         let chosen = self.policy.decide(&ctx)?;

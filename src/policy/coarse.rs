@@ -115,13 +115,7 @@ mod tests {
                 h += 1;
             }
             belief.update(&k, cell, h).unwrap();
-            let ctx = DecisionContext {
-                kernel: &k,
-                belief: &belief,
-                cell,
-                steps_left: 100 - t,
-                entropy_offset_nats: 0.0,
-            };
+            let ctx = DecisionContext::new(&k, &belief, cell, 100 - t);
             let c = coarse.decide(&ctx).unwrap();
             let values = judge(&ctx);
             let best = values.iter().map(|v| v.1).fold(f64::INFINITY, f64::min);
@@ -178,18 +172,9 @@ mod tests {
         let (belief, cell) = Belief::replayed(&fine, &[[5, 5, 0], [4, 5, 2], [4, 6, 1]]).unwrap();
         let mut coarse = Belief::uniform(p.kernel());
         p.coarsen_into(&belief, &mut coarse);
-        let want = Infotaxis::default()
-            .decide(&DecisionContext {
-                kernel: p.kernel(),
-                belief: &coarse,
-                cell,
-                steps_left: 9,
-                entropy_offset_nats: 0.0,
-            })
-            .unwrap();
+        let want = Infotaxis::default().decide(&DecisionContext::new(p.kernel(), &coarse, cell, 9)).unwrap();
         let mut always = Coarse::new(Box::new(Infotaxis::default()), p, 0.0);
-        let ctx =
-            DecisionContext { kernel: &fine, belief: &belief, cell, steps_left: 9, entropy_offset_nats: 0.0 };
+        let ctx = DecisionContext::new(&fine, &belief, cell, 9);
         assert_eq!(always.decide(&ctx).unwrap(), want);
         assert_eq!(always.on_cells, 1);
     }

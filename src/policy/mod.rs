@@ -48,6 +48,14 @@ pub struct DecisionContext<'a> {
     pub entropy_offset_nats: f64,
 }
 
+impl<'a> DecisionContext<'a> {
+    /// The context of a decision on the survey's own belief (nothing
+    /// summed out).
+    pub fn new(kernel: &'a HitKernel, belief: &'a Belief, cell: Cell, steps_left: usize) -> Self {
+        DecisionContext { kernel, belief, cell, steps_left, entropy_offset_nats: 0.0 }
+    }
+}
+
 /// A policy failed to decide.
 #[derive(Debug, thiserror::Error)]
 pub enum PolicyError {
