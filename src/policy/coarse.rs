@@ -43,7 +43,13 @@ impl Coarse {
     fn plan_for(&mut self, ctx: &DecisionContext<'_>) -> Option<Arc<Coarsening>> {
         let plan = self.plan.as_ref()?;
         if !plan.fits(ctx.kernel) {
-            self.plan = plan.refit(ctx.kernel).ok().flatten().map(Arc::new);
+            self.plan = match plan.refit(ctx.kernel) {
+                Ok(refit) => refit.map(Arc::new),
+                Err(e) => {
+                    tracing::warn!("planning on the whole belief: no cell kernel for this wind ({e})");
+                    None
+                }
+            };
             self.belief = None;
         }
         self.plan.clone()
