@@ -15,8 +15,14 @@ if [ ! -x "$venv/bin/python" ]; then
   mkdir -p target
   python3 -m venv "$venv"
 fi
-"$venv/bin/python" -m pip install --quiet --disable-pip-version-check \
-  -r sitl/tests/python/requirements.txt -r models/requirements.txt
+# The trainer's wheels are about 3 GB: a download that arrives corrupted
+# (pip then refuses it by its hash) is fetched again, uncached, twice at most.
+pip_install() {
+  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check "$@" \
+    -r sitl/tests/python/requirements.txt -r models/requirements.txt
+}
+pip_install || { echo "pip install failed: retrying without the cache" >&2; pip_install --no-cache-dir; } \
+  || { echo "pip install failed again: one last try" >&2; pip_install --no-cache-dir; }
 export PLUMEPILOT_PYTHON="$PWD/$venv/bin/python"
 # cargo-deb, pinned, for the package test (tests/package.rs).
 deb_version=3.8.0
