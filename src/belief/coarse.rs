@@ -9,7 +9,7 @@
 //! cost. The update itself stays on the fine belief; only the decision is
 //! approximated ([`crate::policy::Coarse`] decides when).
 
-use super::{Belief, entropy_of};
+use super::Belief;
 use crate::config::{BeliefConfig, BeliefKind, ModelConfig};
 use crate::model::kernel::{KernelError, LN_ZERO};
 use crate::model::{Atmosphere, HitKernel};
@@ -124,7 +124,8 @@ impl Coarsening {
         out.ln_p.extend(out.p.iter().map(|&q| if q > 0.0 { q.ln() } else { LN_ZERO }));
         out.row_mass.clear();
         out.row_mass.extend(out.p.chunks_exact(fine.n).map(|r| r.iter().sum::<f64>()));
-        out.entropy = entropy_of(&out.p);
+        // The logarithms are at hand: no second pass of ln.
+        out.entropy = (-out.p.iter().zip(&out.ln_p).map(|(q, l)| q * l).sum::<f64>()).max(0.0);
         out.visits.clone_from(&fine.visits);
         (fine.entropy - out.entropy).max(0.0)
     }

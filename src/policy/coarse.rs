@@ -33,11 +33,6 @@ impl Coarse {
         Coarse { inner, plan: Some(plan), above, belief: None, on_cells: 0 }
     }
 
-    /// How many decisions were made on cells so far.
-    pub fn on_cells(&self) -> usize {
-        self.on_cells
-    }
-
     /// The coarsening for `ctx`'s kernel: the one held, refitted once to a
     /// kernel of another wind (after the wind is measured), or none.
     fn plan_for(&mut self, ctx: &DecisionContext<'_>) -> Option<Arc<Coarsening>> {
