@@ -26,7 +26,8 @@ pub(super) fn position_slots(kernel: &HitKernel) -> (Vec<[f64; 2]>, Vec<usize>) 
 }
 
 impl Belief {
-    /// For every hit value `h` a reading from `cell` could give, calls
+    /// For every hit value `h` in `hits` (each below the kernel's
+    /// [`HitKernel::n_hits`]), calls
     /// `f(h, offsets, mass, entropy)` with the position mass the Bayes update
     /// would leave: `mass[k * N*N + i*N + j]` on `offsets[k]` of cell
     /// `(i, j)`, unnormalised (its sum is the update's normaliser), and the
@@ -41,28 +42,28 @@ impl Belief {
         &self,
         kernel: &HitKernel,
         cell: Cell,
+        hits: &[usize],
         scratch: &mut Vec<f64>,
         mut f: impl FnMut(usize, &[[f64; 2]], &[f64], f64),
     ) {
         let (n, n2, nf) = (self.n, self.n * self.n, self.fluxes.len());
         let (offsets, slot) = position_slots(kernel);
         let len = offsets.len() * n2;
-        let nh = kernel.n_hits();
-        let planes: Vec<(&[f64], &[f64])> = (0..nh).map(|h| kernel.update_planes(h)).collect();
+        let planes: Vec<(&[f64], &[f64])> = hits.iter().map(|&h| kernel.update_planes(h)).collect();
         // One pass over the belief: each row's mass goes to every outcome,
-        // and `cross[h]` gathers `sum b w (ln b + ln w)` for its entropy.
+        // and `cross` gathers `sum b w (ln b + ln w)` for its entropy.
         scratch.clear();
-        scratch.resize(nh * len, 0.0);
+        scratch.resize(hits.len() * len, 0.0);
         let m = scratch;
-        let mut cross = vec![0.0; nh];
+        let mut cross = vec![0.0; hits.len()];
         kernel.for_each_row(cell, |b0, w0| {
             if self.row_mass[b0 / n] < SKIP_MASS {
                 return;
             }
             let t = slot.get(b0 / n2 / nf).copied().unwrap_or(0) * n2 + b0 % n2;
             let (bs, lbs) = (&self.p[b0..b0 + n], &self.ln_p[b0..b0 + n]);
-            for (h, (plane, ln_plane)) in planes.iter().enumerate() {
-                let out = &mut m[h * len + t..h * len + t + n];
+            for (at, ((plane, ln_plane), cross)) in planes.iter().zip(cross.iter_mut()).enumerate() {
+                let out = &mut m[at * len + t..at * len + t + n];
                 let (ks, lks) = (&plane[w0..w0 + n], &ln_plane[w0..w0 + n]);
                 let mut c = 0.0;
                 for (((o, b), k), (lb, lk)) in out.iter_mut().zip(bs).zip(ks).zip(lbs.iter().zip(lks)) {
@@ -70,10 +71,10 @@ impl Belief {
                     *o += q;
                     c = q.mul_add(lb + lk, c);
                 }
-                cross[h] += c;
+                *cross += c;
             }
         });
-        for ((h, mass), c) in m.chunks_exact(len).enumerate().zip(cross) {
+        for ((&h, mass), c) in hits.iter().zip(m.chunks_exact(len)).zip(cross) {
             let z: f64 = mass.iter().sum();
             let entropy = if z > 0.0 { (z.ln() - c / z).max(0.0) } else { 0.0 };
             f(h, &offsets, mass, entropy);
@@ -95,7 +96,8 @@ mod tests {
         let next = Cell::new(4, 7);
         let n2 = 121;
         let mut seen = 0;
-        belief.position_outcomes(&kernel, next, &mut Vec::new(), |h, offs, mass, entropy| {
+        let hits: Vec<usize> = (0..kernel.n_hits()).collect();
+        belief.position_outcomes(&kernel, next, &hits, &mut Vec::new(), |h, offs, mass, entropy| {
             let Ok((post, _)) = belief.updated(&kernel, next, h) else { return };
             assert!(
                 (entropy - post.entropy()).abs() < 1e-9,
