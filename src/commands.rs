@@ -187,9 +187,9 @@ fn simulated(args: &SimArgs) -> Result<(FileConfig, SurveySection, Option<Arc<Pl
         survey.model = Some(model.clone());
     }
     if let Some(depth) = args.depth {
-        survey.depth = depth;
+        survey.depth = Some(depth);
     } else if args.policy == "value-net" {
-        survey.depth = 1;
+        survey.depth = Some(1);
     }
     if let Some(f) = args.coarse_plan {
         if !(f.is_finite() && f >= 0.0) {

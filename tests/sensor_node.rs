@@ -185,6 +185,7 @@ fn unreachable_ports_are_one_line_errors() {
         ("[sensor]\nkind = \"sniffer\"\n", "sniffer"),
         ("[sensor]\nname = \"GAS_HITS_TOO_LONG\"\n", "sensor.name"),
         ("[survey]\npolicy = \"dowsing\"\n", "survey.policy"),
+        ("[survey]\ndepth = 0\n", "`survey.depth`: 0"),
         ("[link]\nautopilot = \"udp:1.2.3.4\"\n", "invalid endpoint"),
     ] {
         let cfg = dir.path().join("bad.toml");

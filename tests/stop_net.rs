@@ -74,6 +74,55 @@ fn plans_on_every_grid_size(file: &Path) {
     }
 }
 
+/// At depth 2 a move's cost is the expectation over its readings of one
+/// move plus the best depth-1 cost from the updated belief, with one move
+/// less in the budget; with one move left it is the depth-1 cost.
+#[test]
+fn depth_two_is_the_expectimax_over_depth_one() {
+    let (_, kernel, net) = load(11, &BeliefConfig::default()).unwrap();
+    let net = Arc::new(net);
+    let (belief, cell) = Belief::replayed(&kernel, &[[5, 5, 0], [4, 5, 1], [4, 6, 0]]).unwrap();
+    let ctx = DecisionContext::new(&kernel, &belief, cell, 40);
+    let mut two = StopNetPolicy::new(net.clone(), 1e-9).with_depth(2);
+    let mut one = StopNetPolicy::new(net.clone(), 1e-9);
+    let got = two.action_values(&ctx).unwrap();
+    let move_cost = net.objective().move_cost;
+    let mut ph = vec![0.0; kernel.n_hits()];
+    for (a, v) in &got {
+        let next = cell.step(*a, 11).unwrap();
+        belief.predictive(&kernel, next, &mut ph);
+        let (mut sum, mut mass) = (0.0, 0.0);
+        for (h, &p) in ph.iter().enumerate().filter(|(_, p)| **p > 1e-9) {
+            let (after, _) = belief.updated(&kernel, next, h).unwrap();
+            let below = one.action_values(&DecisionContext::new(&kernel, &after, next, 39)).unwrap();
+            sum += p * (move_cost + below.iter().map(|(_, v)| *v).fold(f64::INFINITY, f64::min));
+            mass += p;
+        }
+        let want = sum / mass;
+        assert!((v - want).abs() < 1e-9 * want.abs(), "{a:?}: {v} against {want}");
+    }
+    // Depth 2 looks further than depth 1 does: the values differ.
+    let first = one.action_values(&ctx).unwrap();
+    assert!(got.iter().zip(&first).any(|(a, b)| (a.1 - b.1).abs() > 1e-6), "{got:?} against {first:?}");
+    let last = DecisionContext::new(&kernel, &belief, cell, 1);
+    assert_eq!(two.action_values(&last).unwrap(), one.action_values(&last).unwrap());
+}
+
+/// A mission config's stop net plans one move ahead unless its `depth`
+/// says otherwise (the paper's nets' default is 2).
+#[test]
+fn a_configs_stop_net_plans_one_move_ahead_by_default() {
+    use plumepilot::mission::config::FileConfig;
+    let model = format!("policy = \"value-net\"\nmodel = \"{}\"\n", shipped().display());
+    for (extra, depth, label) in [("", 1, "stop rule]"), ("depth = 2\n", 2, "stop rule, depth 2]")] {
+        let config = FileConfig::from_toml(&format!("[survey]\n{model}{extra}"), "test").unwrap();
+        let kernel = plumepilot::mission::wind::kernel_for(&config, None).unwrap();
+        let spec = config.survey.policy_spec(&config.model, &config.belief, &kernel).unwrap();
+        assert_eq!(spec.depth, depth, "{extra:?}");
+        assert!(spec.label().ends_with(label), "{}", spec.label());
+    }
+}
+
 #[test]
 fn the_summary_nets_value_rises_with_what_the_belief_does_not_know() {
     let (_, kernel, net) = load(11, &BeliefConfig::default()).unwrap();

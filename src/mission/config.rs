@@ -140,7 +140,7 @@ impl SurveySection {
         };
         Ok(PolicySpec {
             kind,
-            depth: self.depth,
+            depth: self.depth.unwrap_or(if stop_net.is_some() { 1 } else { 2 }),
             net,
             stop_net,
             success_steps: self.success_steps,
@@ -378,8 +378,10 @@ pub struct SurveySection {
     /// The ONNX value net of the value-net policy (loaded and checked
     /// against `[model]` at start-up, before the link opens).
     pub model: Option<std::path::PathBuf>,
-    /// Lookahead depth of the n-step and value-net policies.
-    pub depth: usize,
+    /// Lookahead depth of the n-step and value-net policies; absent: the
+    /// policy's own (2; 1 for a stop-rule net, whose decisions cost a
+    /// tenth as much at depth 1).
+    pub depth: Option<usize>,
     /// Value net: over this many last actions, maximise the probability of
     /// success instead of the entropy (0 = never).
     pub success_steps: usize,
@@ -449,7 +451,7 @@ impl Default for SurveySection {
             settle_speed_m_s: 0.5,
             policy: "infotaxis".into(),
             model: None,
-            depth: 2,
+            depth: None,
             success_steps: 0,
             skip_mass: 0.0,
             mirror: false,
@@ -579,8 +581,8 @@ pub fn validate(
     if !(survey.coarse_plan.is_finite() && survey.coarse_plan >= 0.0) {
         return Err(invalid("survey.coarse_plan", survey.coarse_plan, "must be finite and >= 0"));
     }
-    if survey.depth == 0 {
-        return Err(invalid("survey.depth", survey.depth, "must be at least 1"));
+    if survey.depth == Some(0) {
+        return Err(invalid("survey.depth", 0, "must be at least 1"));
     }
     survey.stop.validate()?;
     if !(0.0..=100.0).contains(&survey.min_battery_pct) {

@@ -240,7 +240,9 @@ impl PolicySpec {
             PolicyKind::Lawnmower => Box::new(Lawnmower::new(n, start, self.lane_spacing)),
             PolicyKind::Stay => Box::new(Stay),
             PolicyKind::ValueNet => match (&self.net, &self.stop_net) {
-                (_, Some(net)) => Box::new(StopNetPolicy::new(net.clone(), self.prune_p)),
+                (_, Some(net)) => {
+                    Box::new(StopNetPolicy::new(net.clone(), self.prune_p).with_depth(self.depth))
+                }
                 (Some(net), None) => Box::new(
                     ValueNetPolicy::new(net.clone(), self.depth, self.prune_p)
                         .with_success_steps(self.success_steps, self.success_threshold)
@@ -256,7 +258,10 @@ impl PolicySpec {
     pub fn label(&self) -> String {
         if let (PolicyKind::ValueNet, Some(net)) = (&self.kind, &self.stop_net) {
             let file = net.path().file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
-            return format!("value-net[{file}, stop rule]");
+            return match self.depth {
+                1 => format!("value-net[{file}, stop rule]"),
+                d => format!("value-net[{file}, stop rule, depth {d}]"),
+            };
         }
         match (&self.kind, &self.net) {
             (PolicyKind::ValueNet, Some(net)) => {

@@ -2,7 +2,10 @@
 //! one move ahead, with the net at the leaves:
 //! `argmin_a sum_h P(h | b, a) [move_cost + V(b'_{a,h})]`, where `V` is the
 //! net's estimate of what the rest of the survey costs under the stop rule
-//! ([`crate::valuenet::stopnet`]).
+//! ([`crate::valuenet::stopnet`]). At `depth` `d > 1` the leaves are the
+//! best move's expected cost at depth `d - 1` from each updated belief
+//! (an expectimax, the net at depth 1; the survey is not stopped inside
+//! the lookahead: the net's values count that).
 
 use super::{DecisionContext, Policy, PolicyError, least};
 use crate::grid::{Action, allowed_moves};
@@ -15,6 +18,7 @@ use std::sync::Arc;
 pub struct StopNetPolicy {
     net: Arc<StopNet>,
     prune_p: f64,
+    depth: usize,
     maps: Vec<f32>,
     values: Vec<f32>,
     /// Per leaf: the move's index in the allowed list and the outcome's
@@ -32,6 +36,7 @@ impl StopNetPolicy {
         StopNetPolicy {
             net,
             prune_p: prune_p.max(0.0),
+            depth: 1,
             maps: Vec::new(),
             values: Vec::new(),
             leaves: Vec::new(),
@@ -40,13 +45,64 @@ impl StopNetPolicy {
         }
     }
 
+    /// Plans `depth` moves ahead (at least 1, the default): each level
+    /// costs every move's outcomes one belief update and the level below.
+    pub fn with_depth(mut self, depth: usize) -> Self {
+        self.depth = depth.max(1);
+        self
+    }
+
     /// The net this policy plans with.
     pub fn net(&self) -> &Arc<StopNet> {
         &self.net
     }
 
-    /// Every allowed move's expected cost (moves), in the spec's order.
+    /// Every allowed move's expected cost (moves), in the spec's order, at
+    /// this policy's depth.
     pub fn action_values(&mut self, ctx: &DecisionContext<'_>) -> Result<Vec<(Action, f64)>, PolicyError> {
+        self.values_at(ctx, self.depth)
+    }
+
+    /// [`Self::action_values`] `depth` moves ahead: the expectimax over
+    /// each move's outcomes, the net one move ahead at depth 1.
+    fn values_at(
+        &mut self,
+        ctx: &DecisionContext<'_>,
+        depth: usize,
+    ) -> Result<Vec<(Action, f64)>, PolicyError> {
+        if depth <= 1 || ctx.steps_left <= 1 {
+            return self.one_ahead(ctx);
+        }
+        let (kernel, belief) = (ctx.kernel, ctx.belief);
+        let move_cost = self.net.objective().move_cost;
+        let mut ph = vec![0.0; kernel.n_hits()];
+        let mut values = Vec::with_capacity(5);
+        for (a, next) in allowed_moves(ctx.cell, kernel.grid_size()) {
+            belief.predictive(kernel, next, &mut ph);
+            let (mut sum, mut mass) = (0.0, 0.0);
+            for (h, &p) in ph.iter().enumerate() {
+                if p <= self.prune_p {
+                    continue;
+                }
+                let (after, _) = belief.updated(kernel, next, h)?;
+                let below =
+                    DecisionContext { belief: &after, cell: next, steps_left: ctx.steps_left - 1, ..*ctx };
+                let best = self
+                    .values_at(&below, depth - 1)?
+                    .into_iter()
+                    .map(|(_, v)| v)
+                    .fold(f64::INFINITY, f64::min);
+                sum += p * (move_cost + best);
+                mass += p;
+            }
+            values.push((a, if mass > 0.0 { sum / mass } else { f64::INFINITY }));
+        }
+        Ok(values)
+    }
+
+    /// Every allowed move's expected cost one move ahead, the net at the
+    /// leaves.
+    fn one_ahead(&mut self, ctx: &DecisionContext<'_>) -> Result<Vec<(Action, f64)>, PolicyError> {
         let (kernel, belief) = (ctx.kernel, ctx.belief);
         let n = kernel.grid_size();
         let obj = *self.net.objective();
@@ -56,6 +112,7 @@ impl StopNetPolicy {
         self.maps.clear();
         self.leaves.clear();
         let mut ph = vec![0.0; kernel.n_hits()];
+        let mut hits = Vec::with_capacity(ph.len());
         let mut cells = vec![0.0; n * n];
         let centre = ctx.cell;
         let with_stat = self.net.reads_stop_statistic();
@@ -63,9 +120,12 @@ impl StopNetPolicy {
             (self.prune_p, &mut self.maps, &mut self.leaves, &mut self.planes);
         for (k, &(_, next)) in moves.iter().enumerate() {
             belief.predictive(kernel, next, &mut ph);
-            belief.position_outcomes(kernel, next, &mut self.scratch, |h, offsets, mass, entropy| {
+            // The outcomes pruned from the expectation are not worked out.
+            hits.clear();
+            hits.extend((0..ph.len()).filter(|&h| ph[h] > prune_p));
+            belief.position_outcomes(kernel, next, &hits, &mut self.scratch, |h, offsets, mass, entropy| {
                 let z: f64 = mass.iter().sum();
-                if ph[h] <= prune_p || z.is_nan() || z <= 0.0 {
+                if z.is_nan() || z <= 0.0 {
                     return;
                 }
                 cells.fill(0.0);
