@@ -172,15 +172,52 @@ fn stop_net(c: &mut Criterion) {
         // A decision is the update with the last reading, then the plan:
         // on the survey's belief, and on cells (the default switch, here
         // on cells: the sub-cell positions are near uniform this early).
-        let planners: [(&str, Box<dyn Policy>); 4] = [
+        let mut planners: Vec<(&str, Box<dyn Policy>)> = vec![
             ("stop_net", Box::new(StopNetPolicy::new(net.clone(), 1e-9))),
             ("infotaxis", Box::new(Infotaxis::default())),
             (
                 "stop_net_cells",
-                Box::new(Coarse::new(Box::new(StopNetPolicy::new(net, 1e-9)), plan.clone(), COARSE_PLAN)),
+                Box::new(Coarse::new(
+                    Box::new(StopNetPolicy::new(net.clone(), 1e-9)),
+                    plan.clone(),
+                    COARSE_PLAN,
+                )),
             ),
-            ("infotaxis_cells", Box::new(Coarse::new(Box::new(Infotaxis::default()), plan, COARSE_PLAN))),
+            (
+                "infotaxis_cells",
+                Box::new(Coarse::new(Box::new(Infotaxis::default()), plan.clone(), COARSE_PLAN)),
+            ),
         ];
+        if n == 11 {
+            // Two moves ahead, on cells (about 25 one-move decisions).
+            let two = StopNetPolicy::new(net.clone(), 1e-9).with_depth(2);
+            planners.push((
+                "stop_net_cells_depth2",
+                Box::new(Coarse::new(Box::new(two), plan.clone(), COARSE_PLAN)),
+            ));
+        }
+        // The two parts of a decision that do not depend on the planner.
+        c.bench_function(&format!("bayes_update_{n}"), |b| {
+            b.iter_batched_ref(
+                || belief.clone(),
+                |bel| bel.update(&k, cell, 0).unwrap(),
+                criterion::BatchSize::LargeInput,
+            )
+        });
+        let mut coarse = Belief::uniform(plan.kernel());
+        c.bench_function(&format!("coarsen_{n}"), |b| {
+            b.iter(|| plan.coarsen_into(black_box(&belief), &mut coarse))
+        });
+        // The stop net's lookahead pass over the coarse belief, one move.
+        let hits: Vec<usize> = (0..k.n_hits()).collect();
+        let mut scratch = Vec::new();
+        c.bench_function(&format!("cell_outcomes_{n}"), |b| {
+            b.iter(|| {
+                let mut total = 0.0;
+                coarse.position_outcomes(plan.kernel(), cell, &hits, &mut scratch, |_, _, _, e| total += e);
+                total
+            })
+        });
         for (name, mut policy) in planners {
             c.bench_function(&format!("{name}_update_and_decision_{n}"), |b| {
                 b.iter_batched_ref(
