@@ -15,7 +15,8 @@
 # infotaxis) runs one planner's rows only (after a retrained net:
 # infotaxis's rows do not change). COARSE_PLAN=F passes `--coarse-plan F`
 # to every run (2: plan on the whole belief throughout, the rows of
-# docs/results/stopnet/whole/).
+# docs/results/stopnet/whole/). THREADS=K runs every row on K worker
+# threads (default 2).
 # Usage: bash docs/results/stopnet.sh [eval|flights|grid21|flights21|flights41|all] [EPISODES] [SEEDS] [EPISODES21] [SEEDS41]
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -30,6 +31,7 @@ out="${OUT:-docs/results/stopnet}"
 net=(--policy value-net --model models/stop-summary.onnx)
 plan=()
 [ -z "${COARSE_PLAN:-}" ] || plan=(--coarse-plan "$COARSE_PLAN")
+plan+=(--threads "${THREADS:-2}")
 mkdir -p "$out"
 cs="--world-source continuous --world-position-sd-m 0.5"
 who="${WHO:-both}"
@@ -38,7 +40,7 @@ ev() { # NAME ARGS...: one eval run under the stop rule
   local name=$1; shift
   mine "${name##*-}" || return 0
   # shellcheck disable=SC2086
-  $bin eval -q --stop --belief field --threads 2 --seed 1 "${plan[@]}" "$@" --json "$out/$name.json" > /dev/null
+  $bin eval -q --stop --belief field --seed 1 "${plan[@]}" "$@" --json "$out/$name.json" > /dev/null
   echo "$name"
 }
 if [ "$what" = eval ] || [ "$what" = all ]; then
