@@ -11,13 +11,16 @@
 #   flights21, flights41  the mock's mean and filament plumes on 21 x 21
 #            and 41 x 41 cells of 10 m (docs/results/large/grid-21.toml,
 #            grid-41.toml), seeds 1..SEEDS41
+#   depth2   the net one and two moves ahead (--depth 2: about 20 times
+#            a depth-1 decision's cost), both on cells throughout, in
+#            continuous-sd05, EPISODES2 episodes, written to OUT/depth2/
 # Writes docs/results/stopnet/NAME.json (OUT=DIR elsewhere). WHO=net (or
 # infotaxis) runs one planner's rows only (after a retrained net:
 # infotaxis's rows do not change). COARSE_PLAN=F passes `--coarse-plan F`
 # to every run (2: plan on the whole belief throughout, the rows of
 # docs/results/stopnet/whole/). THREADS=K runs every row on K worker
 # threads (default 2).
-# Usage: bash docs/results/stopnet.sh [eval|flights|grid21|flights21|flights41|all] [EPISODES] [SEEDS] [EPISODES21] [SEEDS41]
+# Usage: bash docs/results/stopnet.sh [eval|flights|grid21|flights21|flights41|depth2|all] [EPISODES] [SEEDS] [EPISODES21] [SEEDS41] [EPISODES2]
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 what="${1:-all}"
@@ -25,6 +28,7 @@ episodes="${2:-100}"
 seeds="${3:-50}"
 episodes21="${4:-20}"
 seeds41="${5:-30}"
+episodes2="${6:-50}"
 bin="${PLUMEPILOT_BIN:-target/debug/plumepilot}"   # a pinned copy while you edit
 [ -n "${PLUMEPILOT_BIN:-}" ] || cargo build --quiet
 out="${OUT:-docs/results/stopnet}"
@@ -79,3 +83,14 @@ for n in 21 41; do
     fl "grid$n" "$seeds41" --config "docs/results/large/grid-$n.toml"
   fi
 done
+if [ "$what" = depth2 ] || [ "$what" = all ]; then
+  # Both depths on cells throughout (--coarse-plan 0): two moves ahead on
+  # the whole belief costs about a second a decision.
+  mkdir -p "$out/depth2"
+  for d in 1 2; do
+    # shellcheck disable=SC2086
+    $bin eval -q --stop --belief field --seed 1 --threads "${THREADS:-2}" --coarse-plan 0 --episodes "$episodes2" $cs \
+      "${net[@]}" --depth "$d" --json "$out/depth2/eval-continuous-sd05-net-depth$d-cells.json" > /dev/null
+    echo "depth2/eval-continuous-sd05-net-depth$d-cells"
+  done
+fi

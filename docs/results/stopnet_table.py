@@ -3,7 +3,8 @@ that docs/results/stopnet.sh wrote:
 python3 docs/results/stopnet_table.py [DIR]  (default docs/results/stopnet;
 docs/results/stopnet/whole holds the rows planned on the whole belief);
 python3 docs/results/stopnet_table.py --compare  (whole belief against
-cells, both planners)"""
+cells, both planners); docs/results/stopnet/seeds200 holds the 200-seed
+flights and infotaxis's at twice the budget (long-*)."""
 
 import json
 import sys
@@ -14,7 +15,8 @@ COMPARE = sys.argv[1:] == ["--compare"]
 HERE = Path(sys.argv[1]) if len(sys.argv) > 1 and not COMPARE else ROOT
 NAMES = ([f"eval-{w}" for w in ("continuous-sd05", "continuous-sd05-V2", "continuous-sd05-wind15")]
          + [f"flights-{p}" for p in ("mean", "filament")] + ["grid21"]
-         + [f"grid{n}-{p}" for n in (21, 41) for p in ("mean", "filament")])
+         + [f"grid{n}-{p}" for n in (21, 41) for p in ("mean", "filament")]
+         + [f"long-{p}" for p in ("mean", "filament")])
 
 
 def brief(path: Path) -> str:
@@ -36,7 +38,7 @@ if COMPARE:
 def row(name: str) -> str:
     path = HERE / f"{name}.json"
     if not path.exists():
-        return f"| {name} | (not run) |"
+        return ""
     a = json.loads(path.read_text())["answers"]
     err = a["position_error_m"]
     # The widest gap between right and stated among bins of 10 surveys or
@@ -52,4 +54,6 @@ print("| run | sure and right | sure and wrong | mean moves | position error med
 print("|---|---|---|---|---|---|---|---|")
 for name in NAMES:
     for who in ("infotaxis", "net"):
-        print(row(f"{name}-{who}"))
+        line = row(f"{name}-{who}")
+        if line:
+            print(line)
