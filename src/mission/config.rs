@@ -379,8 +379,8 @@ pub struct SurveySection {
     /// against `[model]` at start-up, before the link opens).
     pub model: Option<std::path::PathBuf>,
     /// Lookahead depth of the n-step and value-net policies; absent: the
-    /// policy's own (2; 1 for a stop-rule net, whose decisions cost a
-    /// tenth as much at depth 1).
+    /// policy's own (2; 1 for a stop-rule net, whose depth-2 decision
+    /// costs about twenty depth-1 ones).
     pub depth: Option<usize>,
     /// Value net: over this many last actions, maximise the probability of
     /// success instead of the entropy (0 = never).
