@@ -218,6 +218,30 @@ fn stop_net(c: &mut Criterion) {
                 total
             })
         });
+        // The five predictive laws of a decision on cells, and the net on
+        // 45 leaves (five moves of nine readings, a decision's batch early
+        // in a survey), to split the decision's time.
+        let mut ph = vec![0.0; k.n_hits()];
+        c.bench_function(&format!("cell_predictive_{n}"), |b| {
+            b.iter(|| coarse.predictive(plan.kernel(), black_box(cell), &mut ph))
+        });
+        let mut maps = Vec::new();
+        plumepilot::valuenet::stopnet::belief_features(
+            plan.kernel(),
+            &coarse,
+            (cell, cell),
+            100,
+            net.objective(),
+            &mut maps,
+        );
+        let one = maps.clone();
+        for _ in 1..45 {
+            maps.extend_from_slice(&one);
+        }
+        let mut values = Vec::new();
+        c.bench_function(&format!("stop_net_values_45_{n}"), |b| {
+            b.iter(|| net.values(black_box(&maps), &mut values).unwrap())
+        });
         for (name, mut policy) in planners {
             c.bench_function(&format!("{name}_update_and_decision_{n}"), |b| {
                 b.iter_batched_ref(

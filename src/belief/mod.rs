@@ -24,6 +24,7 @@ use wide::f64x4;
 mod coarse;
 mod meander;
 mod outcomes;
+mod predictive;
 mod repeat;
 mod score;
 mod source;
@@ -269,120 +270,6 @@ impl Belief {
         let mut next = self.clone();
         let z = next.update(kernel, cell, hits)?;
         Ok((next, z))
-    }
-
-    /// Predictive hit distribution `P(h | belief, cell)` for every `h`
-    /// (written to `out[..Nhits]`), and `sum_k b_k H(h | theta_k, cell)`, the
-    /// belief-weighted hit entropy, as the return value.
-    pub fn predictive(&self, kernel: &HitKernel, cell: Cell, out: &mut [f64]) -> f64 {
-        let lanes = kernel.lanes();
-        let mut acc = [0.0f64; 20];
-        let nh = kernel.n_hits();
-        if lanes <= acc.len() {
-            self.accumulate(kernel, cell, &mut acc[..lanes]);
-            out[..nh].copy_from_slice(&acc[1..=nh]);
-            acc[0]
-        } else {
-            let mut big = vec![0.0; lanes];
-            self.accumulate(kernel, cell, &mut big);
-            out[..nh].copy_from_slice(&big[1..=nh]);
-            big[0]
-        }
-    }
-
-    fn accumulate(&self, kernel: &HitKernel, cell: Cell, acc: &mut [f64]) {
-        debug_assert_eq!(kernel.n_planes(), self.planes);
-        let mut small = [f64x4::ZERO; 5];
-        let mut big = Vec::new();
-        let total = if acc.len() / 4 <= small.len() {
-            &mut small[..acc.len() / 4]
-        } else {
-            big.resize(acc.len() / 4, f64x4::ZERO);
-            &mut big[..]
-        };
-        for flux in 0..self.planes {
-            match kernel.flux_vectors(flux) {
-                1 => self.accumulate_flux::<1>(kernel, cell, flux, total),
-                2 => self.accumulate_flux::<2>(kernel, cell, flux, total),
-                3 => self.accumulate_flux::<3>(kernel, cell, flux, total),
-                4 => self.accumulate_flux::<4>(kernel, cell, flux, total),
-                5 => self.accumulate_flux::<5>(kernel, cell, flux, total),
-                _ => self.accumulate_flux_any(kernel, cell, flux, total),
-            }
-        }
-        for (o, v) in acc.chunks_exact_mut(4).zip(total.iter()) {
-            o.copy_from_slice(&v.to_array());
-        }
-    }
-
-    /// Adds flux `flux`'s share to `total`, with the vectors per entry `F`
-    /// known at compile time. Four independent accumulator sets break the
-    /// loop-carried dependency of the additions (otherwise the loop is bound
-    /// by add latency, not throughput).
-    #[inline(always)]
-    fn accumulate_flux<const F: usize>(
-        &self,
-        kernel: &HitKernel,
-        cell: Cell,
-        flux: usize,
-        total: &mut [f64x4],
-    ) {
-        let packed = kernel.packed_flux(flux);
-        let n = self.n;
-        let m = kernel.window_side();
-        let origin = kernel.origin(cell);
-        let (mut a0, mut a1, mut a2, mut a3) =
-            ([f64x4::ZERO; F], [f64x4::ZERO; F], [f64x4::ZERO; F], [f64x4::ZERO; F]);
-        for i in 0..n {
-            if self.row_mass[flux * n + i] < SKIP_MASS {
-                continue;
-            }
-            let b0 = (flux * n + i) * n;
-            let w0 = origin + i * m;
-            let bs = &self.p[b0..b0 + n];
-            let ks = &packed[w0 * F..(w0 + n) * F];
-            for (b, k) in bs.chunks_exact(4).zip(ks.chunks_exact(4 * F)) {
-                let (s0, s1, s2, s3) =
-                    (f64x4::splat(b[0]), f64x4::splat(b[1]), f64x4::splat(b[2]), f64x4::splat(b[3]));
-                for c in 0..F {
-                    a0[c] = s0.mul_add(k[c], a0[c]);
-                    a1[c] = s1.mul_add(k[F + c], a1[c]);
-                    a2[c] = s2.mul_add(k[2 * F + c], a2[c]);
-                    a3[c] = s3.mul_add(k[3 * F + c], a3[c]);
-                }
-            }
-            let done = n - n % 4;
-            for (&b, k) in bs[done..].iter().zip(ks[done * F..].chunks_exact(F)) {
-                let s = f64x4::splat(b);
-                for c in 0..F {
-                    a0[c] = s.mul_add(k[c], a0[c]);
-                }
-            }
-        }
-        for (c, t) in total.iter_mut().enumerate().take(F) {
-            *t += (a0[c] + a1[c]) + (a2[c] + a3[c]);
-        }
-    }
-
-    /// [`Self::accumulate_flux`] for any number of vectors per entry.
-    fn accumulate_flux_any(&self, kernel: &HitKernel, cell: Cell, flux: usize, total: &mut [f64x4]) {
-        let packed = kernel.packed_flux(flux);
-        let vecs = kernel.flux_vectors(flux);
-        let (n, m, origin) = (self.n, kernel.window_side(), kernel.origin(cell));
-        for i in 0..n {
-            if self.row_mass[flux * n + i] < SKIP_MASS {
-                continue;
-            }
-            let b0 = (flux * n + i) * n;
-            let w0 = origin + i * m;
-            let rows = packed[w0 * vecs..(w0 + n) * vecs].chunks_exact(vecs);
-            for (&b, row) in self.p[b0..b0 + n].iter().zip(rows) {
-                let s = f64x4::splat(b);
-                for (t, &k) in total.iter_mut().zip(row) {
-                    *t = s.mul_add(k, *t);
-                }
-            }
-        }
     }
 
     /// Expected posterior entropy after sampling from `cell`:

@@ -2,9 +2,10 @@
 //! without building the posteriors: the stop-rule value net's lookahead
 //! leaves ([`crate::policy::StopNetPolicy`]).
 
-use super::{Belief, SKIP_MASS};
+use super::{Belief, SKIP_MASS, load4};
 use crate::grid::Cell;
 use crate::model::HitKernel;
+use wide::f64x4;
 
 /// The distinct source offsets of `kernel`'s atmospheres (cells from a
 /// cell's centre; one, `[0, 0]`, without sub-cells) and, per atmosphere,
@@ -46,40 +47,109 @@ impl Belief {
         scratch: &mut Vec<f64>,
         mut f: impl FnMut(usize, &[[f64; 2]], &[f64], f64),
     ) {
+        self.moves_outcomes(kernel, &[(cell, hits)], scratch, |_, h, offsets, mass, entropy| {
+            f(h, offsets, mass, entropy)
+        });
+    }
+
+    /// [`Self::position_outcomes`] from several cells (a decision's moves)
+    /// in one pass: `f(move, h, offsets, mass, entropy)` for each
+    /// `moves[move] = (cell, hits)` and each `h` of its `hits`, in that
+    /// order. The cells' kernel windows overlap, so each window row is read
+    /// from memory once for all of them. The values are those of one cell
+    /// at a time, bit for bit.
+    pub fn moves_outcomes(
+        &self,
+        kernel: &HitKernel,
+        moves: &[(Cell, &[usize])],
+        scratch: &mut Vec<f64>,
+        mut f: impl FnMut(usize, usize, &[[f64; 2]], &[f64], f64),
+    ) {
         let (n, n2, nf) = (self.n, self.n * self.n, self.fluxes.len());
         let (offsets, slot) = position_slots(kernel);
         let len = offsets.len() * n2;
-        let planes: Vec<(&[f64], &[f64])> = hits.iter().map(|&h| kernel.update_planes(h)).collect();
-        // One pass over the belief: each row's mass goes to every outcome,
-        // and `cross` gathers `sum b w (ln b + ln w)` for its entropy.
+        // Block `b` of the masses is outcome `b` of the moves' hits in
+        // turn; `by_hit[h]` lists the blocks of `h` with their window
+        // origins.
+        let mut by_hit: Vec<Vec<(usize, usize)>> = vec![Vec::new(); kernel.n_hits()];
+        let mut blocks = 0;
+        for (cell, hits) in moves {
+            for &h in *hits {
+                by_hit[h].push((blocks, kernel.origin(*cell)));
+                blocks += 1;
+            }
+        }
         scratch.clear();
-        scratch.resize(hits.len() * len, 0.0);
-        let m = scratch;
-        let mut cross = vec![0.0; hits.len()];
-        kernel.for_each_row(cell, |b0, w0| {
-            if self.row_mass[b0 / n] < SKIP_MASS {
-                return;
+        scratch.resize(blocks * len, 0.0);
+        let mut cross = vec![0.0; blocks];
+        // One pass over the belief per hit value, plane by plane, each
+        // move in turn over the plane: a pass that read every value's
+        // kernel row at once would follow 2 x Nhits streams through a
+        // kernel larger than the cache, and wait on memory (five times
+        // slower at 41 x 41); the moves' windows overlap, so the plane's
+        // stays in cache between them. `cross` gathers
+        // `sum b w (ln b + ln w)` for each outcome's entropy.
+        let m = kernel.window_side();
+        for (h, blocks) in by_hit.iter().enumerate() {
+            if blocks.is_empty() {
+                continue;
             }
-            let t = slot.get(b0 / n2 / nf).copied().unwrap_or(0) * n2 + b0 % n2;
-            let (bs, lbs) = (&self.p[b0..b0 + n], &self.ln_p[b0..b0 + n]);
-            for (at, ((plane, ln_plane), cross)) in planes.iter().zip(cross.iter_mut()).enumerate() {
-                let out = &mut m[at * len + t..at * len + t + n];
-                let (ks, lks) = (&plane[w0..w0 + n], &ln_plane[w0..w0 + n]);
-                let mut c = 0.0;
-                for (((o, b), k), (lb, lk)) in out.iter_mut().zip(bs).zip(ks).zip(lbs.iter().zip(lks)) {
-                    let q = b * k;
-                    *o += q;
-                    c = q.mul_add(lb + lk, c);
+            let (plane, ln_plane) = kernel.update_planes(h);
+            for p in 0..self.planes {
+                let t0 = slot.get(p / nf).copied().unwrap_or(0) * n2;
+                for &(block, origin) in blocks {
+                    let mass = &mut scratch[block * len + t0..block * len + t0 + n2];
+                    let mut c = 0.0;
+                    for i in 0..n {
+                        let row = p * n + i;
+                        if self.row_mass[row] < SKIP_MASS {
+                            continue;
+                        }
+                        let (b0, w0) = (row * n, p * m * m + origin + i * m);
+                        let (bs, lbs) = (&self.p[b0..b0 + n], &self.ln_p[b0..b0 + n]);
+                        let (ks, lks) = (&plane[w0..w0 + n], &ln_plane[w0..w0 + n]);
+                        c += row_cross(&mut mass[i * n..(i + 1) * n], bs, lbs, ks, lks);
+                    }
+                    cross[block] += c;
                 }
-                *cross += c;
             }
-        });
-        for ((&h, mass), c) in hits.iter().zip(m.chunks_exact(len)).zip(cross) {
-            let z: f64 = mass.iter().sum();
-            let entropy = if z > 0.0 { (z.ln() - c / z).max(0.0) } else { 0.0 };
-            f(h, &offsets, mass, entropy);
+        }
+        let mut block = 0;
+        for (k, (_, hits)) in moves.iter().enumerate() {
+            for &h in *hits {
+                let mass = &scratch[block * len..(block + 1) * len];
+                let z: f64 = mass.iter().sum();
+                let c = cross[block];
+                let entropy = if z > 0.0 { (z.ln() - c / z).max(0.0) } else { 0.0 };
+                f(k, h, &offsets, mass, entropy);
+                block += 1;
+            }
         }
     }
+}
+
+/// Adds the row's updated mass `b * k` to `out` and returns its share of
+/// `sum b k (ln b + ln k)`, four lanes at a time (one running sum would
+/// wait on each addition).
+#[inline(always)]
+fn row_cross(out: &mut [f64], bs: &[f64], lbs: &[f64], ks: &[f64], lks: &[f64]) -> f64 {
+    let n = out.len();
+    let mut cv = f64x4::ZERO;
+    let quads = out.chunks_exact_mut(4).zip(bs.chunks_exact(4)).zip(ks.chunks_exact(4));
+    for (((o, b), k), (lb, lk)) in quads.zip(lbs.chunks_exact(4).zip(lks.chunks_exact(4))) {
+        let q = load4(b) * load4(k);
+        o.copy_from_slice(&(load4(o) + q).to_array());
+        cv = q.mul_add(load4(lb) + load4(lk), cv);
+    }
+    let done = n - n % 4;
+    let mut c = cv.reduce_add();
+    let tail = out[done..].iter_mut().zip(&bs[done..]).zip(&ks[done..]);
+    for (((o, b), k), (lb, lk)) in tail.zip(lbs[done..].iter().zip(&lks[done..])) {
+        let q = b * k;
+        *o += q;
+        c = q.mul_add(lb + lk, c);
+    }
+    c
 }
 
 #[cfg(test)]
@@ -115,5 +185,30 @@ mod tests {
             seen += 1;
         });
         assert!(seen >= 3, "{seen} outcomes checked");
+    }
+
+    #[test]
+    fn several_moves_at_once_are_each_move_alone() {
+        let cfg = ModelConfig::default();
+        let kernel = HitKernel::for_belief(&cfg, &BeliefConfig::default(), 10.0).unwrap();
+        let (belief, _) = Belief::replayed(&kernel, &[[5, 5, 1], [4, 5, 0], [4, 6, 2]]).unwrap();
+        let (a, b, c) = (vec![0, 1, 2], vec![1], vec![0, 3, 5, 2]);
+        let moves = [(Cell::new(4, 7), &a[..]), (Cell::new(3, 6), &b[..]), (Cell::new(10, 0), &c[..])];
+        let mut together = Vec::new();
+        belief.moves_outcomes(&kernel, &moves, &mut Vec::new(), |k, h, _, mass, e| {
+            together.push((k, h, mass.to_vec(), e));
+        });
+        let mut alone = Vec::new();
+        for (k, (cell, hits)) in moves.iter().enumerate() {
+            belief.position_outcomes(&kernel, *cell, hits, &mut Vec::new(), |h, _, mass, e| {
+                alone.push((k, h, mass.to_vec(), e));
+            });
+        }
+        assert_eq!(together.len(), 8);
+        for (x, y) in together.iter().zip(&alone) {
+            assert_eq!((x.0, x.1), (y.0, y.1));
+            assert_eq!(x.3.to_bits(), y.3.to_bits(), "move {} h {}", x.0, x.1);
+            assert!(x.2.iter().zip(&y.2).all(|(p, q)| p.to_bits() == q.to_bits()), "move {} h {}", x.0, x.1);
+        }
     }
 }

@@ -5,10 +5,10 @@
 //! ([`Objective::Source`]) or the position marginal's
 //! ([`Objective::Position`]).
 
-use super::{DecisionContext, Policy, PolicyError, argmin_allowed};
+use super::{DecisionContext, Policy, PolicyError, argmin_allowed, least};
 use crate::belief::Belief;
 use crate::config::Objective;
-use crate::grid::{Action, Cell};
+use crate::grid::{Action, Cell, allowed_moves};
 use crate::model::HitKernel;
 
 /// One-step infotaxis (Vergassola et al. 2007, paper Eq. 8).
@@ -27,7 +27,16 @@ pub struct Infotaxis {
 /// for a move off the grid.
 pub fn expected_entropies(kernel: &HitKernel, belief: &Belief, cell: Cell) -> [Option<f64>; 5] {
     let n = kernel.grid_size();
-    Action::ALL.map(|a| cell.step(a, n).map(|c| belief.expected_entropy(kernel, c)))
+    let moves: Vec<_> = allowed_moves(cell, n).collect();
+    let cells: Vec<Cell> = moves.iter().map(|m| m.1).collect();
+    let mut values = belief.expected_entropies_at(kernel, &cells).into_iter();
+    let mut out = [None; 5];
+    for (slot, a) in out.iter_mut().zip(Action::ALL) {
+        if moves.iter().any(|m| m.0 == a) {
+            *slot = values.next();
+        }
+    }
+    out
 }
 
 impl Policy for Infotaxis {
@@ -42,12 +51,20 @@ impl Policy for Infotaxis {
                 Ok(-belief.expected_source_success(kernel, next, self.success_threshold))
             });
         }
-        argmin_allowed(ctx.cell, kernel.grid_size(), |_, next| {
-            Ok(match self.objective {
-                Objective::Joint => belief.expected_entropy(kernel, next),
-                Objective::Source => belief.expected_source_entropy(kernel, next),
-                Objective::Position => belief.expected_position_entropy(kernel, next),
-            })
-        })
+        let n = kernel.grid_size();
+        match self.objective {
+            Objective::Joint => {
+                // The five moves' laws in one pass over the belief.
+                let values = expected_entropies(kernel, belief, ctx.cell);
+                let moves = Action::ALL.iter().zip(values).filter_map(|(a, v)| v.map(|v| (*a, v)));
+                least(moves).ok_or(PolicyError::NoAction(ctx.cell.i, ctx.cell.j))
+            }
+            Objective::Source => {
+                argmin_allowed(ctx.cell, n, |_, next| Ok(belief.expected_source_entropy(kernel, next)))
+            }
+            Objective::Position => {
+                argmin_allowed(ctx.cell, n, |_, next| Ok(belief.expected_position_entropy(kernel, next)))
+            }
+        }
     }
 }

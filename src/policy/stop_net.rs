@@ -75,10 +75,13 @@ impl StopNetPolicy {
         }
         let (kernel, belief) = (ctx.kernel, ctx.belief);
         let move_cost = self.net.objective().move_cost;
-        let mut ph = vec![0.0; kernel.n_hits()];
+        let moves: Vec<_> = allowed_moves(ctx.cell, kernel.grid_size()).collect();
+        let cells: Vec<_> = moves.iter().map(|&(_, c)| c).collect();
+        let nh = kernel.n_hits();
+        let mut laws = vec![0.0; moves.len() * nh];
+        belief.predictive_many(kernel, &cells, &mut laws, &mut vec![0.0; moves.len()]);
         let mut values = Vec::with_capacity(5);
-        for (a, next) in allowed_moves(ctx.cell, kernel.grid_size()) {
-            belief.predictive(kernel, next, &mut ph);
+        for (&(a, next), ph) in moves.iter().zip(laws.chunks_exact(nh)) {
             let (mut sum, mut mass) = (0.0, 0.0);
             for (h, &p) in ph.iter().enumerate() {
                 if p <= self.prune_p {
@@ -111,58 +114,59 @@ impl StopNetPolicy {
         let moves: Vec<_> = allowed_moves(ctx.cell, n).collect();
         self.maps.clear();
         self.leaves.clear();
-        let mut ph = vec![0.0; kernel.n_hits()];
-        let mut hits = Vec::with_capacity(ph.len());
-        let mut cells = vec![0.0; n * n];
+        // Every move's law, then every move's kept outcomes, each in one
+        // pass over the belief; the outcomes pruned from the expectation
+        // are not worked out.
+        let nh = kernel.n_hits();
+        let cells: Vec<_> = moves.iter().map(|&(_, c)| c).collect();
+        let mut ph = vec![0.0; moves.len() * nh];
+        belief.predictive_many(kernel, &cells, &mut ph, &mut vec![0.0; moves.len()]);
+        let kept: Vec<Vec<usize>> =
+            ph.chunks_exact(nh).map(|p| (0..nh).filter(|&h| p[h] > self.prune_p).collect()).collect();
+        let outcomes: Vec<_> = cells.iter().zip(&kept).map(|(&c, h)| (c, &h[..])).collect();
+        let mut cell_mass = vec![0.0; n * n];
         let centre = ctx.cell;
         let with_stat = self.net.reads_stop_statistic();
-        let (prune_p, maps, leaves, planes) =
-            (self.prune_p, &mut self.maps, &mut self.leaves, &mut self.planes);
-        for (k, &(_, next)) in moves.iter().enumerate() {
-            belief.predictive(kernel, next, &mut ph);
-            // The outcomes pruned from the expectation are not worked out.
-            hits.clear();
-            hits.extend((0..ph.len()).filter(|&h| ph[h] > prune_p));
-            belief.position_outcomes(kernel, next, &hits, &mut self.scratch, |h, offsets, mass, entropy| {
-                let z: f64 = mass.iter().sum();
-                if z.is_nan() || z <= 0.0 {
-                    return;
+        let (maps, leaves, planes) = (&mut self.maps, &mut self.leaves, &mut self.planes);
+        belief.moves_outcomes(kernel, &outcomes, &mut self.scratch, |k, h, offsets, mass, entropy| {
+            let z: f64 = mass.iter().sum();
+            if z.is_nan() || z <= 0.0 {
+                return;
+            }
+            cell_mass.fill(0.0);
+            let position_p = if with_stat {
+                planes.resize_with(offsets.len(), Vec::new);
+                for (plane, chunk) in planes.iter_mut().zip(mass.chunks_exact(n * n)) {
+                    plane.clear();
+                    plane.extend(chunk.iter().map(|q| q / z));
+                    for (c, q) in cell_mass.iter_mut().zip(plane.iter()) {
+                        *c += q;
+                    }
                 }
-                cells.fill(0.0);
-                let position_p = if with_stat {
-                    planes.resize_with(offsets.len(), Vec::new);
-                    for (plane, chunk) in planes.iter_mut().zip(mass.chunks_exact(n * n)) {
-                        plane.clear();
-                        plane.extend(chunk.iter().map(|q| q / z));
-                        for (c, q) in cells.iter_mut().zip(plane.iter()) {
-                            *c += q;
-                        }
+                let pm = PositionMass::from_parts(n, offsets.to_vec(), std::mem::take(planes));
+                let at = pm.locate(radius_cells);
+                *planes = pm.into_mass();
+                at.within_p
+            } else {
+                for chunk in mass.chunks_exact(n * n) {
+                    for (c, q) in cell_mass.iter_mut().zip(chunk) {
+                        *c += q / z;
                     }
-                    let pm = PositionMass::from_parts(n, offsets.to_vec(), std::mem::take(planes));
-                    let at = pm.locate(radius_cells);
-                    *planes = pm.into_mass();
-                    at.within_p
-                } else {
-                    for chunk in mass.chunks_exact(n * n) {
-                        for (c, q) in cells.iter_mut().zip(chunk) {
-                            *c += q / z;
-                        }
-                    }
-                    0.0
-                };
-                let x = NetState {
-                    cell_mass: &cells,
-                    n,
-                    centre,
-                    drone: next,
-                    position_p,
-                    steps_left: left,
-                    entropy: entropy + ctx.entropy_offset_nats,
-                };
-                features_into(&x, &obj, maps);
-                leaves.push((k, ph[h]));
-            });
-        }
+                }
+                0.0
+            };
+            let x = NetState {
+                cell_mass: &cell_mass,
+                n,
+                centre,
+                drone: cells[k],
+                position_p,
+                steps_left: left,
+                entropy: entropy + ctx.entropy_offset_nats,
+            };
+            features_into(&x, &obj, maps);
+            leaves.push((k, ph[k * nh + h]));
+        });
         self.net.values(&self.maps, &mut self.values)?;
         let mut sums = vec![(0.0, 0.0); moves.len()];
         for (&(k, p), &v) in self.leaves.iter().zip(&self.values) {
