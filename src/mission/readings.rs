@@ -3,9 +3,11 @@
 //! learnt clock, places its interval in the drone's track
 //! ([`super::timing`]). One inside the current hover is the observation,
 //! however late it arrived; one overlapping a move, or taken at a cell
-//! after that cell's observation, is set aside on record (not a fault); one
-//! older than the hover before this one, or stamped ahead of the clock, is
-//! refused. A reading without a stamp (a serial line) counts once it
+//! after that cell's observation, is set aside on record (not a fault), and
+//! so is one taken on the ground before the climb, however late it
+//! arrives (the first readings of a stream PX4 starts forwarding only
+//! after take-off); one older than the hover before this one, or stamped
+//! ahead of the clock, is refused. A reading without a stamp (a serial line) counts once it
 //! arrived a sampling interval after the hover began.
 //!
 //! Readings come from one component: PX4 republishes every NAMED_VALUE_INT
@@ -115,6 +117,10 @@ impl Mission<'_> {
                     r.hits
                 );
                 self.log_only(&what);
+                false
+            }
+            Some(Place::BeforeTakeoff) => {
+                self.refusals.set_aside.before_takeoff += 1;
                 false
             }
             Some(Place::Late) | None => {

@@ -176,12 +176,19 @@ pub enum Place {
     AfterObservation((usize, usize)),
     /// It ended before the hover before this one began: refused as late.
     Late,
+    /// It ended before the survey's first move (the climb) began: taken on
+    /// the ground, set aside as a reading before take-off is, however late
+    /// it arrived.
+    BeforeTakeoff,
 }
 
 /// What the drone did lately, as activities from their start times on.
 #[derive(Debug, Clone, Default)]
 pub struct Track {
     segments: VecDeque<(f64, Activity)>,
+    /// When the first activity began (the climb), kept when the
+    /// segments are not.
+    began_s: Option<f64>,
 }
 
 /// Activities kept: the current one back to the hover before the last.
@@ -224,6 +231,7 @@ impl Track {
     }
 
     fn push(&mut self, at_s: f64, a: Activity) {
+        self.began_s.get_or_insert(at_s);
         self.segments.push_back((at_s, a));
         while self.segments.len() > SEGMENTS {
             self.segments.pop_front();
@@ -234,6 +242,9 @@ impl Track {
     /// soft; `None` while nothing is recorded.
     pub fn place(&self, start_s: f64, end_s: f64, tolerance_s: f64) -> Option<Place> {
         let &(now_start, now) = self.segments.back()?;
+        if self.began_s.is_some_and(|b| end_s < b - tolerance_s) {
+            return Some(Place::BeforeTakeoff);
+        }
         if let Activity::Hover { observed, cell } = now
             && start_s >= now_start - tolerance_s
         {
@@ -343,7 +354,8 @@ mod tests {
         t.hover(20.0, (5, 5));
         assert_eq!(t.place(20.2, 21.2, 0.05), Some(Place::Hover));
         assert_eq!(t.place(19.5, 20.5, 0.05), Some(Place::Moving));
-        assert_eq!(t.place(5.0, 6.0, 0.05), Some(Place::Late));
+        // Taken on the ground, before the climb: set aside, not late.
+        assert_eq!(t.place(5.0, 6.0, 0.05), Some(Place::BeforeTakeoff));
         t.observed();
         assert_eq!(t.place(21.3, 22.3, 0.05), Some(Place::AfterObservation((5, 5))));
         t.moving(22.5);
@@ -353,8 +365,18 @@ mod tests {
         assert_eq!(t.place(22.0, 23.0, 0.05), Some(Place::Moving));
         assert_eq!(t.place(24.0, 25.0, 0.05), Some(Place::Moving));
         assert_eq!(t.place(27.01, 28.01, 0.05), Some(Place::Hover));
-        // Older than the hover before this one: late (the climb, the ground).
+        // Older than the hover before this one: late (the climb).
         assert_eq!(t.place(18.0, 19.0, 0.05), Some(Place::Late));
-        assert_eq!(t.place(-5.0, -4.0, 0.05), Some(Place::Late));
+        assert_eq!(t.place(10.5, 11.5, 0.05), Some(Place::Late));
+        // On the ground, however late it arrives: before take-off.
+        assert_eq!(t.place(-5.0, -4.0, 0.05), Some(Place::BeforeTakeoff));
+        assert_eq!(t.place(9.5, 10.5, 0.05), Some(Place::Late));
+        // Once the segments of the climb are gone, the start is kept.
+        for k in 0..10 {
+            t.moving(30.0 + 2.0 * f64::from(k));
+            t.hover(31.0 + 2.0 * f64::from(k), (5, 5));
+        }
+        assert_eq!(t.place(5.0, 6.0, 0.05), Some(Place::BeforeTakeoff));
+        assert_eq!(t.place(12.0, 13.0, 0.05), Some(Place::Late));
     }
 }
