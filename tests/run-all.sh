@@ -35,7 +35,8 @@ fi
 skips=target/real-sitl-skips
 rm -rf "$skips"
 status=0
-cargo test --workspace --all-targets || status=$?
+# Every test binary runs, so that one failure does not hide the rest.
+cargo test --workspace --all-targets --no-fail-fast || status=$?
 n=0
 if [ -d "$skips" ]; then
   for f in "$skips"/*; do

@@ -293,16 +293,19 @@ fn the_trainer_fits_exports_and_hands_over_a_stop_net() {
     assert!(err.contains("differ from the trainer"), "{err}");
 }
 
-/// On the real clock at the demo's 20x a decision of the stop net spans
-/// seconds of vehicle time (the first, which builds tract's plans, about
-/// three); the setpoint stream is vouched for while the planner decides,
+/// On the real clock, sped up, a decision of the stop net spans seconds of
+/// vehicle time (the first, which builds tract's plans, about 1.5 at
+/// 10x); the setpoint stream is vouched for while the planner decides,
 /// so PX4 keeps OFFBOARD and the survey runs to its own end instead of
-/// stopping on an offboard failsafe read as an operator's takeover.
+/// stopping on an offboard failsafe read as an operator's takeover. At
+/// the demo's own 20x, PX4's 1 s of setpoint loss is 50 ms of wall time,
+/// which the other tests of this file (the trainer's) can take from it
+/// on two cores: 10x leaves the daemon 100 ms.
 #[test]
 fn the_demo_flies_the_stop_net_on_the_real_clock() {
     let dir = tempfile::tempdir().unwrap();
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_plumepilot"))
-        .args(["demo", "--json", "--seed", "7", "--policy", "value-net", "--model"])
+        .args(["demo", "--json", "--seed", "7", "--speedup", "10", "--policy", "value-net", "--model"])
         .arg(shipped())
         .arg("--log")
         .arg(dir.path().join("d.jsonl"))
