@@ -56,10 +56,13 @@ impl Belief {
                     _ => self.accumulate_flux_any(kernel, origins, flux, &mut total),
                 }
             }
+            // Lane 0 is the weighted hit entropy, lanes 1..=Nhits the law.
             for (k, sums) in total.chunks_exact(vecs).enumerate() {
-                let lanes: Vec<f64> = sums.iter().flat_map(|v| v.to_array()).collect();
-                out[(at + k) * nh..(at + k + 1) * nh].copy_from_slice(&lanes[1..=nh]);
-                weighted[at + k] = lanes[0];
+                let mut lanes = sums.iter().flat_map(|v| v.to_array());
+                weighted[at + k] = lanes.next().unwrap_or(0.0);
+                for (o, l) in out[(at + k) * nh..(at + k + 1) * nh].iter_mut().zip(lanes) {
+                    *o = l;
+                }
             }
         }
     }
@@ -180,11 +183,12 @@ mod tests {
             let nh = k.n_hits();
             let (mut out, mut weighted) = (vec![0.0; cells.len() * nh], vec![0.0; cells.len()]);
             belief.predictive_many(&k, &cells, &mut out, &mut weighted);
+            let entropies = belief.expected_entropies_at(&k, &cells);
             for (c, &cell) in cells.iter().enumerate() {
                 let mut one = vec![0.0; nh];
                 let w = belief.predictive(&k, cell, &mut one);
                 assert_eq!(w.to_bits(), weighted[c].to_bits(), "n {n} cell {cell:?}");
-                let e = belief.expected_entropies_at(&k, &cells)[c];
+                let e = entropies[c];
                 assert_eq!(e.to_bits(), belief.expected_entropy(&k, cell).to_bits(), "n {n} cell {cell:?}");
                 for (a, b) in one.iter().zip(&out[c * nh..(c + 1) * nh]) {
                     assert_eq!(a.to_bits(), b.to_bits(), "n {n} cell {cell:?}");

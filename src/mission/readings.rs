@@ -7,8 +7,8 @@
 //! so is one taken on the ground before the climb, however late it
 //! arrives (the first readings of a stream PX4 starts forwarding only
 //! after take-off); one older than the hover before this one, or stamped
-//! ahead of the clock, is refused. A reading without a stamp (a serial line) counts once it
-//! arrived a sampling interval after the hover began.
+//! ahead of the clock, is refused. A reading without a stamp (a serial
+//! line) counts once it arrived a sampling interval after the hover began.
 //!
 //! Readings come from one component: PX4 republishes every NAMED_VALUE_INT
 //! it hears as a NAMED_VALUE_FLOAT of the autopilot's own, stamped with its

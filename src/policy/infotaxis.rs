@@ -8,7 +8,7 @@
 use super::{DecisionContext, Policy, PolicyError, argmin_allowed, least};
 use crate::belief::Belief;
 use crate::config::Objective;
-use crate::grid::{Action, Cell, allowed_moves};
+use crate::grid::{Action, Cell};
 use crate::model::HitKernel;
 
 /// One-step infotaxis (Vergassola et al. 2007, paper Eq. 8).
@@ -27,16 +27,10 @@ pub struct Infotaxis {
 /// for a move off the grid.
 pub fn expected_entropies(kernel: &HitKernel, belief: &Belief, cell: Cell) -> [Option<f64>; 5] {
     let n = kernel.grid_size();
-    let moves: Vec<_> = allowed_moves(cell, n).collect();
-    let cells: Vec<Cell> = moves.iter().map(|m| m.1).collect();
+    let steps = Action::ALL.map(|a| cell.step(a, n));
+    let cells: Vec<Cell> = steps.iter().flatten().copied().collect();
     let mut values = belief.expected_entropies_at(kernel, &cells).into_iter();
-    let mut out = [None; 5];
-    for (slot, a) in out.iter_mut().zip(Action::ALL) {
-        if moves.iter().any(|m| m.0 == a) {
-            *slot = values.next();
-        }
-    }
-    out
+    steps.map(|s| s.and_then(|_| values.next()))
 }
 
 impl Policy for Infotaxis {
