@@ -20,7 +20,7 @@ use std::time::Duration;
 
 /// The true source: (3, 2) on the 11 x 11 grid from home, flux 3.
 const SOURCE_NE: [f64; 2] = [30.0, -20.0];
-/// Wall-clock limit of one whole survey at [`SPEEDUP`].
+/// Wall-clock limit of one whole survey at [`ARDUPILOT_SPEEDUP`].
 const FLIGHT: Duration = Duration::from_secs(150);
 
 fn ardupilot_config(dir: &Path, link: &str, extra: &[(&str, &str)]) -> std::path::PathBuf {
@@ -135,7 +135,7 @@ fn real_arducopter_survey_with_a_concentration_sensor() {
     let cfg = ardupilot_config(dir, "tcpout:127.0.0.1:5760", &edits);
     let _ap = start_arducopter(ns, dir);
     let extra = ["--concentration", "--sensor-name", "GAS_PPM"];
-    let _sensor = start_sensor_with(ns, dir, "tcpout:127.0.0.1:5762", SOURCE_NE, SPEEDUP, &extra);
+    let _sensor = start_sensor_with(ns, dir, "tcpout:127.0.0.1:5762", SOURCE_NE, ARDUPILOT_SPEEDUP, &extra);
     let mut fly = start_fly(ns, dir, &cfg, &[], "fly");
     let status = wait_exit(&mut fly, FLIGHT, dir, "fly");
     assert!(
@@ -191,7 +191,7 @@ fn real_arducopter_operator_takeover_is_never_fought() {
     let cfg = ardupilot_config(dir, "tcpout:127.0.0.1:5760", &[]);
     let (_ap, _sensor, mut fly) = flying(ns, dir, &cfg, 5);
     // The ground station switches to LOITER and watches 20 s that it stays.
-    let speed = SPEEDUP.to_string();
+    let speed = ARDUPILOT_SPEEDUP.to_string();
     let out = python(ns, "gcs_action.py", &["tcp:127.0.0.1:5763", &speed, "loiter", "20"]).unwrap();
     assert!(out.contains("held LOITER"), "{out}");
     let status = wait_exit(&mut fly, FLIGHT, dir, "fly");
@@ -215,7 +215,7 @@ fn real_arducopter_low_battery_returns() {
         &[("finish = \"rtl\"", "finish = \"rtl\"\nrtl_battery_v = 11.0")],
     );
     let (_ap, _sensor, mut fly) = flying(ns, dir, &cfg, 4);
-    let speed = SPEEDUP.to_string();
+    let speed = ARDUPILOT_SPEEDUP.to_string();
     let out =
         python(ns, "gcs_action.py", &["tcp:127.0.0.1:5763", &speed, "param", "SIM_BATT_VOLTAGE", "10.5"])
             .unwrap();

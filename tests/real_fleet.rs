@@ -114,7 +114,14 @@ fn ardupilot_pair(test: &str, kill_second_after: Option<usize>) {
         let base = 5760 + 10 * u16::from(k - 1);
         let d = dir.join(format!("v{k}"));
         let source = if k == 1 { SOURCE_NE } else { [SOURCE_NE[0] - SLOT_NE[0], SOURCE_NE[1] - SLOT_NE[1]] };
-        procs.push(start_vehicle_sensor(ns, &d, &format!("tcpout:127.0.0.1:{}", base + 3), k, source));
+        procs.push(start_vehicle_sensor(
+            ns,
+            &d,
+            &format!("tcpout:127.0.0.1:{}", base + 3),
+            k,
+            source,
+            ARDUPILOT_SPEEDUP,
+        ));
         let link = format!("tcpout:127.0.0.1:{}", base + 2);
         let cfg =
             member_config(dir, "ardupilot.toml", k, ("autopilot = \"udpin:0.0.0.0:14550\"", &link), None);
@@ -205,12 +212,13 @@ fn real_px4_fleet_of_two_shares_one_belief() {
             &format!("udpout:127.0.0.1:{}", 24550 + u16::from(k)),
             k,
             source,
+            PX4_SPEEDUP,
         ));
         let link = format!("udpin:127.0.0.1:{}", 14540 + u16::from(k - 1));
         let fleet = format!("udpout:127.0.0.1:{}", 24560 + u16::from(k));
         let cfg =
             member_config(dir, "px4.toml", k, ("autopilot = \"udpin:0.0.0.0:14540\"", &link), Some(&fleet));
-        flies.push(start_fly(ns, dir, &cfg, &[], &format!("fly-{k}")));
+        flies.push(start_fly_at(ns, dir, &cfg, &[], &format!("fly-{k}"), PX4_SPEEDUP));
     }
     for (k, fly) in flies.iter_mut().enumerate() {
         let name = format!("fly-{}", k + 1);

@@ -59,7 +59,8 @@ fn survey(test: &str, speedup: f64, max_steps: &str, reasons: &[&str], limit: Du
 /// rehearsals: the margin keeps a slow answer from reading as a failure).
 #[test]
 fn real_px4_whole_survey() {
-    let n = survey("real_px4_whole_survey", SPEEDUP, "max_steps = 90", &["sure"], Duration::from_secs(300));
+    let n =
+        survey("real_px4_whole_survey", PX4_SPEEDUP, "max_steps = 90", &["sure"], Duration::from_secs(300));
     assert!(n.is_none_or(|n| n <= 91), "{n:?}");
 }
 

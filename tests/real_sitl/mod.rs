@@ -16,8 +16,16 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-/// Simulated seconds per wall second of every real-SITL flight.
-pub const SPEEDUP: f64 = 5.0;
+/// Simulated seconds per wall second of the ArduCopter flights. ArduCopter
+/// SITL, the daemon and the sensor took about a third of one core together
+/// at 10x (a whole survey: 8.5 s of CPU in 24 s), so 10x keeps pace on a
+/// loaded 2-core machine.
+pub const ARDUPILOT_SPEEDUP: f64 = 10.0;
+
+/// Simulated seconds per wall second of the PX4 flights. PX4's SIH took
+/// nearly a whole core at 10x (22 s of CPU in 25 s), and its offboard
+/// setpoint loss is 1 simulated second: 5x keeps that 200 ms of wall time.
+pub const PX4_SPEEDUP: f64 = 5.0;
 
 /// One real SITL at a time per test binary: each wants a core to keep pace.
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -145,14 +153,14 @@ pub fn tail(dir: &Path, name: &str, n: usize) -> String {
 pub fn start_arducopter(ns: &Netns, dir: &Path) -> Proc {
     let (bin, parm) = arducopter().unwrap();
     let mut c = ns.command(bin);
-    c.args(["--model", "+", "--speedup", &SPEEDUP.to_string(), "--defaults"]).arg(parm).arg("-I0");
+    c.args(["--model", "+", "--speedup", &ARDUPILOT_SPEEDUP.to_string(), "--defaults"]).arg(parm).arg("-I0");
     spawn_logged(c, dir, "arducopter")
 }
 
 /// PX4 SITL with SIH in `dir`, inside `ns`: the onboard link to 14540, the
 /// ground-station link to 14550.
 pub fn start_px4(ns: &Netns, dir: &Path) -> Proc {
-    start_px4_at(ns, dir, SPEEDUP)
+    start_px4_at(ns, dir, PX4_SPEEDUP)
 }
 
 /// [`start_px4`] at `speedup` simulated seconds per wall second.
@@ -188,7 +196,7 @@ fn px4_workdir(dir: &Path) -> PathBuf {
 
 /// The simulated gas sensor on `endpoint`, source at `source_ne` metres.
 pub fn start_sensor(ns: &Netns, dir: &Path, endpoint: &str, source_ne: [f64; 2]) -> Proc {
-    start_sensor_at(ns, dir, endpoint, source_ne, SPEEDUP)
+    start_sensor_at(ns, dir, endpoint, source_ne, ARDUPILOT_SPEEDUP)
 }
 
 /// [`start_sensor`] at `speedup`.
@@ -230,7 +238,7 @@ pub fn config_from_docs(doc: &str, dir: &Path, name: &str, replace: &[(&str, &st
 
 /// `plumepilot fly` with `config` (and `extra` arguments) inside `ns`.
 pub fn start_fly(ns: &Netns, dir: &Path, config: &Path, extra: &[&str], name: &str) -> Proc {
-    start_fly_at(ns, dir, config, extra, name, SPEEDUP)
+    start_fly_at(ns, dir, config, extra, name, ARDUPILOT_SPEEDUP)
 }
 
 /// [`start_fly`] at time scale `speedup`.
@@ -423,7 +431,7 @@ pub fn start_router(ns: Option<&Netns>, dir: &Path, name: &str, conf: &str) -> P
 pub fn start_arducopter_instance(ns: &Netns, dir: &Path, instance: u8, sysid: u8, home: [f64; 4]) -> Proc {
     let (bin, parm) = arducopter().unwrap();
     let mut c = ns.command(bin);
-    c.args(["--model", "+", "--speedup", &SPEEDUP.to_string(), "--defaults"])
+    c.args(["--model", "+", "--speedup", &ARDUPILOT_SPEEDUP.to_string(), "--defaults"])
         .arg(parm)
         .arg(format!("-I{instance}"))
         .args(["--sysid", &sysid.to_string()])
@@ -444,17 +452,24 @@ pub fn start_px4_instance(ns: &Netns, dir: &Path, instance: u8, home: [f64; 2]) 
         // parameters in 1e-7 degrees: "47.39" would become 47 (4.7e-6°).
         .env("PX4_HOME_LAT", format!("{:.0}", home[0] * 1e7))
         .env("PX4_HOME_LON", format!("{:.0}", home[1] * 1e7))
-        .env("PX4_SIM_SPEED_FACTOR", SPEEDUP.to_string());
+        .env("PX4_SIM_SPEED_FACTOR", PX4_SPEEDUP.to_string());
     spawn_logged(c, dir, "px4")
 }
 
 /// The simulated gas sensor of vehicle `sysid` on `endpoint`, source at
-/// `source_ne` metres from that vehicle's home.
-pub fn start_vehicle_sensor(ns: &Netns, dir: &Path, endpoint: &str, sysid: u8, source_ne: [f64; 2]) -> Proc {
+/// `source_ne` metres from that vehicle's home, at `speedup`.
+pub fn start_vehicle_sensor(
+    ns: &Netns,
+    dir: &Path,
+    endpoint: &str,
+    sysid: u8,
+    source_ne: [f64; 2],
+    speedup: f64,
+) -> Proc {
     let bin = Path::new(env!("CARGO_BIN_EXE_plumepilot")).with_file_name("plumepilot-sitl");
     assert!(bin.exists(), "build plumepilot-sitl first (cargo build --workspace)");
     let mut c = ns.command(bin);
-    c.args(["sensor", "--mavlink", endpoint, "--speedup", &SPEEDUP.to_string()])
+    c.args(["sensor", "--mavlink", endpoint, "--speedup", &speedup.to_string()])
         .arg(format!("--source-ned={},{}", source_ne[0], source_ne[1]))
         .args(["--flux", "3", "--system-id", &sysid.to_string(), "--seed", &sysid.to_string()]);
     spawn_logged(c, dir, "sensor")
