@@ -5,7 +5,9 @@
 //! objective) with the default field belief, beside the cell-averaged
 //! field belief that was the default before it; the live map's update; and
 //! one decision of the stop-rule value net beside one of infotaxis, with a
-//! Bayes update, on 11 x 11, 21 x 21 and 41 x 41 grids.
+//! Bayes update, and its parts (the sum into cells, the predictive laws, the
+//! outcome passes, the plan alone, the net), on 11 x 11, 21 x 21 and 41 x 41
+//! grids.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -216,6 +218,32 @@ fn stop_net(c: &mut Criterion) {
                 let mut total = 0.0;
                 coarse.position_outcomes(plan.kernel(), cell, &hits, &mut scratch, |_, _, _, e| total += e);
                 total
+            })
+        });
+        // The same pass for the five moves of a decision, all hit values.
+        let cells: Vec<Cell> = plumepilot::grid::allowed_moves(cell, n).map(|(_, c)| c).collect();
+        let five: Vec<(Cell, &[usize])> = cells.iter().map(|&c| (c, &hits[..])).collect();
+        c.bench_function(&format!("cell_moves_outcomes_{n}"), |b| {
+            b.iter(|| {
+                let mut total = 0.0;
+                coarse.moves_outcomes(plan.kernel(), black_box(&five), &mut scratch, |_, _, _, _, e| {
+                    total += e
+                });
+                total
+            })
+        });
+        // The stop net's plan alone, on the coarse belief (a decision on
+        // cells less the update and the sum into cells).
+        let mut alone = StopNetPolicy::new(net.clone(), 1e-9);
+        c.bench_function(&format!("stop_net_plan_on_cells_{n}"), |b| {
+            b.iter(|| {
+                alone
+                    .decide(&DecisionContext {
+                        kernel: plan.kernel(),
+                        belief: black_box(&coarse),
+                        ..DecisionContext::new(&k, &belief, cell, 100)
+                    })
+                    .unwrap()
             })
         });
         // The five predictive laws of a decision on cells, and the net on
