@@ -141,8 +141,8 @@ impl Survey {
             return false;
         }
         self.belief = Belief::uniform(&kernel);
-        self.answer = Answer::of(&self.belief, &self.kernel, self.radius_m);
         self.kernel = kernel;
+        self.answer = Answer::of(&self.belief, &self.kernel, self.radius_m);
         true
     }
 
@@ -332,5 +332,28 @@ impl Survey {
             }
         }
         Ok((survey, cell, mismatches))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{BeliefConfig, ModelConfig};
+
+    /// A rebased survey's answer is the new belief's under the new kernel:
+    /// here the paper's belief restarted on the field belief (another
+    /// number of hypotheses), as a kernel rebuilt for a measured wind is.
+    #[test]
+    fn a_rebased_survey_answers_on_its_new_kernel() {
+        let cfg = ModelConfig::default();
+        let plan = Plan { horizon_steps: 20, stop: StopRule::default() };
+        let mut survey =
+            Survey::new(HitKernel::new(&cfg).unwrap(), &PolicySpec::default(), Cell::new(5, 5), plan, 1);
+        let field = HitKernel::for_belief(&cfg, &BeliefConfig::default(), 10.0).unwrap();
+        assert!(survey.rebase(field.clone()));
+        let fresh = Answer::of(&Belief::uniform(&field), &field, plan.stop.radius_m);
+        assert_eq!(survey.answer(), &fresh);
+        survey.observe(Cell::new(5, 5), 0.0).unwrap();
+        assert!(!survey.rebase(field), "refused once an observation is taken");
     }
 }
