@@ -16,7 +16,14 @@ use plumepilot::mission::flightlog::{LogRecord, read_log};
 use std::time::Duration;
 use tokio_util::sync::CancellationToken;
 
+/// The surveys on the real clock fly at 10x, where PX4's 1 s without a
+/// setpoint is 100 ms of wall time; on a 2-core machine two of them at
+/// once, or one beside a test that takes a core, can lose OFFBOARD to the
+/// scheduler alone. So this file's tests take the machine in turn.
+static ONE_AT_A_TIME: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
 async fn concentration_survey(serial: bool) {
+    let _turn = ONE_AT_A_TIME.lock().await;
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("flight.jsonl");
     let mut base = FileConfig::default();
@@ -102,6 +109,7 @@ async fn a_concentration_sensor_on_a_serial_line_flies_a_survey() {
 /// every interval of samples before the silence is in the log.
 #[tokio::test(start_paused = true)]
 async fn a_dead_concentration_sensor_ends_the_survey_safely() {
+    let _turn = ONE_AT_A_TIME.lock().await;
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("flight.jsonl");
     let mut base = FileConfig::default();
@@ -135,6 +143,7 @@ async fn a_dead_concentration_sensor_ends_the_survey_safely() {
 /// concentration count_against -- --nocapture` prints it).
 #[test]
 fn the_count_against_the_whiff_rate() {
+    let _turn = ONE_AT_A_TIME.blocking_lock();
     use plumepilot::sensor::concentration::{ConcentrationSection, HitCounter};
     use plumepilot_sitl::concentration::{Air, ConcentrationConfig, ConcentrationSensor};
     use rand::SeedableRng;
