@@ -254,14 +254,7 @@ fn stop_net(c: &mut Criterion) {
             b.iter(|| coarse.predictive(plan.kernel(), black_box(cell), &mut ph))
         });
         let mut maps = Vec::new();
-        plumepilot::valuenet::stopnet::belief_features(
-            plan.kernel(),
-            &coarse,
-            (cell, cell),
-            100,
-            net.objective(),
-            &mut maps,
-        );
+        net.belief_input(plan.kernel(), &coarse, (cell, cell), 100, &mut maps);
         let one = maps.clone();
         for _ in 1..45 {
             maps.extend_from_slice(&one);

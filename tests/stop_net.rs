@@ -19,6 +19,7 @@ use plumepilot::config::{BeliefConfig, ModelConfig, StopRule};
 use plumepilot::eval::{World, evaluate_under, stop_samples};
 use plumepilot::grid::Cell;
 use plumepilot::policy::{DecisionContext, Policy, PolicyKind, PolicySpec, StopNetPolicy};
+use plumepilot::valuenet::layout::Layout;
 use plumepilot::valuenet::{STOP_CHANNELS, StopNet, StopObjective, ValueNetError, is_stop_net, stopnet};
 use plumepilot::{Belief, HitKernel};
 use std::path::{Path, PathBuf};
@@ -59,7 +60,10 @@ fn plans_on_every_grid_size(file: &Path) {
     let belief = BeliefConfig::default();
     for n in [11, 21, 41] {
         let (_, kernel, net) = load_file(file, n, &belief).unwrap_or_else(|e| panic!("grid {n}: {e}"));
-        assert_eq!(net.input_len(), STOP_CHANNELS * (2 * n - 1) * (2 * n - 1));
+        // The summary net reads the grid as it is, a convolutional one
+        // the maps centred on the drone's last cell.
+        let side = if file == shipped() { n } else { 2 * n - 1 };
+        assert_eq!(net.input_len(), STOP_CHANNELS * side * side, "{}", file.display());
         let mut policy = StopNetPolicy::new(Arc::new(net), 1e-9);
         let c = n / 2;
         let (belief, cell) = Belief::replayed(&kernel, &[[c, c, 0], [c - 1, c, 1], [c - 2, c, 0]]).unwrap();
@@ -71,6 +75,39 @@ fn plans_on_every_grid_size(file: &Path) {
         // run to its end, never a negative amount.
         assert!(values.iter().all(|(_, v)| *v > 0.0), "grid {n}: {values:?}");
         policy.decide(&ctx).unwrap();
+    }
+}
+
+/// The summary net reads the grid as it is (a quarter of the floats at
+/// 41 x 41) and values every belief as it does centred on the drone, on
+/// every grid size: beliefs after readings near the centre and in a
+/// corner, with several budgets and drone cells.
+#[test]
+fn the_summary_net_values_the_grid_layout_as_the_centred_one() {
+    for n in [11, 21, 41] {
+        let (_, kernel, grid) = load(n, &BeliefConfig::default()).unwrap();
+        assert_eq!(grid.layout(), Layout::Grid, "grid {n}");
+        let (_, _, centred) = load(n, &BeliefConfig::default()).unwrap();
+        let centred = centred.in_layout(Layout::Centred);
+        assert_eq!(centred.layout(), Layout::Centred);
+        let c = n / 2;
+        let walks =
+            [vec![[c, c, 0], [c - 1, c, 2], [c - 1, c + 1, 1]], vec![[0, 0, 3], [0, 1, 0], [1, 1, 5]]];
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        for (walk, steps) in walks.iter().zip([100, 7]) {
+            let (belief, cell) = Belief::replayed(&kernel, walk).unwrap();
+            let centre = Cell::new(walk[1][0], walk[1][1]);
+            grid.belief_input(&kernel, &belief, (centre, cell), steps, &mut a);
+            centred.belief_input(&kernel, &belief, (centre, cell), steps, &mut b);
+        }
+        let (mut va, mut vb) = (Vec::new(), Vec::new());
+        grid.values(&a, &mut va).unwrap();
+        centred.values(&b, &mut vb).unwrap();
+        assert_eq!(va.len(), 2);
+        for (x, y) in va.iter().zip(&vb) {
+            assert!((x - y).abs() <= 1e-5 * y.abs().max(1.0), "grid {n}: {va:?} against {vb:?}");
+        }
+        assert!((va[0] - va[1]).abs() > 1.0, "two beliefs, two values: {va:?}");
     }
 }
 
@@ -126,6 +163,7 @@ fn a_configs_stop_net_plans_one_move_ahead_by_default() {
 #[test]
 fn the_summary_nets_value_rises_with_what_the_belief_does_not_know() {
     let (_, kernel, net) = load(11, &BeliefConfig::default()).unwrap();
+    let net = net.in_layout(Layout::Centred);
     let (belief, cell) = Belief::replayed(&kernel, &[[5, 5, 0], [4, 5, 1]]).unwrap();
     let obj = *net.objective();
     let mut base = Vec::new();

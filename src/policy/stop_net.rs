@@ -11,7 +11,7 @@ use super::{DecisionContext, Policy, PolicyError, least};
 use crate::grid::{Action, allowed_moves};
 use crate::locate::PositionMass;
 use crate::valuenet::StopNet;
-use crate::valuenet::stopnet::{NetState, features_into};
+use crate::valuenet::stopnet::NetState;
 use std::sync::Arc;
 
 /// Plans one move ahead with a stop-rule value net.
@@ -127,7 +127,7 @@ impl StopNetPolicy {
         let mut cell_mass = vec![0.0; n * n];
         let centre = ctx.cell;
         let with_stat = self.net.reads_stop_statistic();
-        let (maps, leaves, planes) = (&mut self.maps, &mut self.leaves, &mut self.planes);
+        let (maps, leaves, planes, net) = (&mut self.maps, &mut self.leaves, &mut self.planes, &self.net);
         belief.moves_outcomes(kernel, &outcomes, &mut self.scratch, |k, h, offsets, mass, entropy| {
             let z: f64 = mass.iter().sum();
             if z.is_nan() || z <= 0.0 {
@@ -164,7 +164,7 @@ impl StopNetPolicy {
                 steps_left: left,
                 entropy: entropy + ctx.entropy_offset_nats,
             };
-            features_into(&x, &obj, maps);
+            net.write_input(&x, maps);
             leaves.push((k, ph[k * nh + h]));
         });
         self.net.values(&self.maps, &mut self.values)?;

@@ -1,8 +1,9 @@
 //! Value networks: loading and checking a trained net ([`net`]), running
 //! its batches through tract ([`plans`]), the stop-rule net of any grid
-//! size ([`stopnet`]), and the configuration signature
+//! size ([`stopnet`]) and its input's layout ([`layout`]), and the configuration signature
 //! shared with the trainer ([`signature`]).
 
+pub mod layout;
 pub mod net;
 pub mod plans;
 pub mod signature;

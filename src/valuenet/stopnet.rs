@@ -26,12 +26,13 @@
 //! offset do not depend on the grid's extent), so one file serves 11 x 11,
 //! 21 x 21 and 41 x 41 surveys.
 
+use super::layout::{Layout, belief_features_in, grid_features_into};
+pub use super::layout::{NetState, belief_features, features_into};
 use super::net::{META_FORMAT, ValueNetError};
 use super::signature::Signature;
 use crate::belief::Belief;
 use crate::config::{BeliefConfig, ModelConfig};
 use crate::grid::Cell;
-use crate::locate::PositionMass;
 use crate::model::HitKernel;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -49,6 +50,10 @@ pub const STOP_ARCHS: [&str; 2] = ["fcn", "summary"];
 pub const MAX_BATCH: usize = 64;
 /// Relative difference above which tract's check values refuse the file.
 pub const STOP_CHECK_TOLERANCE: f64 = 1e-3;
+/// Relative difference within which a summary net's values in the grid
+/// layout count as its values in the centred one (sums of `f32` in
+/// another order).
+pub const GRID_LAYOUT_TOLERANCE: f64 = 1e-5;
 
 /// What the net's value counts, and how its inputs are scaled.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -136,75 +141,6 @@ pub struct StopMeta {
     pub check: Vec<StopCheck>,
 }
 
-/// One belief state as the net sees it.
-#[derive(Debug, Clone, Copy)]
-pub struct NetState<'a> {
-    /// Posterior mass of each cell (`N*N`, summing to 1).
-    pub cell_mass: &'a [f64],
-    /// Cells per side.
-    pub n: usize,
-    /// The window's centre: the cell the move was chosen from.
-    pub centre: Cell,
-    /// The drone's cell after the move.
-    pub drone: Cell,
-    /// The stop statistic.
-    pub position_p: f64,
-    /// Moves left in the budget.
-    pub steps_left: usize,
-    /// The belief's joint entropy, nats.
-    pub entropy: f64,
-}
-
-/// Writes the input of one belief state into `out` (appended, `[6][S][S]`).
-pub fn features_into(x: &NetState<'_>, obj: &StopObjective, out: &mut Vec<f32>) {
-    let (n, c) = (x.n, x.centre);
-    let s = 2 * n - 1;
-    let base = out.len();
-    out.resize(base + STOP_CHANNELS * s * s, 0.0);
-    let (mass, rest) = out[base..].split_at_mut(s * s);
-    let (inside, rest) = rest.split_at_mut(s * s);
-    let (stat, rest) = rest.split_at_mut(s * s);
-    let (budget, rest) = rest.split_at_mut(s * s);
-    let (drone, entropy) = rest.split_at_mut(s * s);
-    stat.fill(x.position_p as f32);
-    budget.fill((x.steps_left as f64 / obj.steps_scale) as f32);
-    entropy.fill((x.entropy / obj.entropy_scale) as f32);
-    let at = |i: usize, j: usize| (i + n - 1 - c.i) * s + (j + n - 1 - c.j);
-    for i in 0..n {
-        for j in 0..n {
-            mass[at(i, j)] = (x.cell_mass[i * n + j] * obj.mass_scale) as f32;
-            inside[at(i, j)] = 1.0;
-        }
-    }
-    drone[at(x.drone.i, x.drone.j)] = 1.0;
-}
-
-/// The input of `belief`, the drone at `drone` after a move from `centre`,
-/// with `steps_left` moves of budget left, appended to `out`; returns the
-/// stop statistic.
-pub fn belief_features(
-    kernel: &HitKernel,
-    belief: &Belief,
-    (centre, drone): (Cell, Cell),
-    steps_left: usize,
-    obj: &StopObjective,
-    out: &mut Vec<f32>,
-) -> f64 {
-    let at = PositionMass::of(belief, kernel).locate(obj.radius_m / kernel.cell_m());
-    let cells = belief.marginal_cell();
-    let x = NetState {
-        cell_mass: &cells,
-        n: belief.grid_size(),
-        centre,
-        drone,
-        position_p: at.within_p,
-        steps_left,
-        entropy: belief.entropy(),
-    };
-    features_into(&x, obj, out);
-    at.within_p
-}
-
 /// The cell a walk's last move was chosen from: its last observation but
 /// one (the last itself for a single observation).
 pub fn centre_of(observations: &[[usize; 3]]) -> Option<Cell> {
@@ -257,13 +193,19 @@ pub struct StopNet {
     meta: StopMeta,
     path: PathBuf,
     model: InferenceModel,
+    /// The input's layout and its side on the running grid.
+    layout: Layout,
     side: usize,
     plans: Vec<OnceLock<Arc<TypedRunnableModel>>>,
 }
 
 impl std::fmt::Debug for StopNet {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("StopNet").field("path", &self.path).field("side", &self.side).finish()
+        f.debug_struct("StopNet")
+            .field("path", &self.path)
+            .field("layout", &self.layout)
+            .field("side", &self.side)
+            .finish()
     }
 }
 
@@ -330,12 +272,12 @@ impl StopNet {
         let model = std::panic::catch_unwind(|| tract_onnx::onnx().model_for_proto_model(&proto))
             .map_err(|_| meta_err("tract failed on this graph (a panic, caught)".into()))?
             .map_err(|e| ValueNetError::Load { path: path.into(), message: e.to_string() })?;
-        let side = 2 * kernel.grid_size() - 1;
-        let net = StopNet {
+        let mut net = StopNet {
             meta,
             path: path.into(),
             model,
-            side,
+            layout: Layout::Centred,
+            side: Layout::Centred.side(kernel.grid_size()),
             plans: (0..MAX_BATCH).map(|_| OnceLock::new()).collect(),
         };
         let err = net.self_check(train_kernel)?;
@@ -343,6 +285,13 @@ impl StopNet {
             return Err(meta_err(format!(
                 "tract's values differ from the trainer's by {err:.2e} (relative), more than {STOP_CHECK_TOLERANCE:e}"
             )));
+        }
+        // A summary net plans on the grid layout where its check points
+        // prove it reads the same value from it.
+        if !net.reads_stop_statistic() && net.grid_layout_agrees(train_kernel)? {
+            net.layout = Layout::Grid;
+            net.side = Layout::Grid.side(kernel.grid_size());
+            net.plans = (0..MAX_BATCH).map(|_| OnceLock::new()).collect();
         }
         // The running grid's plan is built now: a graph tract cannot run
         // at this size is refused at start-up, not at the first decision.
@@ -376,6 +325,73 @@ impl StopNet {
     /// Floats per belief state on the running grid.
     pub fn input_len(&self) -> usize {
         STOP_CHANNELS * self.side * self.side
+    }
+
+    /// The layout [`Self::values`] reads ([`crate::valuenet::layout`]).
+    pub fn layout(&self) -> Layout {
+        self.layout
+    }
+
+    /// Appends the input of one belief state to `out` in this net's
+    /// layout.
+    pub fn write_input(&self, x: &NetState<'_>, out: &mut Vec<f32>) {
+        match self.layout {
+            Layout::Centred => features_into(x, self.objective(), out),
+            Layout::Grid => grid_features_into(x, self.objective(), out),
+        }
+    }
+
+    /// The input of `belief` in this net's layout, appended to `out`, as
+    /// [`belief_features`] writes it; returns the stop statistic.
+    pub fn belief_input(
+        &self,
+        kernel: &HitKernel,
+        belief: &Belief,
+        cells: (Cell, Cell),
+        steps_left: usize,
+        out: &mut Vec<f32>,
+    ) -> f64 {
+        belief_features_in(self.layout, kernel, belief, cells, steps_left, self.objective(), out)
+    }
+
+    /// This net read in `layout` instead (the grid layout only where
+    /// [`Self::layout`] is already the grid's: a summary net proved on its
+    /// check points; the centred one always).
+    pub fn in_layout(mut self, layout: Layout) -> Self {
+        if self.layout == Layout::Grid && layout == Layout::Centred {
+            let n = self.side;
+            self.layout = layout;
+            self.side = layout.side(n);
+            self.plans = (0..MAX_BATCH).map(|_| OnceLock::new()).collect();
+        }
+        self
+    }
+
+    /// Whether every check point gives the same value (within
+    /// [`GRID_LAYOUT_TOLERANCE`], relative) in the grid layout as in the
+    /// centred one, on `kernel` (the net's training grid).
+    fn grid_layout_agrees(&self, kernel: &HitKernel) -> Result<bool, ValueNetError> {
+        let n = kernel.grid_size();
+        let centred = self.build(1, Layout::Centred.side(n))?;
+        let grid = self.build(1, Layout::Grid.side(n))?;
+        let (mut x, mut out) = (Vec::new(), Vec::new());
+        for c in &self.meta.check {
+            let (belief, cell) = Belief::replayed(kernel, &c.observations)
+                .map_err(|e| run_err(format!("check point: {e}")))?;
+            let cells = (centre_of(&c.observations).unwrap_or(cell), cell);
+            out.clear();
+            for (layout, plan) in [(Layout::Centred, &centred), (Layout::Grid, &grid)] {
+                x.clear();
+                belief_features_in(layout, kernel, &belief, cells, c.steps_left, self.objective(), &mut x);
+                let side = layout.side(n);
+                Self::run(plan, &x, [1, STOP_CHANNELS, side, side], &mut out)?;
+            }
+            let (a, b) = (f64::from(out[0]), f64::from(out[1]));
+            if (a - b).abs() > GRID_LAYOUT_TOLERANCE * a.abs().max(1.0) {
+                return Ok(false);
+            }
+        }
+        Ok(!self.meta.check.is_empty())
     }
 
     fn build(&self, batch: usize, side: usize) -> Result<Arc<TypedRunnableModel>, ValueNetError> {
