@@ -111,6 +111,56 @@ fn the_summary_net_values_the_grid_layout_as_the_centred_one() {
     }
 }
 
+/// The same moves from either layout. After one reading at the centre the
+/// two crosswind moves are mirror images: their values differ by the net's
+/// rounding alone, in another direction in each layout, and both layouts
+/// take the first. Then walks planned on cells, as the flights plan, each
+/// reading from the kernel's own law, each decision made by both.
+#[test]
+fn both_layouts_fly_the_same_moves() {
+    use plumepilot::belief::Coarsening;
+    use plumepilot::grid::{Action, allowed_moves};
+    use plumepilot::policy::{COARSE_PLAN, Coarse};
+    use rand::SeedableRng;
+    let (cfg, kernel, grid) = load(11, &BeliefConfig::default()).unwrap();
+    let (_, _, centred) = load(11, &BeliefConfig::default()).unwrap();
+    let (grid, centred) = (Arc::new(grid), Arc::new(centred.in_layout(Layout::Centred)));
+    let mut one = Belief::uniform(&kernel);
+    one.update(&kernel, Cell::new(5, 5), 0).unwrap();
+    for net in [&grid, &centred] {
+        let mut policy = StopNetPolicy::new(net.clone(), 1e-9);
+        for steps in [100, 149, 150] {
+            let ctx = DecisionContext::new(&kernel, &one, Cell::new(5, 5), steps);
+            let values = policy.action_values(&ctx).unwrap();
+            let (minus, plus) = (values[2].1, values[3].1);
+            assert!((minus - plus).abs() < 1e-7 * minus, "a mirror-image pair: {values:?}");
+            assert_eq!(policy.decide(&ctx).unwrap(), Action::JMinus, "{:?}: {values:?}", net.layout());
+        }
+    }
+    let plan = Arc::new(Coarsening::of(&cfg, &BeliefConfig::default(), &kernel).unwrap().unwrap());
+    let on_cells = |net: &Arc<StopNet>| {
+        Coarse::new(Box::new(StopNetPolicy::new(net.clone(), 1e-9)), plan.clone(), COARSE_PLAN)
+    };
+    let (mut a, mut b) = (on_cells(&grid), on_cells(&centred));
+    let mut differ = Vec::new();
+    for seed in 0..6u64 {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
+        let source = kernel.n_hypotheses() / 2 + (seed as usize % 3) * 11 + 7 * 121;
+        let (mut belief, mut cell) = (Belief::uniform(&kernel), Cell::new(5, 5));
+        for step in 0..40 {
+            let h = plumepilot::eval::sample_hits(kernel.hit_distribution(source, cell), &mut rng);
+            belief.update(&kernel, cell, h).unwrap();
+            let ctx = DecisionContext::new(&kernel, &belief, cell, 100 - step);
+            let (x, y) = (a.decide(&ctx).unwrap(), b.decide(&ctx).unwrap());
+            if x != y {
+                differ.push((seed, step));
+            }
+            cell = allowed_moves(cell, 11).find(|m| m.0 == x).unwrap().1;
+        }
+    }
+    assert!(differ.is_empty(), "the layouts chose differently at (seed, step) {differ:?}");
+}
+
 /// At depth 2 a move's cost is the expectation over its readings of one
 /// move plus the best depth-1 cost from the updated belief, with one move
 /// less in the budget; with one move left it is the depth-1 cost.

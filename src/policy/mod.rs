@@ -17,7 +17,7 @@ pub use coarse::{COARSE_PLAN, Coarse};
 pub use infotaxis::{Infotaxis, expected_entropies};
 pub use lookahead::NStepInfotaxis;
 pub use space_aware::SpaceAwareInfotaxis;
-pub use stop_net::StopNetPolicy;
+pub use stop_net::{NET_TIE_REL, StopNetPolicy};
 pub use value_net::ValueNetPolicy;
 
 use crate::belief::{Belief, Coarsening};
@@ -314,11 +314,16 @@ impl Policy for NoModel {
 /// The action of least value among `values` (in the spec's order; ties
 /// within [`TIE_REL`] to the first, a NaN never over a number).
 pub fn least(values: impl IntoIterator<Item = (Action, f64)>) -> Option<Action> {
+    least_within(values, TIE_REL)
+}
+
+/// [`least`] with ties within `tie_rel` (relative) to the first.
+pub fn least_within(values: impl IntoIterator<Item = (Action, f64)>, tie_rel: f64) -> Option<Action> {
     let mut best: Option<(Action, f64)> = None;
     for (a, v) in values {
         let better = match best {
             None => true,
-            Some((_, b)) => (b.is_nan() && !v.is_nan()) || v < b - TIE_REL * b.abs(),
+            Some((_, b)) => (b.is_nan() && !v.is_nan()) || v < b - tie_rel * b.abs(),
         };
         if better {
             best = Some((a, v));

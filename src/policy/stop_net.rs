@@ -7,12 +7,20 @@
 //! (an expectimax, the net at depth 1; the survey is not stopped inside
 //! the lookahead: the net's values count that).
 
-use super::{DecisionContext, Policy, PolicyError, least};
+use super::{DecisionContext, Policy, PolicyError, least_within};
 use crate::grid::{Action, allowed_moves};
 use crate::locate::PositionMass;
 use crate::valuenet::StopNet;
 use crate::valuenet::stopnet::NetState;
 use std::sync::Arc;
+
+/// Relative difference under which two moves' expected costs count as a
+/// tie (to the first in the spec's order). The net's values are `f32`,
+/// good to about 1e-6 relative after its layers, so a mirror-image pair of
+/// moves differs by rounding alone; a tighter tolerance let that rounding
+/// (the order of tract's sums, which the input's layout and the machine's
+/// vector width change) pick the move.
+pub const NET_TIE_REL: f64 = 1e-5;
 
 /// Plans one move ahead with a stop-rule value net.
 pub struct StopNetPolicy {
@@ -187,6 +195,7 @@ impl Policy for StopNetPolicy {
     }
 
     fn decide(&mut self, ctx: &DecisionContext<'_>) -> Result<Action, PolicyError> {
-        least(self.action_values(ctx)?).ok_or(PolicyError::NoAction(ctx.cell.i, ctx.cell.j))
+        least_within(self.action_values(ctx)?, NET_TIE_REL)
+            .ok_or(PolicyError::NoAction(ctx.cell.i, ctx.cell.j))
     }
 }
