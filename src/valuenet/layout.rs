@@ -141,22 +141,49 @@ pub fn grid_features_into(x: &NetState<'_>, obj: &StopObjective, out: &mut Vec<f
 mod tests {
     use super::*;
 
-    /// Each channel holds what the centred layout holds on the grid's
-    /// cells, and the centred layout's other cells hold nothing a sum or
-    /// mean of the grid's channels misses (zeros, or the same constant).
-    #[test]
-    fn the_grid_layout_holds_the_centred_layouts_cells() {
-        let n = 3;
-        let mass = [0.1, 0.2, 0.0, 0.0, 0.4, 0.0, 0.0, 0.0, 0.3];
-        let x = NetState {
-            cell_mass: &mass,
-            n,
+    const MASS: [f64; 9] = [0.1, 0.2, 0.0, 0.0, 0.4, 0.0, 0.0, 0.0, 0.3];
+
+    /// A 3 x 3 belief state after a move from (0, 2) to (1, 2).
+    fn state() -> NetState<'static> {
+        NetState {
+            cell_mass: &MASS,
+            n: 3,
             centre: Cell::new(0, 2),
             drone: Cell::new(1, 2),
             position_p: 0.25,
             steps_left: 75,
             entropy: 2.5,
-        };
+        }
+    }
+
+    #[test]
+    fn the_input_is_centred_on_the_cell_the_move_left() {
+        let mut out = Vec::new();
+        features_into(&state(), &StopObjective::default(), &mut out);
+        let s = 5;
+        assert_eq!(out.len(), STOP_CHANNELS * s * s);
+        let at = |c: usize, a: usize, b: usize| out[c * s * s + a * s + b];
+        // The centre cell sits at the window's centre (2, 2).
+        assert_eq!(at(0, 2, 2), 0.0);
+        assert!((at(0, 2, 0) - 10.0).abs() < 1e-6, "cell (0, 0) two columns left of the centre");
+        assert!((at(0, 4, 2) - 30.0).abs() < 1e-6, "cell (2, 2) two rows below the centre");
+        assert_eq!(at(1, 2, 2), 1.0);
+        assert_eq!(at(1, 0, 0), 0.0, "above the grid's first row");
+        assert_eq!(at(1, 2, 3), 0.0, "right of the grid's last column");
+        assert!((at(2, 0, 4) - 0.25).abs() < 1e-7);
+        assert!((at(3, 4, 0) - 0.5).abs() < 1e-7);
+        // The drone, one row below the centre after its move.
+        assert_eq!(at(4, 3, 2), 1.0);
+        assert_eq!(out[4 * s * s..5 * s * s].iter().sum::<f32>(), 1.0);
+        assert!((at(5, 1, 3) - 0.25).abs() < 1e-7, "the entropy over its scale, everywhere");
+    }
+
+    /// Each channel holds what the centred layout holds on the grid's
+    /// cells, and the centred layout's other cells hold nothing a sum or
+    /// mean of the grid's channels misses (zeros, or the same constant).
+    #[test]
+    fn the_grid_layout_holds_the_centred_layouts_cells() {
+        let (x, n) = (state(), 3);
         let obj = StopObjective::default();
         let (mut grid, mut centred) = (Vec::new(), Vec::new());
         grid_features_into(&x, &obj, &mut grid);

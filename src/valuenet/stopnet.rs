@@ -502,38 +502,9 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_input_is_centred_on_the_cell_the_move_left() {
-        let n = 3;
-        let mass = [0.1, 0.2, 0.0, 0.0, 0.4, 0.0, 0.0, 0.0, 0.3];
-        let obj = StopObjective::default();
-        let mut out = Vec::new();
-        let x = NetState {
-            cell_mass: &mass,
-            n,
-            centre: Cell::new(0, 2),
-            drone: Cell::new(1, 2),
-            position_p: 0.25,
-            steps_left: 75,
-            entropy: 2.5,
-        };
-        features_into(&x, &obj, &mut out);
-        let s = 5;
-        assert_eq!(out.len(), STOP_CHANNELS * s * s);
-        let at = |c: usize, a: usize, b: usize| out[c * s * s + a * s + b];
-        // The centre cell sits at the window's centre (2, 2).
-        assert_eq!(at(0, 2, 2), 0.0);
-        assert!((at(0, 2, 0) - 10.0).abs() < 1e-6, "cell (0, 0) two columns left of the centre");
-        assert!((at(0, 4, 2) - 30.0).abs() < 1e-6, "cell (2, 2) two rows below the centre");
-        assert_eq!(at(1, 2, 2), 1.0);
-        assert_eq!(at(1, 0, 0), 0.0, "above the grid's first row");
-        assert_eq!(at(1, 2, 3), 0.0, "right of the grid's last column");
-        assert!((at(2, 0, 4) - 0.25).abs() < 1e-7);
-        assert!((at(3, 4, 0) - 0.5).abs() < 1e-7);
-        // The drone, one row below the centre after its move.
-        assert_eq!(at(4, 3, 2), 1.0);
-        assert_eq!(out[4 * s * s..5 * s * s].iter().sum::<f32>(), 1.0);
-        assert!((at(5, 1, 3) - 0.25).abs() < 1e-7, "the entropy over its scale, everywhere");
+    fn a_walks_last_move_was_chosen_from_its_last_observation_but_one() {
         assert_eq!(centre_of(&[[5, 5, 0], [4, 5, 1]]), Some(Cell::new(5, 5)));
         assert_eq!(centre_of(&[[5, 5, 0]]), Some(Cell::new(5, 5)));
+        assert_eq!(centre_of(&[]), None);
     }
 }
