@@ -16,10 +16,11 @@ use plumepilot::mission::flightlog::{LogRecord, read_log};
 use std::time::Duration;
 use tokio_util::sync::CancellationToken;
 
-/// The surveys on the real clock fly at 10x, where PX4's 1 s without a
-/// setpoint is 100 ms of wall time; on a 2-core machine two of them at
-/// once, or one beside a test that takes a core, can lose OFFBOARD to the
-/// scheduler alone. So this file's tests take the machine in turn.
+/// The surveys on the real clock fly at 5x, where PX4's 1 s without a
+/// setpoint is 200 ms of wall time, and this file's tests take the machine
+/// in turn. At 10x (100 ms) a survey lost OFFBOARD on a 2-core machine
+/// beside another test, and once alone (over the serial line, 18
+/// vehicle-seconds in): a stall that a vehicle in real time never notices.
 static ONE_AT_A_TIME: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
 async fn concentration_survey(serial: bool) {
@@ -32,7 +33,7 @@ async fn concentration_survey(serial: bool) {
     base.world.plume = PlumeModel::Filament;
     let opts = DemoOptions {
         seed: 3,
-        speedup: 10.0,
+        speedup: 5.0,
         log: log.clone(),
         base,
         survey: SurveySection {
@@ -42,9 +43,9 @@ async fn concentration_survey(serial: bool) {
         serial_sensor: serial,
         ..DemoOptions::default()
     };
-    let result = tokio::time::timeout(Duration::from_secs(120), run(&opts, CancellationToken::new(), |_| {}))
+    let result = tokio::time::timeout(Duration::from_secs(240), run(&opts, CancellationToken::new(), |_| {}))
         .await
-        .expect("survey within two minutes")
+        .expect("survey within four minutes")
         .expect("survey runs");
     let m = &result.mission;
     let records = read_log(&log).unwrap();

@@ -25,6 +25,21 @@ use plumepilot::{Belief, HitKernel};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+/// The demo flies on the real clock at 10x, where PX4's 1 s without a
+/// setpoint is 100 ms of wall time; the trainer's torch run and the
+/// 41 x 41 loads beside it on 2 cores took that from it (the demo failed
+/// "operator override (Hold)" in a full run). So the demo has the machine
+/// to itself, and the other tests share it among themselves.
+static MACHINE: std::sync::RwLock<()> = std::sync::RwLock::new(());
+
+fn shared() -> std::sync::RwLockReadGuard<'static, ()> {
+    MACHINE.read().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+fn alone() -> std::sync::RwLockWriteGuard<'static, ()> {
+    MACHINE.write().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 fn shipped() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("models/stop-summary.onnx")
 }
@@ -50,6 +65,7 @@ fn load_file(
 
 #[test]
 fn one_net_plans_on_every_grid_size() {
+    let _turn = shared();
     for file in [shipped(), fcn()] {
         plans_on_every_grid_size(&file);
     }
@@ -84,6 +100,7 @@ fn plans_on_every_grid_size(file: &Path) {
 /// corner, with several budgets and drone cells.
 #[test]
 fn the_summary_net_values_the_grid_layout_as_the_centred_one() {
+    let _turn = shared();
     for n in [11, 21, 41] {
         let (_, kernel, grid) = load(n, &BeliefConfig::default()).unwrap();
         assert_eq!(grid.layout(), Layout::Grid, "grid {n}");
@@ -118,6 +135,7 @@ fn the_summary_net_values_the_grid_layout_as_the_centred_one() {
 /// reading from the kernel's own law, each decision made by both.
 #[test]
 fn both_layouts_fly_the_same_moves() {
+    let _turn = shared();
     use plumepilot::belief::Coarsening;
     use plumepilot::grid::{Action, allowed_moves};
     use plumepilot::policy::{COARSE_PLAN, Coarse};
@@ -166,6 +184,7 @@ fn both_layouts_fly_the_same_moves() {
 /// less in the budget; with one move left it is the depth-1 cost.
 #[test]
 fn depth_two_is_the_expectimax_over_depth_one() {
+    let _turn = shared();
     let (_, kernel, net) = load(11, &BeliefConfig::default()).unwrap();
     let net = Arc::new(net);
     let (belief, cell) = Belief::replayed(&kernel, &[[5, 5, 0], [4, 5, 1], [4, 6, 0]]).unwrap();
@@ -199,6 +218,7 @@ fn depth_two_is_the_expectimax_over_depth_one() {
 /// says otherwise (the paper's nets' default is 2).
 #[test]
 fn a_configs_stop_net_plans_one_move_ahead_by_default() {
+    let _turn = shared();
     use plumepilot::mission::config::FileConfig;
     let model = format!("policy = \"value-net\"\nmodel = \"{}\"\n", shipped().display());
     for (extra, depth, label) in [("", 1, "stop rule]"), ("depth = 2\n", 2, "stop rule, depth 2]")] {
@@ -212,6 +232,7 @@ fn a_configs_stop_net_plans_one_move_ahead_by_default() {
 
 #[test]
 fn the_summary_nets_value_rises_with_what_the_belief_does_not_know() {
+    let _turn = shared();
     let (_, kernel, net) = load(11, &BeliefConfig::default()).unwrap();
     let net = net.in_layout(Layout::Centred);
     let (belief, cell) = Belief::replayed(&kernel, &[[5, 5, 0], [4, 5, 1]]).unwrap();
@@ -249,6 +270,7 @@ fn the_summary_nets_value_rises_with_what_the_belief_does_not_know() {
 
 #[test]
 fn another_belief_is_refused_by_name() {
+    let _turn = shared();
     let other = BeliefConfig { temper: 1.0, ..BeliefConfig::default() };
     let err = load(11, &other).map(|_| ()).unwrap_err();
     let text = err.to_string();
@@ -272,6 +294,7 @@ fn another_belief_is_refused_by_name() {
 
 #[test]
 fn a_stop_net_flies_surveys_and_the_samples_are_what_was_flown() {
+    let _turn = shared();
     let belief = BeliefConfig::default();
     let (cfg, kernel, net) = load(11, &belief).unwrap();
     let world = World { source: plumepilot::eval::SourcePlacement::Continuous, ..World::default() };
@@ -315,6 +338,7 @@ fn a_stop_net_flies_surveys_and_the_samples_are_what_was_flown() {
 
 #[test]
 fn the_trainer_fits_exports_and_hands_over_a_stop_net() {
+    let _turn = shared();
     let Some(python) = common::train_python() else { return };
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let dir = tempfile::tempdir().unwrap();
@@ -386,11 +410,12 @@ fn the_trainer_fits_exports_and_hands_over_a_stop_net() {
 /// 10x); the setpoint stream is vouched for while the planner decides,
 /// so PX4 keeps OFFBOARD and the survey runs to its own end instead of
 /// stopping on an offboard failsafe read as an operator's takeover. At
-/// the demo's own 20x, PX4's 1 s of setpoint loss is 50 ms of wall time,
-/// which the other tests of this file (the trainer's) can take from it
-/// on two cores: 10x leaves the daemon 100 ms.
+/// the demo's own 20x, PX4's 1 s of setpoint loss is 50 ms of wall time:
+/// 10x leaves the daemon 100 ms, and it flies with the machine to itself
+/// ([`alone`]).
 #[test]
 fn the_demo_flies_the_stop_net_on_the_real_clock() {
+    let _turn = alone();
     let dir = tempfile::tempdir().unwrap();
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_plumepilot"))
         .args(["demo", "--json", "--seed", "7", "--speedup", "10", "--policy", "value-net", "--model"])
