@@ -83,13 +83,9 @@ impl StopNetPolicy {
         }
         let (kernel, belief) = (ctx.kernel, ctx.belief);
         let move_cost = self.net.objective().move_cost;
-        let moves: Vec<_> = allowed_moves(ctx.cell, kernel.grid_size()).collect();
-        let cells: Vec<_> = moves.iter().map(|&(_, c)| c).collect();
-        let nh = kernel.n_hits();
-        let mut laws = vec![0.0; moves.len() * nh];
-        belief.predictive_many(kernel, &cells, &mut laws, &mut vec![0.0; moves.len()]);
+        let (moves, laws) = move_laws(ctx);
         let mut values = Vec::with_capacity(5);
-        for (&(a, next), ph) in moves.iter().zip(laws.chunks_exact(nh)) {
+        for (&(a, next), ph) in moves.iter().zip(laws.chunks_exact(kernel.n_hits())) {
             let (mut sum, mut mass) = (0.0, 0.0);
             for (h, &p) in ph.iter().enumerate() {
                 if p <= self.prune_p {
@@ -119,16 +115,14 @@ impl StopNetPolicy {
         let obj = *self.net.objective();
         let radius_cells = obj.radius_m / kernel.cell_m();
         let left = ctx.steps_left.saturating_sub(1);
-        let moves: Vec<_> = allowed_moves(ctx.cell, n).collect();
         self.maps.clear();
         self.leaves.clear();
         // Every move's law, then every move's kept outcomes, each in one
         // pass over the belief; the outcomes pruned from the expectation
         // are not worked out.
         let nh = kernel.n_hits();
+        let (moves, ph) = move_laws(ctx);
         let cells: Vec<_> = moves.iter().map(|&(_, c)| c).collect();
-        let mut ph = vec![0.0; moves.len() * nh];
-        belief.predictive_many(kernel, &cells, &mut ph, &mut vec![0.0; moves.len()]);
         let kept: Vec<Vec<usize>> =
             ph.chunks_exact(nh).map(|p| (0..nh).filter(|&h| p[h] > self.prune_p).collect()).collect();
         let outcomes: Vec<_> = cells.iter().zip(&kept).map(|(&c, h)| (c, &h[..])).collect();
@@ -187,6 +181,16 @@ impl StopNetPolicy {
             .map(|(&(a, _), (q, p))| (a, if p > 0.0 { q / p } else { f64::INFINITY }))
             .collect())
     }
+}
+
+/// The allowed moves from `ctx.cell` and their predictive hit laws
+/// (`Nhits` a move, in the moves' order), in one pass over the belief.
+fn move_laws(ctx: &DecisionContext<'_>) -> (Vec<(Action, crate::grid::Cell)>, Vec<f64>) {
+    let moves: Vec<_> = allowed_moves(ctx.cell, ctx.kernel.grid_size()).collect();
+    let cells: Vec<_> = moves.iter().map(|&(_, c)| c).collect();
+    let mut laws = vec![0.0; moves.len() * ctx.kernel.n_hits()];
+    ctx.belief.predictive_many(ctx.kernel, &cells, &mut laws, &mut vec![0.0; moves.len()]);
+    (moves, laws)
 }
 
 impl Policy for StopNetPolicy {

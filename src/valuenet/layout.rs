@@ -35,6 +35,14 @@ impl Layout {
             Layout::Grid => n,
         }
     }
+
+    /// Appends the input of one belief state to `out` in this layout.
+    pub fn write(self, x: &NetState<'_>, obj: &StopObjective, out: &mut Vec<f32>) {
+        match self {
+            Layout::Centred => features_into(x, obj, out),
+            Layout::Grid => grid_features_into(x, obj, out),
+        }
+    }
 }
 
 /// One belief state as the net sees it.
@@ -115,10 +123,7 @@ pub(super) fn belief_features_in(
         steps_left,
         entropy: belief.entropy(),
     };
-    match layout {
-        Layout::Centred => features_into(&x, obj, out),
-        Layout::Grid => grid_features_into(&x, obj, out),
-    }
+    layout.write(&x, obj, out);
     at.within_p
 }
 

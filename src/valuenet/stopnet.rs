@@ -26,7 +26,7 @@
 //! offset do not depend on the grid's extent), so one file serves 11 x 11,
 //! 21 x 21 and 41 x 41 surveys.
 
-use super::layout::{Layout, belief_features_in, grid_features_into};
+use super::layout::{Layout, belief_features_in};
 pub use super::layout::{NetState, belief_features, features_into};
 use super::net::{META_FORMAT, ValueNetError};
 use super::signature::Signature;
@@ -193,9 +193,9 @@ pub struct StopNet {
     meta: StopMeta,
     path: PathBuf,
     model: InferenceModel,
-    /// The input's layout and its side on the running grid.
+    /// The input's layout, and the running grid's cells per side.
     layout: Layout,
-    side: usize,
+    n: usize,
     plans: Vec<OnceLock<Arc<TypedRunnableModel>>>,
 }
 
@@ -204,9 +204,14 @@ impl std::fmt::Debug for StopNet {
         f.debug_struct("StopNet")
             .field("path", &self.path)
             .field("layout", &self.layout)
-            .field("side", &self.side)
+            .field("n", &self.n)
             .finish()
     }
+}
+
+/// A plan slot for every batch size, none built yet.
+fn no_plans() -> Vec<OnceLock<Arc<TypedRunnableModel>>> {
+    (0..MAX_BATCH).map(|_| OnceLock::new()).collect()
 }
 
 fn run_err(e: impl std::fmt::Display) -> ValueNetError {
@@ -277,10 +282,10 @@ impl StopNet {
             path: path.into(),
             model,
             layout: Layout::Centred,
-            side: Layout::Centred.side(kernel.grid_size()),
-            plans: (0..MAX_BATCH).map(|_| OnceLock::new()).collect(),
+            n: kernel.grid_size(),
+            plans: no_plans(),
         };
-        let err = net.self_check(train_kernel)?;
+        let (err, grid_agrees) = net.check(train_kernel)?;
         if err > STOP_CHECK_TOLERANCE {
             return Err(meta_err(format!(
                 "tract's values differ from the trainer's by {err:.2e} (relative), more than {STOP_CHECK_TOLERANCE:e}"
@@ -288,10 +293,9 @@ impl StopNet {
         }
         // A summary net plans on the grid layout where its check points
         // prove it reads the same value from it.
-        if !net.reads_stop_statistic() && net.grid_layout_agrees(train_kernel)? {
+        if grid_agrees {
             net.layout = Layout::Grid;
-            net.side = Layout::Grid.side(kernel.grid_size());
-            net.plans = (0..MAX_BATCH).map(|_| OnceLock::new()).collect();
+            net.plans = no_plans();
         }
         // The running grid's plan is built now: a graph tract cannot run
         // at this size is refused at start-up, not at the first decision.
@@ -324,7 +328,12 @@ impl StopNet {
 
     /// Floats per belief state on the running grid.
     pub fn input_len(&self) -> usize {
-        STOP_CHANNELS * self.side * self.side
+        STOP_CHANNELS * self.side() * self.side()
+    }
+
+    /// The maps' cells per side on the running grid.
+    fn side(&self) -> usize {
+        self.layout.side(self.n)
     }
 
     /// The layout [`Self::values`] reads ([`crate::valuenet::layout`]).
@@ -335,10 +344,7 @@ impl StopNet {
     /// Appends the input of one belief state to `out` in this net's
     /// layout.
     pub fn write_input(&self, x: &NetState<'_>, out: &mut Vec<f32>) {
-        match self.layout {
-            Layout::Centred => features_into(x, self.objective(), out),
-            Layout::Grid => grid_features_into(x, self.objective(), out),
-        }
+        self.layout.write(x, self.objective(), out);
     }
 
     /// The input of `belief` in this net's layout, appended to `out`, as
@@ -358,40 +364,11 @@ impl StopNet {
     /// [`Self::layout`] is already the grid's: a summary net proved on its
     /// check points; the centred one always).
     pub fn in_layout(mut self, layout: Layout) -> Self {
-        if self.layout == Layout::Grid && layout == Layout::Centred {
-            let n = self.side;
+        if layout == Layout::Centred && self.layout != layout {
             self.layout = layout;
-            self.side = layout.side(n);
-            self.plans = (0..MAX_BATCH).map(|_| OnceLock::new()).collect();
+            self.plans = no_plans();
         }
         self
-    }
-
-    /// Whether every check point gives the same value (within
-    /// [`GRID_LAYOUT_TOLERANCE`], relative) in the grid layout as in the
-    /// centred one, on `kernel` (the net's training grid).
-    fn grid_layout_agrees(&self, kernel: &HitKernel) -> Result<bool, ValueNetError> {
-        let n = kernel.grid_size();
-        let centred = self.build(1, Layout::Centred.side(n))?;
-        let grid = self.build(1, Layout::Grid.side(n))?;
-        let (mut x, mut out) = (Vec::new(), Vec::new());
-        for c in &self.meta.check {
-            let (belief, cell) = Belief::replayed(kernel, &c.observations)
-                .map_err(|e| run_err(format!("check point: {e}")))?;
-            let cells = (centre_of(&c.observations).unwrap_or(cell), cell);
-            out.clear();
-            for (layout, plan) in [(Layout::Centred, &centred), (Layout::Grid, &grid)] {
-                x.clear();
-                belief_features_in(layout, kernel, &belief, cells, c.steps_left, self.objective(), &mut x);
-                let side = layout.side(n);
-                Self::run(plan, &x, [1, STOP_CHANNELS, side, side], &mut out)?;
-            }
-            let (a, b) = (f64::from(out[0]), f64::from(out[1]));
-            if (a - b).abs() > GRID_LAYOUT_TOLERANCE * a.abs().max(1.0) {
-                return Ok(false);
-            }
-        }
-        Ok(!self.meta.check.is_empty())
     }
 
     fn build(&self, batch: usize, side: usize) -> Result<Arc<TypedRunnableModel>, ValueNetError> {
@@ -415,7 +392,7 @@ impl StopNet {
         if let Some(p) = slot.get() {
             return Ok(p);
         }
-        let plan = self.build(batch, self.side)?;
+        let plan = self.build(batch, self.side())?;
         let _ = slot.set(plan);
         slot.get().ok_or_else(|| run_err("plan was not kept"))
     }
@@ -439,8 +416,8 @@ impl StopNet {
     }
 
     /// The values of the belief states in `maps` (each
-    /// [`Self::input_len`] floats, as [`features_into`] lays them out on
-    /// the running grid), in moves, written to `out`.
+    /// [`Self::input_len`] floats, as [`Self::write_input`] lays them out
+    /// on the running grid), in moves, written to `out`.
     pub fn values(&self, maps: &[f32], out: &mut Vec<f32>) -> Result<(), ValueNetError> {
         out.clear();
         let len = self.input_len();
@@ -449,7 +426,8 @@ impl StopNet {
         }
         for chunk in maps.chunks(len * MAX_BATCH) {
             let b = chunk.len() / len;
-            Self::run(self.plan(b)?, chunk, [b, STOP_CHANNELS, self.side, self.side], out)?;
+            let side = self.side();
+            Self::run(self.plan(b)?, chunk, [b, STOP_CHANNELS, side, side], out)?;
         }
         Ok(())
     }
@@ -458,12 +436,23 @@ impl StopNet {
     /// the net's training grid) and returns the largest relative difference
     /// from the trainer's values.
     pub fn self_check(&self, kernel: &HitKernel) -> Result<f64, ValueNetError> {
+        self.check(kernel).map(|(worst, _)| worst)
+    }
+
+    /// [`Self::self_check`], and whether a summary net gives every check
+    /// point the same value (within [`GRID_LAYOUT_TOLERANCE`], relative)
+    /// from the grid layout as from the centred one.
+    fn check(&self, kernel: &HitKernel) -> Result<(f64, bool), ValueNetError> {
         if self.meta.check.is_empty() {
-            return Ok(0.0);
+            return Ok((0.0, false));
         }
-        let side = 2 * kernel.grid_size() - 1;
+        let n = kernel.grid_size();
+        let side = Layout::Centred.side(n);
         // The running grid's own plan when the check is on it.
-        let plan = if side == self.side { Arc::clone(self.plan(1)?) } else { self.build(1, side)? };
+        let plan = if side == self.side() { Arc::clone(self.plan(1)?) } else { self.build(1, side)? };
+        let summary = !self.reads_stop_statistic();
+        let grid_plan = if summary { Some(self.build(1, Layout::Grid.side(n))?) } else { None };
+        let mut grid_agrees = summary;
         let mut worst = 0.0f64;
         let (mut x, mut out) = (Vec::new(), Vec::new());
         for c in &self.meta.check {
@@ -492,8 +481,17 @@ impl StopNet {
             }
             let got = f64::from(out[0]);
             worst = worst.max((got - c.value).abs() / c.value.abs().max(1.0));
+            if let Some(grid) = &grid_plan {
+                x.clear();
+                out.clear();
+                let obj = self.objective();
+                belief_features_in(Layout::Grid, kernel, &belief, (centre, cell), c.steps_left, obj, &mut x);
+                Self::run(grid, &x, [1, STOP_CHANNELS, n, n], &mut out)?;
+                let agrees = (f64::from(out[0]) - got).abs() <= GRID_LAYOUT_TOLERANCE * got.abs().max(1.0);
+                grid_agrees &= agrees;
+            }
         }
-        Ok(worst)
+        Ok((worst, grid_agrees))
     }
 }
 
