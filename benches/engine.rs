@@ -253,6 +253,11 @@ fn stop_net(c: &mut Criterion) {
         c.bench_function(&format!("cell_predictive_{n}"), |b| {
             b.iter(|| coarse.predictive(plan.kernel(), black_box(cell), &mut ph))
         });
+        // The same laws for the five moves, in one pass.
+        let (mut laws, mut weighted) = (vec![0.0; cells.len() * k.n_hits()], vec![0.0; cells.len()]);
+        c.bench_function(&format!("cell_move_laws_{n}"), |b| {
+            b.iter(|| coarse.predictive_many(plan.kernel(), black_box(&cells), &mut laws, &mut weighted))
+        });
         let mut maps = Vec::new();
         net.belief_input(plan.kernel(), &coarse, (cell, cell), 100, &mut maps);
         let one = maps.clone();

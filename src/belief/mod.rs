@@ -214,12 +214,12 @@ impl Belief {
         let mut zv = f64x4::ZERO;
         let mut z_tail = 0.0;
         kernel.for_each_row(cell, |b0, w0| {
-            let (bs, ks) = (&self.p[b0..b0 + n], rows(b0, w0, n).0);
-            for (b, k) in bs.chunks_exact(4).zip(ks.chunks_exact(4)) {
-                zv = load4(b).mul_add(load4(k), zv);
+            let ((bq, b_tail), (kq, k_tail)) =
+                (self.p[b0..b0 + n].as_chunks::<4>(), rows(b0, w0, n).0.as_chunks::<4>());
+            for (b, k) in bq.iter().zip(kq) {
+                zv = f64x4::from(*b).mul_add(f64x4::from(*k), zv);
             }
-            let done = n - n % 4;
-            z_tail += bs[done..].iter().zip(&ks[done..]).map(|(b, k)| b * k).sum::<f64>();
+            z_tail += b_tail.iter().zip(k_tail).map(|(b, k)| b * k).sum::<f64>();
         });
         let z = zv.reduce_add() + z_tail;
         if !(z > 0.0 && z.is_finite()) {
@@ -234,22 +234,19 @@ impl Belief {
         kernel.for_each_row(cell, |b0, w0| {
             let mut mass = f64x4::ZERO;
             let mut mass_tail = 0.0;
-            let (ps, ls) = (&mut p[b0..b0 + n], &mut ln_p[b0..b0 + n]);
             let (ks, lks) = rows(b0, w0, n);
-            let quads = ps
-                .chunks_exact_mut(4)
-                .zip(ls.chunks_exact_mut(4))
-                .zip(ks.chunks_exact(4).zip(lks.chunks_exact(4)));
-            for ((pb, lb), (k, lk)) in quads {
-                let q = load4(pb) * load4(k) * vinv_z;
-                let l = (load4(lb) + load4(lk) - vln_z).max(vfloor);
-                pb.copy_from_slice(&q.to_array());
-                lb.copy_from_slice(&l.to_array());
+            let (pq, p_tail) = p[b0..b0 + n].as_chunks_mut::<4>();
+            let (lq, l_tail) = ln_p[b0..b0 + n].as_chunks_mut::<4>();
+            let ((kq, k_tail), (lkq, lk_tail)) = (ks.as_chunks::<4>(), lks.as_chunks::<4>());
+            for ((pb, lb), (k, lk)) in pq.iter_mut().zip(lq.iter_mut()).zip(kq.iter().zip(lkq)) {
+                let q = f64x4::from(*pb) * f64x4::from(*k) * vinv_z;
+                let l = (f64x4::from(*lb) + f64x4::from(*lk) - vln_z).max(vfloor);
+                *pb = q.to_array();
+                *lb = l.to_array();
                 cv = q.mul_add(l, cv);
                 mass += q;
             }
-            let done = n - n % 4;
-            let tail = ps[done..].iter_mut().zip(&mut ls[done..]).zip(ks[done..].iter().zip(&lks[done..]));
+            let tail = p_tail.iter_mut().zip(l_tail.iter_mut()).zip(k_tail.iter().zip(lk_tail));
             for ((pb, lb), (k, lk)) in tail {
                 let q = *pb * k * inv_z;
                 *pb = q;

@@ -2,7 +2,7 @@
 //! without building the posteriors: the stop-rule value net's lookahead
 //! leaves ([`crate::policy::StopNetPolicy`]).
 
-use super::{Belief, SKIP_MASS, load4};
+use super::{Belief, SKIP_MASS};
 use crate::grid::Cell;
 use crate::model::HitKernel;
 use wide::f64x4;
@@ -82,34 +82,42 @@ impl Belief {
         scratch.clear();
         scratch.resize(blocks * len, 0.0);
         let mut cross = vec![0.0; blocks];
-        // One pass over the belief per hit value, plane by plane, each
-        // move in turn over the plane: a pass that read every value's
-        // kernel row at once would follow 2 x Nhits streams through a
-        // kernel larger than the cache, and wait on memory (five times
-        // slower at 41 x 41); the moves' windows overlap, so the plane's
-        // stays in cache between them. `cross` gathers
-        // `sum b w (ln b + ln w)` for each outcome's entropy.
+        // One pass over the belief per hit value, plane by plane and row
+        // by row, each move in turn over the row: a pass that read every
+        // value's kernel row at once would follow 2 x Nhits streams
+        // through a kernel larger than the cache, and wait on memory (five
+        // times slower at 41 x 41); the moves' windows overlap but for a
+        // row or a column, so the belief's row and the kernel rows the
+        // moves read stay in the first-level cache between them (a move's
+        // whole plane at a time did not: 1.5x slower at 41 x 41). The
+        // moves' masses and sums add up in the same order either way.
+        // `cross` gathers `sum b w (ln b + ln w)` for each outcome's
+        // entropy; `cs` its share from one plane.
         let m = kernel.window_side();
         for (h, blocks) in by_hit.iter().enumerate() {
             if blocks.is_empty() {
                 continue;
             }
             let (plane, ln_plane) = kernel.update_planes(h);
+            let mut cs = vec![0.0; blocks.len()];
             for p in 0..self.planes {
                 let t0 = slot.get(p / nf).copied().unwrap_or(0) * n2;
-                for &(block, origin) in blocks {
-                    let mass = &mut scratch[block * len + t0..block * len + t0 + n2];
-                    let mut c = 0.0;
-                    for i in 0..n {
-                        let row = p * n + i;
-                        if self.row_mass[row] < SKIP_MASS {
-                            continue;
-                        }
-                        let (b0, w0) = (row * n, p * m * m + origin + i * m);
-                        let (bs, lbs) = (&self.p[b0..b0 + n], &self.ln_p[b0..b0 + n]);
-                        let (ks, lks) = (&plane[w0..w0 + n], &ln_plane[w0..w0 + n]);
-                        c += row_cross(&mut mass[i * n..(i + 1) * n], bs, lbs, ks, lks);
+                cs.fill(0.0);
+                for i in 0..n {
+                    let row = p * n + i;
+                    if self.row_mass[row] < SKIP_MASS {
+                        continue;
                     }
+                    let b0 = row * n;
+                    let (bs, lbs) = (&self.p[b0..b0 + n], &self.ln_p[b0..b0 + n]);
+                    for (&(block, origin), c) in blocks.iter().zip(cs.iter_mut()) {
+                        let at = block * len + t0 + i * n;
+                        let w0 = p * m * m + origin + i * m;
+                        let (ks, lks) = (&plane[w0..w0 + n], &ln_plane[w0..w0 + n]);
+                        *c += row_cross(&mut scratch[at..at + n], bs, lbs, ks, lks);
+                    }
+                }
+                for (&(block, _), c) in blocks.iter().zip(&cs) {
                     cross[block] += c;
                 }
             }
@@ -130,21 +138,22 @@ impl Belief {
 
 /// Adds the row's updated mass `b * k` to `out` and returns its share of
 /// `sum b k (ln b + ln k)`, four lanes at a time (one running sum would
-/// wait on each addition).
+/// wait on each addition). The rows are taken as arrays of four, so that
+/// each sum is stored straight from its register.
 #[inline(always)]
 fn row_cross(out: &mut [f64], bs: &[f64], lbs: &[f64], ks: &[f64], lks: &[f64]) -> f64 {
-    let n = out.len();
+    let (oq, o_tail) = out.as_chunks_mut::<4>();
+    let ((bq, b_tail), (kq, k_tail)) = (bs.as_chunks::<4>(), ks.as_chunks::<4>());
+    let ((lbq, lb_tail), (lkq, lk_tail)) = (lbs.as_chunks::<4>(), lks.as_chunks::<4>());
     let mut cv = f64x4::ZERO;
-    let quads = out.chunks_exact_mut(4).zip(bs.chunks_exact(4)).zip(ks.chunks_exact(4));
-    for (((o, b), k), (lb, lk)) in quads.zip(lbs.chunks_exact(4).zip(lks.chunks_exact(4))) {
-        let q = load4(b) * load4(k);
-        o.copy_from_slice(&(load4(o) + q).to_array());
-        cv = q.mul_add(load4(lb) + load4(lk), cv);
+    for (((o, b), k), (lb, lk)) in oq.iter_mut().zip(bq).zip(kq).zip(lbq.iter().zip(lkq)) {
+        let q = f64x4::from(*b) * f64x4::from(*k);
+        *o = (f64x4::from(*o) + q).to_array();
+        cv = q.mul_add(f64x4::from(*lb) + f64x4::from(*lk), cv);
     }
-    let done = n - n % 4;
     let mut c = cv.reduce_add();
-    let tail = out[done..].iter_mut().zip(&bs[done..]).zip(&ks[done..]);
-    for (((o, b), k), (lb, lk)) in tail.zip(lbs[done..].iter().zip(&lks[done..])) {
+    let tail = o_tail.iter_mut().zip(b_tail).zip(k_tail);
+    for (((o, b), k), (lb, lk)) in tail.zip(lb_tail.iter().zip(lk_tail)) {
         let q = b * k;
         *o += q;
         c = q.mul_add(lb + lk, c);
