@@ -4,7 +4,8 @@ python3 docs/results/stopnet_table.py [DIR]  (default docs/results/stopnet;
 docs/results/stopnet/whole holds the rows planned on the whole belief);
 python3 docs/results/stopnet_table.py --compare  (whole belief against
 cells, both planners); docs/results/stopnet/seeds200 holds the 200-seed
-flights and infotaxis's at twice the budget (long-*)."""
+flights (11 x 11 and 21 x 21, grid21-*) and infotaxis's at twice the budget
+(long-*), docs/results/stopnet/seeds60 the 60-seed 41 x 41 flights."""
 
 import json
 import sys
