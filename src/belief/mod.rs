@@ -200,7 +200,9 @@ impl Belief {
     /// The two passes of a Bayes update: the normaliser, then the posterior
     /// with its logarithms, row masses and entropy. `rows(b0, w0, n)` gives
     /// the likelihood and its logarithm of the belief row starting at `b0`
-    /// (kernel window offset `w0`).
+    /// (kernel window offset `w0`). The rows are taken as arrays of four,
+    /// so that each vector is stored straight from its register (a
+    /// `copy_from_slice` of its array went through the stack).
     fn apply<'k>(
         &mut self,
         kernel: &HitKernel,
