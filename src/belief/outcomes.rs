@@ -94,12 +94,13 @@ impl Belief {
         // `cross` gathers `sum b w (ln b + ln w)` for each outcome's
         // entropy; `cs` its share from one plane.
         let m = kernel.window_side();
+        let mut cs = Vec::with_capacity(moves.len());
         for (h, blocks) in by_hit.iter().enumerate() {
             if blocks.is_empty() {
                 continue;
             }
             let (plane, ln_plane) = kernel.update_planes(h);
-            let mut cs = vec![0.0; blocks.len()];
+            cs.resize(blocks.len(), 0.0);
             for p in 0..self.planes {
                 let t0 = slot.get(p / nf).copied().unwrap_or(0) * n2;
                 cs.fill(0.0);

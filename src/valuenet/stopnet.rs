@@ -285,7 +285,7 @@ impl StopNet {
             n: kernel.grid_size(),
             plans: no_plans(),
         };
-        let (err, grid_agrees) = net.check(train_kernel)?;
+        let (err, grid_agrees) = net.check(train_kernel, true)?;
         if err > STOP_CHECK_TOLERANCE {
             return Err(meta_err(format!(
                 "tract's values differ from the trainer's by {err:.2e} (relative), more than {STOP_CHECK_TOLERANCE:e}"
@@ -436,13 +436,14 @@ impl StopNet {
     /// the net's training grid) and returns the largest relative difference
     /// from the trainer's values.
     pub fn self_check(&self, kernel: &HitKernel) -> Result<f64, ValueNetError> {
-        self.check(kernel).map(|(worst, _)| worst)
+        self.check(kernel, false).map(|(worst, _)| worst)
     }
 
-    /// [`Self::self_check`], and whether a summary net gives every check
-    /// point the same value (within [`GRID_LAYOUT_TOLERANCE`], relative)
-    /// from the grid layout as from the centred one.
-    fn check(&self, kernel: &HitKernel) -> Result<(f64, bool), ValueNetError> {
+    /// [`Self::self_check`], and with `grid` whether a summary net gives
+    /// every check point the same value (within [`GRID_LAYOUT_TOLERANCE`],
+    /// relative) from the grid layout as from the centred one (false
+    /// without `grid`).
+    fn check(&self, kernel: &HitKernel, grid: bool) -> Result<(f64, bool), ValueNetError> {
         if self.meta.check.is_empty() {
             return Ok((0.0, false));
         }
@@ -451,8 +452,8 @@ impl StopNet {
         // The running grid's own plan when the check is on it.
         let plan = if side == self.side() { Arc::clone(self.plan(1)?) } else { self.build(1, side)? };
         let summary = !self.reads_stop_statistic();
-        let grid_plan = if summary { Some(self.build(1, Layout::Grid.side(n))?) } else { None };
-        let mut grid_agrees = summary;
+        let grid_plan = if summary && grid { Some(self.build(1, Layout::Grid.side(n))?) } else { None };
+        let mut grid_agrees = grid_plan.is_some();
         let mut worst = 0.0f64;
         let (mut x, mut out) = (Vec::new(), Vec::new());
         for c in &self.meta.check {
@@ -463,7 +464,7 @@ impl StopNet {
             let centre = centre_of(&c.observations).unwrap_or(cell);
             belief_features(kernel, &belief, (centre, cell), c.steps_left, self.objective(), &mut x);
             Self::run(&plan, &x, [1, STOP_CHANNELS, side, side], &mut out)?;
-            if !self.reads_stop_statistic() {
+            if summary {
                 // The same input without the statistic must give the same value.
                 let plane = side * side;
                 x.extend_from_within(..);
@@ -481,14 +482,13 @@ impl StopNet {
             }
             let got = f64::from(out[0]);
             worst = worst.max((got - c.value).abs() / c.value.abs().max(1.0));
-            if let Some(grid) = &grid_plan {
+            if let Some(grid) = grid_plan.as_ref().filter(|_| grid_agrees) {
                 x.clear();
                 out.clear();
                 let obj = self.objective();
                 belief_features_in(Layout::Grid, kernel, &belief, (centre, cell), c.steps_left, obj, &mut x);
                 Self::run(grid, &x, [1, STOP_CHANNELS, n, n], &mut out)?;
-                let agrees = (f64::from(out[0]) - got).abs() <= GRID_LAYOUT_TOLERANCE * got.abs().max(1.0);
-                grid_agrees &= agrees;
+                grid_agrees = (f64::from(out[0]) - got).abs() <= GRID_LAYOUT_TOLERANCE * got.abs().max(1.0);
             }
         }
         Ok((worst, grid_agrees))
